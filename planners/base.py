@@ -1,0 +1,35 @@
+"""The Planner contract.
+
+A planner answers a Decision (a Move and, when it has one, the cell it heads to) for an
+Observation. The shipped planners keep no memory between calls: everything they need is in the
+observation, so a planner behind the HTTP service (any number of workers) decides exactly as the
+same planner in-process. ``reset`` exists for planners that do keep state.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar, Sequence
+
+from simulator.moves import Move
+from simulator.observation import Decision, Observation
+
+
+class Planner(ABC):
+    name: ClassVar[str]
+    description: ClassVar[str]
+    learned: ClassVar[bool] = False
+    model_version: str | None = None
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new episode. Stateless planners need not override this."""
+
+    @abstractmethod
+    def decide(self, observation: Observation) -> Decision: ...
+
+    def act(self, observation: Observation) -> Move:
+        return self.decide(observation).move
+
+    def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
+        """Decide for many observations; learned planners override this with one forward pass."""
+        return [self.decide(o) for o in observations]

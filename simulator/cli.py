@@ -1,0 +1,148 @@
+"""The ``collector-sim`` command line."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from simulator.scenario import Scenario, ScenarioError, load_scenario
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="Mobile data collection in cluster-based IoT networks.")
+console = Console()
+err_console = Console(stderr=True)
+
+DEFAULT_PLANNER = "greedy"
+
+
+class UsageProblem(Exception):
+    """Bad input from the user: reported as one paragraph, exit code 2."""
+
+
+def fail(message: str, code: int = 2) -> None:
+    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
+
+
+def scenario_or_exit(path: Path, seed: int | None = None) -> Scenario:
+    try:
+        s = load_scenario(path)
+    except ScenarioError as e:
+        fail(str(e))
+    return s.with_seed(seed) if seed is not None else s
+
+
+def summary_table(m: dict, title: str) -> Table:
+    table = Table(title=title, show_header=True, header_style="bold")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    rows = [
+        ("data generated (Mbit)", f"{m['data_generated_bits'] / 1e6:.3f}"),
+        ("data collected (Mbit)", f"{m['data_collected_bits'] / 1e6:.3f}"),
+        ("data dropped (Mbit)", f"{m['data_dropped_bits'] / 1e6:.3f}"),
+        ("data still buffered (Mbit)", f"{m['data_buffered_bits'] / 1e6:.3f}"),
+        ("collection ratio", f"{m['collection_ratio']:.4f}"),
+        ("energy used (kJ)", f"{m['energy_used_j'] / 1e3:.1f}"),
+        ("bits per joule", f"{m['bits_per_joule']:.2f}"),
+        ("latency mean / p95 (s)", f"{m['latency_mean_s']:.0f} / {m['latency_p95_s']:.0f}"),
+        ("recharges", str(m["recharges"])),
+        ("distance (km)", f"{m['distance_m'] / 1e3:.1f}"),
+        ("slots", str(m["slots"])),
+        ("total reward", f"{m['total_reward']:.1f}"),
+        ("depleted", "[red]yes[/]" if m["depleted"] else "no"),
+    ]
+    for k, v in rows:
+        table.add_row(k, v)
+    return table
+
+
+@app.command()
+def run(
+    scenario: Path = typer.Argument(..., help="scenario YAML file"),
+    planner: str = typer.Option(DEFAULT_PLANNER, "--planner", "-p", help="planner name"),
+    seed: Optional[int] = typer.Option(None, "--seed", "-s", help="override the scenario's seed"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="output folder (default runs/<scenario>-<planner>-<seed>)"),
+    no_plots: bool = typer.Option(False, "--no-plots", help="skip trajectory.png and timeline.png"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar or summary table"),
+) -> None:
+    """Run one episode and write metrics.json, trace.csv, trajectory.png and timeline.png."""
+    from planners.registry import UnknownPlannerError, make_planner
+    from simulator.episode import run_episode
+
+    s = scenario_or_exit(scenario, seed)
+    try:
+        agent = make_planner(planner)
+    except UnknownPlannerError as e:
+        fail(f"--planner: {e}")
+    except (OSError, ValueError) as e:
+        fail(f"--planner {planner}: could not be loaded: {e}")
+    out = out or Path("runs") / f"{s.name}-{planner}-{s.seed}"
+    total = int(s.horizon_s)
+    if quiet:
+        sim, metrics = run_episode(s, agent)
+    else:
+        with Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+            TimeRemainingColumn(), console=err_console, transient=True,
+        ) as progress:
+            task = progress.add_task(f"{s.name} / {planner}", total=total)
+
+            def tick(sim_) -> None:
+                if sim_.slots % 200 == 0:
+                    progress.update(task, completed=min(total, int(sim_.env.now)))
+
+            sim, metrics = run_episode(s, agent, on_slot=tick)
+    from simulator.outputs import write_episode
+
+    try:
+        written = write_episode(sim, metrics, out, plots=not no_plots)
+    except OSError as e:
+        fail(f"--out {out}: cannot write the results: {e}")
+    if not quiet:
+        console.print(summary_table(metrics, f"{s.name} / {planner} / seed {s.seed}"))
+        console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
+
+
+@app.command()
+def validate(scenario: Path = typer.Argument(..., help="scenario YAML file")) -> None:
+    """Check a scenario file; print what it describes."""
+    s = scenario_or_exit(scenario)
+    console.print(
+        f"{scenario}: ok - {s.name}: {s.grid.size}x{s.grid.size} grid, {s.relay_count} relays, "
+        f"{sum(c.nodes * c.count for c in s.clusters)} IoT nodes, {s.mobile.platform.type}, "
+        f"horizon {s.horizon_s:g} s, slot {s.slot_s:g} s",
+        highlight=False,
+    )
+
+
+@app.command()
+def schema() -> None:
+    """Print the scenario JSON schema (for editors)."""
+    sys.stdout.write(json.dumps(Scenario.model_json_schema(), indent=2) + "\n")
+
+
+@app.command()
+def planners() -> None:
+    """List the available planners."""
+    from planners.registry import planner_class, planner_names
+
+    for name in planner_names():
+        try:
+            cls = planner_class(name)
+            console.print(f"[bold]{name}[/]: {cls.description}", highlight=False)
+        except Exception as e:  # a broken third-party plugin must not hide the others
+            console.print(f"[bold]{name}[/]: [red]unavailable[/] ({e})", highlight=False)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

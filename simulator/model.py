@@ -1,0 +1,408 @@
+"""The SimPy model: relays fed by IoT traffic, and the mobile node's slot-by-slot process.
+
+Slot semantics (one decision = one slot of ``cell_m / speed`` seconds):
+
+1. At the slot's start the relays are brought up to ``now`` and an Observation is built.
+2. The planner answers a Move. A move off the grid is refused: the node stays, pays the move's
+   energy, and the trace marks the slot ``refused``.
+3. After the slot's duration the node is at its new cell and collects, at the link rate for one
+   slot, from the relay in range that buffers the most data (ties: lowest relay id). Receiving
+   costs ``rx_j_per_bit``; the relay's transmission is charged to the relay (first-order radio).
+4. The slot's reward follows DESIGN.md section 1 from the bits collected and the energy used.
+5. Energy at zero outside a safe spot ends the episode as a depletion failure (``r_finish``).
+   Ending a slot on a safe spot below ``recharge_below`` of capacity recharges to full at
+   ``recharge_power_w``, which takes simulated time (cut at the horizon).
+
+The model runs either with an in-process planner (``run``) or driven from outside one decision at
+a time (``begin``/``step``, used by the Gymnasium env): the process then waits on a SimPy event
+that ``step`` triggers with the move.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+import simpy
+
+from simulator.energy import hover_energy_j, move_energy_j, park_energy_j, tx_energy_j
+from simulator.moves import Move
+from simulator.observation import Observation, RelayTable
+from simulator.relays import RelayBank
+from simulator.scenario import Scenario
+from simulator.traffic import TrafficPlan, build_traffic
+
+EPS = 1e-9
+
+
+class Actor(Protocol):
+    def act(self, observation: Observation) -> Move: ...
+
+
+class PlannerMoveError(ValueError):
+    """The planner answered a move the scenario does not allow."""
+
+
+@dataclass
+class Trace:
+    """One entry per slot (and per recharge), column-wise."""
+
+    time_s: list[float] = field(default_factory=list)
+    x: list[int] = field(default_factory=list)
+    y: list[int] = field(default_factory=list)
+    action: list[str] = field(default_factory=list)
+    refused: list[bool] = field(default_factory=list)
+    energy_j: list[float] = field(default_factory=list)
+    bits: list[int] = field(default_factory=list)
+    relay: list[int] = field(default_factory=list)
+    reward: list[float] = field(default_factory=list)
+    buffered: list[np.ndarray] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+
+def disk_offsets(radius_cells: float) -> list[tuple[int, int]]:
+    r = int(math.floor(radius_cells + EPS))
+    return [
+        (dx, dy)
+        for dx in range(-r, r + 1)
+        for dy in range(-r, r + 1)
+        if dx * dx + dy * dy <= radius_cells * radius_cells + EPS
+    ]
+
+
+class Simulation:
+    def __init__(
+        self,
+        scenario: Scenario,
+        planner: Actor | None = None,
+        *,
+        env: simpy.Environment | None = None,
+        plan: TrafficPlan | None = None,
+        start_s: float = 0.0,
+        stop_s: float | None = None,
+        record: bool = True,
+        on_slot: Callable[[Simulation], None] | None = None,
+    ):
+        self.scenario = s = scenario
+        self.planner = planner
+        self.env = env or simpy.Environment()
+        self.plan = plan or build_traffic(scenario)
+        self.bank = RelayBank(self.plan)
+        self.record = record
+        self.on_slot = on_slot
+        self.start_s = start_s
+        self.stop_s = s.horizon_s if stop_s is None else min(stop_s, s.horizon_s)
+
+        self.grid = s.grid.size
+        self.slot_s = s.slot_s
+        self.move_j = move_energy_j(s)
+        self.hover_j = hover_energy_j(s)
+        self.park_j = park_energy_j(s)
+        self.rx_j_per_bit = s.mobile.rx_j_per_bit
+        self.budget_bits = int(s.link.rate_bps * self.slot_s)
+        self.allowed = frozenset(s.moves)
+        self.safe = {tuple(c) for c in s.safe_spots}
+        self.reward_cfg = s.reward
+
+        k = self.bank.count
+        self.relay_cells = np.array([r.cell for r in self.plan.relays], dtype=np.int64).reshape(k, 2)
+        self.active_from = np.array([r.active_from_s for r in self.plan.relays])
+        self._in_range = self._range_table(s.link.range_cells)
+        self._active_idx = np.flatnonzero(self.active_from <= 0.0)
+        self._next_activation = self._upcoming_activation(0.0)
+
+        self.position = tuple(s.mobile.start)
+        self.energy_j = float(s.mobile.battery_j)
+        self.energy_used_j = 0.0
+        self.distance_m = 0.0
+        self.recharges = 0
+        self.recharge_time_s = 0.0
+        self.slots = 0
+        self.refused_moves = 0
+        self._charging = False
+        self.total_reward = 0.0
+        self.depleted = False
+        self.done = False
+        self.end_time_s: float | None = None
+        self.visits = np.zeros(k, dtype=np.int64)
+        self.collections = np.zeros(k, dtype=np.int64)
+        self.last_collected = [None] * k
+        self.last_visited = [None] * k
+        self.relay_tx_j = 0.0
+        self.mobile_rx_j = 0.0
+        self._in_range_now: frozenset[int] = frozenset()
+        self.trace = Trace()
+        self.last_reward = 0.0
+        self.last_bits = 0
+
+        self._ready: simpy.Event | None = None
+        self._decision: simpy.Event | None = None
+        self.pending: Observation | None = None
+        self.process = self.env.process(self._mobile())
+        self._static_columns: tuple | None = None
+
+    # --- geometry ----------------------------------------------------------------------------
+
+    def _range_table(self, radius: float) -> dict[tuple[int, int], np.ndarray]:
+        table: dict[tuple[int, int], list[int]] = {}
+        m = self.grid
+        for k, (rx, ry) in enumerate(self.relay_cells.tolist()):
+            for dx, dy in disk_offsets(radius):
+                cx, cy = rx + dx, ry + dy
+                if 0 <= cx < m and 0 <= cy < m:
+                    table.setdefault((cx, cy), []).append(k)
+        return {c: np.array(v, dtype=np.int64) for c, v in table.items()}
+
+    def _upcoming_activation(self, t: float) -> float:
+        later = self.active_from[self.active_from > t]
+        return float(later.min()) if len(later) else math.inf
+
+    def _refresh_active(self, t: float) -> None:
+        if t >= self._next_activation:
+            self._active_idx = np.flatnonzero(self.active_from <= t)
+            self._next_activation = self._upcoming_activation(t)
+            self._static_columns = None
+
+    # --- observation -------------------------------------------------------------------------
+
+    def observe(self) -> Observation:
+        now = self.env.now
+        self.bank.sync(now)
+        self._refresh_active(now)
+        idx = self._active_idx
+        if self._static_columns is None:
+            self._static_columns = (
+                idx.tolist(),
+                self.relay_cells[idx, 0].tolist(),
+                self.relay_cells[idx, 1].tolist(),
+                self.bank.capacity_bits[idx].astype(float).tolist(),
+            )
+        ids, xs, ys, caps = self._static_columns
+        s = self.scenario
+        relays = RelayTable.model_construct(
+            id=ids,
+            x=xs,
+            y=ys,
+            buffered_bits=self.bank.buffered_bits[idx].astype(float).tolist(),
+            capacity_bits=caps,
+            collected_bits=self.bank.collected_bits[idx].astype(float).tolist(),
+            last_collected_s=[self.last_collected[i] for i in ids],
+            last_visited_s=[self.last_visited[i] for i in ids],
+        )
+        return Observation.model_construct(
+            grid_size=self.grid,
+            cell_m=s.grid.cell_m,
+            time_s=float(now),
+            horizon_s=float(s.horizon_s),
+            slot_s=self.slot_s,
+            position=list(self.position),
+            energy_j=self.energy_j,
+            battery_j=float(s.mobile.battery_j),
+            move_energy_j=self.move_j,
+            hover_energy_j=self.hover_j,
+            park_energy_j=self.park_j,
+            rx_j_per_bit=self.rx_j_per_bit,
+            link_rate_bps=float(s.link.rate_bps),
+            range_cells=float(s.link.range_cells),
+            recharge_below=float(s.mobile.recharge_below),
+            relays=relays,
+            safe_spots=[list(c) for c in s.safe_spots],
+            allowed_moves=list(s.moves),
+        )
+
+    # --- the mobile node's process -----------------------------------------------------------
+
+    def _mobile(self):
+        env = self.env
+        if self.start_s > 0:
+            yield env.timeout(self.start_s)
+        self._mark_visits(env.now)
+        while env.now + self.slot_s <= self.stop_s + EPS:
+            obs = self.observe()
+            if self.planner is None:
+                self.pending = obs
+                self._decision = env.event()
+                self._ready.succeed(obs)
+                move = yield self._decision
+                self.pending = None
+            else:
+                move = self.planner.act(obs)
+            if move not in self.allowed:
+                raise PlannerMoveError(f"planner answered {move!r}, not in the scenario's moves")
+            yield env.timeout(self.slot_s)
+            self._finish_slot(Move(move))
+            if self.on_slot is not None:
+                self.on_slot(self)
+            if self.done:
+                break
+            if self.position in self.safe and self.energy_j < self.scenario.mobile.recharge_below * self.scenario.mobile.battery_j - EPS:
+                yield from self._recharge()
+        self.done = True
+        # Not enough time left for another slot: the episode still covers the whole window.
+        self.end_time_s = env.now if self.depleted else self.stop_s
+        self.bank.sync(self.end_time_s)
+
+    def _finish_slot(self, move: Move) -> None:
+        now = self.env.now
+        x, y = self.position
+        dx, dy = move.delta
+        nx, ny = x + dx, y + dy
+        refused = not (0 <= nx < self.grid and 0 <= ny < self.grid)
+        parked = move is Move.hover and self.position in self.safe
+        self.slots += 1
+        bits, served = 0, -1
+        if parked:
+            # On the pad the charger powers the node: the energy is used, the battery is untouched.
+            cost = self.park_j
+            self.energy_used_j += cost
+            used = cost
+        else:
+            cost = self.hover_j if move is Move.hover else self.move_j
+            dest = self.position if refused or move is Move.hover else (nx, ny)
+            if cost > self.energy_j + EPS or (cost >= self.energy_j - EPS and dest not in self.safe):
+                self._deplete(now, move, refused)
+                return
+            self.energy_j -= cost
+            self.energy_used_j += cost
+            used = cost
+            if refused:
+                self.refused_moves += 1
+            elif move is not Move.hover:
+                self.position = (nx, ny)
+                self.distance_m += self.scenario.grid.cell_m
+                self._charging = False
+        self.bank.sync(now)
+        self._refresh_active(now)
+        self._mark_visits(now)
+        bits, served, rx_j = self._collect(now)
+        used += rx_j
+        reward = self._reward(bits, used, move)
+        if self.energy_j <= EPS and self.position not in self.safe:
+            self.energy_j = 0.0
+            self.depleted = self.done = True
+            reward += self.reward_cfg.r_finish
+        self._book(now, move, refused, bits, served, reward)
+
+    def _deplete(self, now: float, move: Move, refused: bool) -> None:
+        """The battery runs out during this slot, away from a safe spot."""
+        used = self.energy_j
+        self.energy_used_j += used
+        self.energy_j = 0.0
+        self.depleted = self.done = True
+        self.refused_moves += int(refused)
+        self._book(now, move, refused, 0, -1, self._reward(0, used, move) + self.reward_cfg.r_finish)
+
+    def _book(self, now: float, move: Move, refused: bool, bits: int, served: int, reward: float) -> None:
+        self.total_reward += reward
+        self.last_reward, self.last_bits = reward, bits
+        if self.record:
+            self._trace(now, move.value, refused, bits, served, reward)
+
+    def _collect(self, now: float) -> tuple[int, int, float]:
+        near = self._in_range.get(self.position)
+        if near is None:
+            return 0, -1, 0.0
+        near = near[self.active_from[near] <= now]
+        if len(near) == 0:
+            return 0, -1, 0.0
+        buf = self.bank.buffered_bits[near]
+        k = int(near[int(np.argmax(buf))])
+        budget = self.budget_bits
+        if self.rx_j_per_bit > 0:
+            budget = min(budget, int(self.energy_j / self.rx_j_per_bit))
+        bits = self.bank.collect(k, budget, now)
+        if bits == 0:
+            return 0, -1, 0.0
+        rx_j = bits * self.rx_j_per_bit
+        self.energy_j = max(0.0, self.energy_j - rx_j)
+        self.energy_used_j += rx_j
+        self.mobile_rx_j += rx_j
+        self.relay_tx_j += tx_energy_j(self.scenario.radio, bits, self._relay_distance_m(k))
+        self.collections[k] += 1
+        self.last_collected[k] = float(now)
+        return bits, k, rx_j
+
+    def _relay_distance_m(self, k: int) -> float:
+        cell = self.scenario.grid.cell_m
+        dx = (self.position[0] - self.relay_cells[k, 0]) * cell
+        dy = (self.position[1] - self.relay_cells[k, 1]) * cell
+        h = self.scenario.mobile.platform.altitude_m
+        return math.sqrt(dx * dx + dy * dy + h * h)
+
+    def _mark_visits(self, now: float) -> None:
+        near = self._in_range.get(self.position)
+        current = frozenset(int(k) for k in near if self.active_from[k] <= now) if near is not None else frozenset()
+        for k in current:
+            self.last_visited[k] = float(now)
+            if k not in self._in_range_now:
+                self.visits[k] += 1
+        self._in_range_now = current
+
+    def _reward(self, bits: int, energy_j: float, move: Move) -> float:
+        r = self.reward_cfg
+        enough_data = bits >= r.data_threshold_bits
+        frugal = energy_j <= r.energy_threshold_j
+        if enough_data:
+            value = r.r_ed if frugal else r.r_sd
+        else:
+            value = r.r_ee if frugal else r.r_ne
+        if bits == 0 and move is not Move.hover:
+            value += r.r_move
+        return value
+
+    def _recharge(self):
+        mob = self.scenario.mobile
+        duration = min((mob.battery_j - self.energy_j) / mob.recharge_power_w, self.stop_s - self.env.now)
+        if duration <= 0:
+            return
+        yield self.env.timeout(duration)
+        self.energy_j = min(mob.battery_j, self.energy_j + duration * mob.recharge_power_w)
+        if not self._charging:  # topping up while parked continues the same charging session
+            self.recharges += 1
+            self._charging = True
+        self.recharge_time_s += duration
+        if self.record:
+            self._trace(self.env.now, "recharge", False, 0, -1, 0.0)
+
+    def _trace(self, now: float, action: str, refused: bool, bits: int, relay: int, reward: float) -> None:
+        t = self.trace
+        t.time_s.append(float(now))
+        t.x.append(self.position[0])
+        t.y.append(self.position[1])
+        t.action.append(action)
+        t.refused.append(refused)
+        t.energy_j.append(self.energy_j)
+        t.bits.append(bits)
+        t.relay.append(relay)
+        t.reward.append(reward)
+        t.buffered.append(self.bank.buffered_bits.copy())
+
+    # --- driving -----------------------------------------------------------------------------
+
+    def run(self) -> Simulation:
+        """Run to the end with the in-process planner."""
+        if self.planner is None:
+            raise ValueError("run() needs a planner; use begin()/step() to drive the model")
+        self.env.run(until=self.process)
+        return self
+
+    def begin(self) -> Observation | None:
+        """Advance to the first decision; returns its observation (None if there is none)."""
+        return self._advance()
+
+    def step(self, move: Move) -> Observation | None:
+        """Answer the pending decision and advance to the next one (None when the episode ends)."""
+        if self._decision is None or self._decision.triggered:
+            raise RuntimeError("no decision is pending")
+        self._decision.succeed(Move(move))
+        return self._advance()
+
+    def _advance(self) -> Observation | None:
+        self._ready = self.env.event()
+        if not self.process.triggered:
+            self.env.run(until=simpy.AnyOf(self.env, [self._ready, self.process]))
+        return self.pending if not self.done else None

@@ -1,0 +1,99 @@
+"""The Observation contract: what a planner sees at a decision point.
+
+The same model is built by our simulator, sent by external simulators to the service (it *is*
+the request body) and encoded by the Gymnasium env. It carries everything the shipped planners
+need, so a planner asked over HTTP makes exactly the decisions it makes in-process.
+
+Relays are given column-wise (one list per attribute) so batches are compact and cheap to encode.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from simulator.moves import Move, MoveName
+
+Cell = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=2, max_length=2)]
+NonNeg = Annotated[float, Field(ge=0)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class RelayTable(_Model):
+    """Per-relay columns; every list has one entry per relay, in the same order."""
+
+    id: list[Annotated[int, Field(ge=0)]]
+    x: list[Annotated[int, Field(ge=0)]]
+    y: list[Annotated[int, Field(ge=0)]]
+    buffered_bits: list[NonNeg]
+    capacity_bits: list[Annotated[float, Field(gt=0)]]
+    collected_bits: list[NonNeg]
+    last_collected_s: list[NonNeg | None] = Field(description="time of the last collection, null if never")
+    last_visited_s: list[NonNeg | None] = Field(
+        description="last time the mobile node was in range of the relay, null if never"
+    )
+
+    @model_validator(mode="after")
+    def _same_lengths(self) -> RelayTable:
+        n = len(self.id)
+        for name in type(self).model_fields:
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"relays.{name}: has {len(getattr(self, name))} entries, relays.id has {n}")
+        if len(set(self.id)) != n:
+            raise ValueError("relays.id: relay ids must be unique")
+        return self
+
+    def __len__(self) -> int:
+        return len(self.id)
+
+
+class Observation(_Model):
+    grid_size: Annotated[int, Field(ge=2)]
+    cell_m: Annotated[float, Field(gt=0)]
+    time_s: NonNeg
+    horizon_s: Annotated[float, Field(gt=0)]
+    slot_s: Annotated[float, Field(gt=0)] = Field(description="duration of one move")
+    position: Cell
+    energy_j: NonNeg
+    battery_j: Annotated[float, Field(gt=0)] = Field(description="battery capacity")
+    move_energy_j: NonNeg = Field(description="energy of one north/east/south/west slot")
+    hover_energy_j: NonNeg = Field(description="energy of one hover slot away from a safe spot")
+    park_energy_j: NonNeg = Field(0.0, description="energy of one hover slot parked on a safe spot")
+    rx_j_per_bit: NonNeg = 0.0
+    link_rate_bps: Annotated[float, Field(gt=0)]
+    range_cells: NonNeg
+    recharge_below: Annotated[float, Field(gt=0, le=1)] = 1.0
+    relays: RelayTable
+    safe_spots: Annotated[list[Cell], Field(min_length=1)]
+    allowed_moves: Annotated[list[MoveName], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Observation:
+        m = self.grid_size
+
+        def inside(cell: list[int], where: str) -> None:
+            if cell[0] >= m or cell[1] >= m:
+                raise ValueError(f"{where}: cell {cell} is outside the {m}x{m} grid")
+
+        inside(self.position, "position")
+        for i, spot in enumerate(self.safe_spots):
+            inside(spot, f"safe_spots[{i}]")
+        for i, (x, y) in enumerate(zip(self.relays.x, self.relays.y)):
+            inside([x, y], f"relays[{i}]")
+        if self.energy_j > self.battery_j * (1 + 1e-9):
+            raise ValueError(f"energy_j: {self.energy_j} exceeds battery_j {self.battery_j}")
+        if len(set(self.allowed_moves)) != len(self.allowed_moves):
+            raise ValueError("allowed_moves: duplicates")
+        return self
+
+
+class Decision(_Model):
+    """A planner's answer: the move and, when the planner has one, the cell it is heading to."""
+
+    move: MoveName
+    target: Cell | None = None
+    target_kind: str | None = Field(None, description="'relay', 'safe_spot' or None")

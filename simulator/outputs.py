@@ -1,0 +1,42 @@
+"""An episode's files: metrics.json, trace.csv and the two pictures, each written atomically."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+from simulator import atomic
+from simulator.model import Simulation
+
+TRACE_COLUMNS = ("time_s", "x", "y", "action", "refused", "energy_j", "bits", "relay", "reward")
+
+
+def metrics_json(metrics: dict) -> str:
+    return json.dumps(metrics, indent=2, sort_keys=True) + "\n"
+
+
+def trace_csv(sim: Simulation) -> str:
+    t = sim.trace
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(TRACE_COLUMNS)
+    for row in zip(t.time_s, t.x, t.y, t.action, t.refused, t.energy_j, t.bits, t.relay, t.reward):
+        ts, x, y, a, refused, e, bits, relay, r = row
+        w.writerow((f"{ts:.3f}", x, y, a, int(refused), f"{e:.3f}", bits, relay, f"{r:.4f}"))
+    return buf.getvalue()
+
+
+def write_episode(sim: Simulation, metrics: dict, out: Path, plots: bool = True) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(out / "metrics.json", metrics_json(metrics))
+    atomic.write_text(out / "trace.csv", trace_csv(sim))
+    written = [out / "metrics.json", out / "trace.csv"]
+    if plots:
+        from simulator.plots import plot_timeline, plot_trajectory
+
+        plot_trajectory(sim, out / "trajectory.png")
+        plot_timeline(sim, out / "timeline.png")
+        written += [out / "trajectory.png", out / "timeline.png"]
+    return written
