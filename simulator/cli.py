@@ -140,6 +140,9 @@ def planners() -> None:
             console.print(f"[bold]{name}[/]: [red]unavailable[/] ({e})", highlight=False)
 
 
+# --- commands that live in their own modules register here (one import + one line each) ---
+
+
 def main() -> None:
     app()
 
