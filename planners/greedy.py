@@ -5,26 +5,34 @@ still has data; otherwise go to (and wait at) the nearest safe spot, which recha
 from __future__ import annotations
 
 from planners.base import Planner
-from planners.navigation import affordable, move_toward, nearest_safe_steps, relay_in_range, trip_slots
+from planners.navigation import (
+    _reduction_table,
+    affordable,
+    head_for_relay,
+    heading_to,
+    layout,
+    nearest_safe_steps,
+    relay_in_range,
+    slot_energy,
+)
 from simulator.observation import Decision, Observation
 
 
 def dwell_or_none(obs: Observation) -> Decision | None:
     """Keep collecting from the relay in range while it has data and the way home stays affordable."""
-    here = relay_in_range(obs)
+    geo = layout(obs)
+    here = relay_in_range(obs, geo)
     if here is None or obs.relays.buffered_bits[here] <= 0:
         return None
-    rx, ry = obs.relays.x[here], obs.relays.y[here]
-    back, _ = nearest_safe_steps(rx, ry, obs)
-    if not affordable(obs, 1 + back + int(obs.range_cells)):
+    if not affordable(obs, 1 + geo.back[here]):
         return None
-    return Decision(move=move_toward(obs, rx, ry, obs.range_cells), target=[rx, ry], target_kind="relay")
+    return head_for_relay(obs, here)
 
 
 def go_recharge(obs: Observation) -> Decision:
     x, y = obs.position
     _, cell = nearest_safe_steps(x, y, obs)
-    return Decision(move=move_toward(obs, cell[0], cell[1], 0.0), target=list(cell), target_kind="safe_spot")
+    return heading_to(obs, cell[0], cell[1], 0.0, "safe_spot")
 
 
 class GreedyPlanner(Planner):
@@ -36,15 +44,21 @@ class GreedyPlanner(Planner):
         if stay is not None:
             return stay
         rel = obs.relays
+        x, y = obs.position
+        big, table = _reduction_table(obs.range_cells)
+        per_slot = slot_energy(obs)
+        spare = obs.energy_j - 1e-6 * obs.battery_j  # as in navigation.affordable
         best, best_value = None, 0.0
-        for i, buffered in enumerate(rel.buffered_bits):
+        for i, (buffered, rx, ry, back) in enumerate(zip(rel.buffered_bits, rel.x, rel.y, layout(obs).back)):
             if buffered <= 0:
                 continue
-            there, back = trip_slots(obs, i)
+            dx, dy = abs(x - rx), abs(y - ry)
+            there = dx + dy - table[dx if dx < big else big][dy if dy < big else big]
+            if there < 1:
+                there = 1
             value = buffered / there
-            if value > best_value and affordable(obs, there + back):
+            if value > best_value and (there + back) * per_slot < spare:
                 best, best_value = i, value
         if best is None:
             return go_recharge(obs)
-        tx, ty = rel.x[best], rel.y[best]
-        return Decision(move=move_toward(obs, tx, ty, obs.range_cells), target=[tx, ty], target_kind="relay")
+        return head_for_relay(obs, best)

@@ -4,6 +4,8 @@ distances, the energy guard, and the move that heads for a target.
 Moves are unit steps, so the number of slots to get from a cell into the range (Euclidean radius
 r, in cells) of a relay is the Manhattan distance minus the best reduction a point of the disk can
 offer; that reduction only depends on the distances clipped to floor(r), so it is tabulated once.
+Geometry derived from the relay layout is cached per layout: planners stay stateless (the cache
+is a pure function of the observation) and cheap enough to be asked every slot.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import math
 from functools import lru_cache
 
 from simulator.moves import MOVE_ORDER, Move
-from simulator.observation import Observation
+from simulator.observation import Decision, Observation, trusted
 
 EPS = 1e-9
 
@@ -31,7 +33,7 @@ def steps_into_range(px: int, py: int, tx: int, ty: int, radius: float) -> int:
     """Fewest unit moves from (px, py) to a cell within ``radius`` of (tx, ty)."""
     dx, dy = abs(px - tx), abs(py - ty)
     big, table = _reduction_table(radius)
-    return dx + dy - table[min(dx, big)][min(dy, big)]
+    return dx + dy - table[dx if dx < big else big][dy if dy < big else big]
 
 
 def nearest_safe_steps(x: int, y: int, obs: Observation) -> tuple[int, list[int]]:
@@ -41,6 +43,45 @@ def nearest_safe_steps(x: int, y: int, obs: Observation) -> tuple[int, list[int]
         if best is None or d < best:
             best, cell = d, s
     return best, cell
+
+
+class Layout:
+    """What the static planners derive from a relay layout, safe spots and range."""
+
+    def __init__(self, obs: Observation):
+        rel = obs.relays
+        self.radius = obs.range_cells
+        self.big = int(math.floor(obs.range_cells + EPS))
+        self.back = [nearest_safe_steps(x, y, obs)[0] + self.big for x, y in zip(rel.x, rel.y)]
+        self.heading: dict[tuple, Decision] = {}  # (x, y, tx, ty, radius, kind) -> Decision
+        r2 = obs.range_cells * obs.range_cells + EPS
+        self.in_range: dict[tuple[int, int], list[int]] = {}
+        for i, (x, y) in enumerate(zip(rel.x, rel.y)):
+            for dx in range(-self.big, self.big + 1):
+                for dy in range(-self.big, self.big + 1):
+                    if dx * dx + dy * dy <= r2:
+                        self.in_range.setdefault((x + dx, y + dy), []).append(i)
+
+
+_layouts: dict[tuple, Layout] = {}
+_last: list = [None] * 5  # (x list, y list, safe list, Layout, moves list) of the previous call
+
+
+def layout(obs: Observation) -> Layout:
+    rel = obs.relays
+    if rel.x is _last[0] and rel.y is _last[1] and obs.safe_spots is _last[2] and obs.allowed_moves is _last[4]:
+        return _last[3]
+    key = (
+        tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells, obs.grid_size,
+        tuple(obs.allowed_moves), obs.move_energy_j, obs.hover_energy_j, obs.park_energy_j,
+    )
+    found = _layouts.get(key)
+    if found is None:
+        if len(_layouts) > 256:
+            _layouts.clear()
+        found = _layouts[key] = Layout(obs)
+    _last[:] = [rel.x, rel.y, obs.safe_spots, found, obs.allowed_moves]
+    return found
 
 
 def slot_energy(obs: Observation) -> float:
@@ -53,17 +94,22 @@ def affordable(obs: Observation, slots: int) -> bool:
     return obs.energy_j - slots * slot_energy(obs) > 1e-6 * obs.battery_j
 
 
+_move_table_cache: list = [None, ()]
+
+
+def _move_table(obs: Observation) -> tuple[tuple[int, Move, int, int], ...]:
+    """(rank, move, dx, dy) of the allowed moves, in MOVE_ORDER (cached per moves list)."""
+    allowed = obs.allowed_moves
+    if allowed is not _move_table_cache[0]:
+        table = tuple((r, mv, *mv.delta) for r, mv in enumerate(MOVE_ORDER) if mv in allowed)
+        _move_table_cache[:] = [allowed, table]
+    return _move_table_cache[1]
+
+
 def legal_moves(obs: Observation) -> list[Move]:
     m = obs.grid_size
     x, y = obs.position
-    out = []
-    for mv in MOVE_ORDER:
-        if mv not in obs.allowed_moves:
-            continue
-        dx, dy = mv.delta
-        if 0 <= x + dx < m and 0 <= y + dy < m:
-            out.append(mv)
-    return out
+    return [mv for _, mv, dx, dy in _move_table(obs) if 0 <= x + dx < m and 0 <= y + dy < m]
 
 
 def move_toward(obs: Observation, tx: int, ty: int, radius: float) -> Move:
@@ -71,34 +117,61 @@ def move_toward(obs: Observation, tx: int, ty: int, radius: float) -> Move:
     the cheaper one (a rotary-wing UAV spends less moving than hovering), then the nearer to the
     target itself, then north, east, south, west, hover."""
     x, y = obs.position
+    m = obs.grid_size
     hover_j = obs.park_energy_j if [x, y] in obs.safe_spots else obs.hover_energy_j
+    move_j = obs.move_energy_j
+    big, table = _reduction_table(radius)
     best, best_key = None, None
-    for rank, mv in enumerate(legal_moves(obs)):
-        dx, dy = mv.delta
-        nx, ny = x + dx, y + dy
-        cost = hover_j if mv is Move.hover else obs.move_energy_j
-        key = (steps_into_range(nx, ny, tx, ty, radius), cost, abs(nx - tx) + abs(ny - ty), rank)
+    for rank, mv, ddx, ddy in _move_table(obs):
+        nx, ny = x + ddx, y + ddy
+        if not (0 <= nx < m and 0 <= ny < m):
+            continue
+        dx, dy = abs(nx - tx), abs(ny - ty)
+        key = (dx + dy - table[dx if dx < big else big][dy if dy < big else big], move_j if ddx or ddy else hover_j, dx + dy, rank)
         if best_key is None or key < best_key:
             best, best_key = mv, key
     return best
 
 
-def relay_in_range(obs: Observation) -> int | None:
-    """Index (into the relay columns) of the relay in range holding the most data, if any."""
-    x, y = obs.position
-    r2 = obs.range_cells * obs.range_cells + EPS
-    rel = obs.relays
-    best, best_buf = None, -1.0
-    for i, (rx, ry) in enumerate(zip(rel.x, rel.y)):
-        if (rx - x) ** 2 + (ry - y) ** 2 <= r2 and rel.buffered_bits[i] > best_buf:
-            best, best_buf = i, rel.buffered_bits[i]
+def relay_in_range(obs: Observation, geo: Layout | None = None) -> int | None:
+    """Index (into the relay columns) of the relay in range holding the most data, if any
+    (ties: the first), as the simulator serves it."""
+    near = (geo or layout(obs)).in_range.get(tuple(obs.position))
+    if near is None:
+        return None
+    buffered = obs.relays.buffered_bits
+    best = near[0]
+    for i in near:
+        if buffered[i] > buffered[best] or (buffered[i] == buffered[best] and i < best):
+            best = i
     return best
 
 
 def trip_slots(obs: Observation, i: int) -> tuple[int, int]:
     """Slots to reach relay i's range from here, and a bound on the slots from there to a safe spot."""
     x, y = obs.position
-    rx, ry = obs.relays.x[i], obs.relays.y[i]
-    there = max(1, steps_into_range(x, y, rx, ry, obs.range_cells))
-    back, _ = nearest_safe_steps(rx, ry, obs)
-    return there, back + int(math.floor(obs.range_cells + EPS))
+    there = max(1, steps_into_range(x, y, obs.relays.x[i], obs.relays.y[i], obs.range_cells))
+    return there, layout(obs).back[i]
+
+
+def decision(move: Move, target: list[int] | None = None, kind: str | None = None) -> Decision:
+    """A Decision from values a planner computed (already valid by construction)."""
+    return trusted(Decision, {"move": move, "target": target, "target_kind": kind})
+
+
+def heading_to(obs: Observation, tx: int, ty: int, radius: float, kind: str) -> Decision:
+    """The Decision that moves toward (tx, ty) (see move_toward), memoised per layout: it only
+    depends on the cell, the target and the layout's constants. Treat it as read-only."""
+    x, y = obs.position
+    cache = layout(obs).heading
+    key = (x, y, tx, ty, radius, kind)
+    found = cache.get(key)
+    if found is None:
+        if len(cache) > 200_000:
+            cache.clear()
+        found = cache[key] = decision(move_toward(obs, tx, ty, radius), [tx, ty], kind)
+    return found
+
+
+def head_for_relay(obs: Observation, i: int) -> Decision:
+    return heading_to(obs, obs.relays.x[i], obs.relays.y[i], obs.range_cells, "relay")

@@ -12,7 +12,7 @@ import numpy as np
 
 from planners.base import Planner
 from planners.greedy import go_recharge
-from planners.navigation import affordable, legal_moves, nearest_safe_steps
+from planners.navigation import affordable, decision, legal_moves, nearest_safe_steps
 from simulator.observation import Decision, Observation
 
 
@@ -35,4 +35,4 @@ class RandomPlanner(Planner):
         moves = legal_moves(obs)
         key = [self.seed, int(round(obs.time_s * 1000)), x, y]
         pick = np.random.default_rng(key).integers(len(moves))
-        return Decision(move=moves[int(pick)])
+        return decision(moves[int(pick)])

@@ -18,7 +18,7 @@ import numpy as np
 
 from planners.base import Planner
 from planners.greedy import dwell_or_none, go_recharge
-from planners.navigation import affordable, move_toward, trip_slots
+from planners.navigation import affordable, head_for_relay, trip_slots
 from simulator.observation import Decision, Observation
 
 SOLVE_SECONDS = 0.2
@@ -102,5 +102,4 @@ class TSPPlanner(Planner):
         there, back = trip_slots(obs, i)
         if not affordable(obs, there + back):
             return go_recharge(obs)
-        tx, ty = obs.relays.x[i], obs.relays.y[i]
-        return Decision(move=move_toward(obs, tx, ty, obs.range_cells), target=[tx, ty], target_kind="relay")
+        return head_for_relay(obs, i)

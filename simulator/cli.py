@@ -70,34 +70,44 @@ def run(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="output folder (default runs/<scenario>-<planner>-<seed>)"),
     no_plots: bool = typer.Option(False, "--no-plots", help="skip trajectory.png and timeline.png"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar or summary table"),
+    planner_url: Optional[str] = typer.Option(
+        None, "--planner-url", help="ask the planner service at this URL (http://HOST:PORT) for every move"
+    ),
 ) -> None:
     """Run one episode and write metrics.json, trace.csv, trajectory.png and timeline.png."""
     from planners.registry import UnknownPlannerError, make_planner
     from simulator.episode import run_episode
 
+    from simulator.remote import RemotePlanner, RemotePlannerError
+
     s = scenario_or_exit(scenario, seed)
     try:
-        agent = make_planner(planner)
+        agent = RemotePlanner.connect(planner_url, planner) if planner_url else make_planner(planner)
+    except RemotePlannerError as e:
+        fail(f"--planner-url: {e}")
     except UnknownPlannerError as e:
         fail(f"--planner: {e}")
     except (OSError, ValueError) as e:
         fail(f"--planner {planner}: could not be loaded: {e}")
     out = out or Path("runs") / f"{s.name}-{planner}-{s.seed}"
     total = int(s.horizon_s)
-    if quiet:
-        sim, metrics = run_episode(s, agent)
-    else:
-        with Progress(
-            TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-            TimeRemainingColumn(), console=err_console, transient=True,
-        ) as progress:
-            task = progress.add_task(f"{s.name} / {planner}", total=total)
+    try:
+        if quiet:
+            sim, metrics = run_episode(s, agent)
+        else:
+            with Progress(
+                TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                TimeRemainingColumn(), console=err_console, transient=True,
+            ) as progress:
+                task = progress.add_task(f"{s.name} / {planner}", total=total)
 
-            def tick(sim_) -> None:
-                if sim_.slots % 200 == 0:
-                    progress.update(task, completed=min(total, int(sim_.env.now)))
+                def tick(sim_) -> None:
+                    if sim_.slots % 200 == 0:
+                        progress.update(task, completed=min(total, int(sim_.env.now)))
 
-            sim, metrics = run_episode(s, agent, on_slot=tick)
+                sim, metrics = run_episode(s, agent, on_slot=tick)
+    except RemotePlannerError as e:
+        fail(f"--planner-url: {e}")
     from simulator.outputs import write_episode
 
     try:
@@ -141,6 +151,9 @@ def planners() -> None:
 
 
 # --- commands that live in their own modules register here (one import + one line each) ---
+from simulator.compare.cli import compare  # noqa: E402
+
+app.command()(compare)
 
 
 def main() -> None:

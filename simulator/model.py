@@ -21,20 +21,20 @@ that ``step`` triggers with the move.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 import numpy as np
 import simpy
 
-from simulator.energy import hover_energy_j, move_energy_j, park_energy_j, tx_energy_j
+from simulator.energy import hover_energy_j, move_energy_j, park_energy_j
 from simulator.moves import Move
-from simulator.observation import Observation, RelayTable
+from simulator.observation import Observation, RelayTable, trusted
 from simulator.relays import RelayBank
 from simulator.scenario import Scenario
 from simulator.traffic import TrafficPlan, build_traffic
 
 EPS = 1e-9
+_EMPTY: frozenset[int] = frozenset()
 
 
 class Actor(Protocol):
@@ -45,23 +45,25 @@ class PlannerMoveError(ValueError):
     """The planner answered a move the scenario does not allow."""
 
 
-@dataclass
-class Trace:
-    """One entry per slot (and per recharge), column-wise."""
+TRACE_FIELDS = ("time_s", "x", "y", "action", "refused", "energy_j", "bits", "relay", "reward")
 
-    time_s: list[float] = field(default_factory=list)
-    x: list[int] = field(default_factory=list)
-    y: list[int] = field(default_factory=list)
-    action: list[str] = field(default_factory=list)
-    refused: list[bool] = field(default_factory=list)
-    energy_j: list[float] = field(default_factory=list)
-    bits: list[int] = field(default_factory=list)
-    relay: list[int] = field(default_factory=list)
-    reward: list[float] = field(default_factory=list)
-    buffered: list[np.ndarray] = field(default_factory=list)
+
+class Trace:
+    """One row per slot (and per recharge); columns are read as attributes (``trace.x``), and
+    ``buffered`` holds each row's per-relay buffered bits."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple] = []
+        self.buffered: list[np.ndarray] = []
 
     def __len__(self) -> int:
-        return len(self.time_s)
+        return len(self.rows)
+
+    def __getattr__(self, name: str) -> list:
+        if name in TRACE_FIELDS:
+            i = TRACE_FIELDS.index(name)
+            return [row[i] for row in self.rows]
+        raise AttributeError(name)
 
 
 def disk_offsets(radius_cells: float) -> list[tuple[int, int]]:
@@ -105,14 +107,26 @@ class Simulation:
         self.rx_j_per_bit = s.mobile.rx_j_per_bit
         self.budget_bits = int(s.link.rate_bps * self.slot_s)
         self.allowed = frozenset(s.moves)
+        self._cell_m = float(s.grid.cell_m)
+        self._altitude2 = float(s.mobile.platform.altitude_m) ** 2
+        self._e_elec = s.radio.e_elec_j_per_bit  # relay -> mobile transmission, first-order radio model
+        self._eps_amp = s.radio.eps_amp_j_per_bit_m2
         self.safe = {tuple(c) for c in s.safe_spots}
         self.reward_cfg = s.reward
+        self._recharge_level = s.mobile.recharge_below * s.mobile.battery_j - EPS
+        # move -> the arguments of _finish_slot; a str equal to a move's name works as well
+        self._move_info = {}
+        for mv in s.moves:
+            info = (mv, *mv.delta, self.hover_j if mv is Move.hover else self.move_j)
+            self._move_info[mv] = self._move_info[mv.value] = info
 
         k = self.bank.count
         self.relay_cells = np.array([r.cell for r in self.plan.relays], dtype=np.int64).reshape(k, 2)
         self.active_from = np.array([r.active_from_s for r in self.plan.relays])
         self._in_range = self._range_table(s.link.range_cells)
+        self._in_range_sets = {c: frozenset(v.tolist()) for c, v in self._in_range.items()}
         self._active_idx = np.flatnonzero(self.active_from <= 0.0)
+        self._some_inactive = len(self._active_idx) < k
         self._next_activation = self._upcoming_activation(0.0)
 
         self.position = tuple(s.mobile.start)
@@ -144,6 +158,22 @@ class Simulation:
         self.pending: Observation | None = None
         self.process = self.env.process(self._mobile())
         self._static_columns: tuple | None = None
+        self._obs_constants = {
+            "grid_size": self.grid,
+            "cell_m": float(s.grid.cell_m),
+            "horizon_s": float(s.horizon_s),
+            "slot_s": self.slot_s,
+            "battery_j": float(s.mobile.battery_j),
+            "move_energy_j": self.move_j,
+            "hover_energy_j": self.hover_j,
+            "park_energy_j": self.park_j,
+            "rx_j_per_bit": float(self.rx_j_per_bit),
+            "link_rate_bps": float(s.link.rate_bps),
+            "range_cells": float(s.link.range_cells),
+            "recharge_below": float(s.mobile.recharge_below),
+            "safe_spots": [list(c) for c in s.safe_spots],
+            "allowed_moves": list(s.moves),
+        }
 
     # --- geometry ----------------------------------------------------------------------------
 
@@ -164,6 +194,7 @@ class Simulation:
     def _refresh_active(self, t: float) -> None:
         if t >= self._next_activation:
             self._active_idx = np.flatnonzero(self.active_from <= t)
+            self._some_inactive = len(self._active_idx) < self.bank.count
             self._next_activation = self._upcoming_activation(t)
             self._static_columns = None
 
@@ -182,37 +213,28 @@ class Simulation:
                 self.bank.capacity_bits[idx].astype(float).tolist(),
             )
         ids, xs, ys, caps = self._static_columns
-        s = self.scenario
-        relays = RelayTable.model_construct(
-            id=ids,
-            x=xs,
-            y=ys,
-            buffered_bits=self.bank.buffered_bits[idx].astype(float).tolist(),
-            capacity_bits=caps,
-            collected_bits=self.bank.collected_bits[idx].astype(float).tolist(),
-            last_collected_s=[self.last_collected[i] for i in ids],
-            last_visited_s=[self.last_visited[i] for i in ids],
+        every = len(ids) == self.bank.count
+        buffered = self.bank.buffered_bits if every else self.bank.buffered_bits[idx]
+        collected = self.bank.collected_bits if every else self.bank.collected_bits[idx]
+        relays = trusted(
+            RelayTable,
+            {
+                "id": ids,
+                "x": xs,
+                "y": ys,
+                "buffered_bits": buffered.tolist(),
+                "capacity_bits": caps,
+                "collected_bits": collected.tolist(),
+                "last_collected_s": list(self.last_collected) if every else [self.last_collected[i] for i in ids],
+                "last_visited_s": list(self.last_visited) if every else [self.last_visited[i] for i in ids],
+            },
         )
-        return Observation.model_construct(
-            grid_size=self.grid,
-            cell_m=s.grid.cell_m,
-            time_s=float(now),
-            horizon_s=float(s.horizon_s),
-            slot_s=self.slot_s,
-            position=list(self.position),
-            energy_j=self.energy_j,
-            battery_j=float(s.mobile.battery_j),
-            move_energy_j=self.move_j,
-            hover_energy_j=self.hover_j,
-            park_energy_j=self.park_j,
-            rx_j_per_bit=self.rx_j_per_bit,
-            link_rate_bps=float(s.link.rate_bps),
-            range_cells=float(s.link.range_cells),
-            recharge_below=float(s.mobile.recharge_below),
-            relays=relays,
-            safe_spots=[list(c) for c in s.safe_spots],
-            allowed_moves=list(s.moves),
-        )
+        values = dict(self._obs_constants)
+        values["time_s"] = float(now)
+        values["position"] = list(self.position)
+        values["energy_j"] = self.energy_j
+        values["relays"] = relays
+        return trusted(Observation, values)
 
     # --- the mobile node's process -----------------------------------------------------------
 
@@ -231,56 +253,53 @@ class Simulation:
                 self.pending = None
             else:
                 move = self.planner.act(obs)
-            if move not in self.allowed:
-                raise PlannerMoveError(f"planner answered {move!r}, not in the scenario's moves")
+            info = self._move_info.get(move)
+            if info is None:
+                raise PlannerMoveError(f"planner answered {move!r}, not one of the scenario's moves {sorted(m.value for m in self.allowed)}")
             yield env.timeout(self.slot_s)
-            self._finish_slot(Move(move))
+            self._finish_slot(*info)
             if self.on_slot is not None:
                 self.on_slot(self)
             if self.done:
                 break
-            if self.position in self.safe and self.energy_j < self.scenario.mobile.recharge_below * self.scenario.mobile.battery_j - EPS:
+            if self.energy_j < self._recharge_level and self.position in self.safe:
                 yield from self._recharge()
         self.done = True
         # Not enough time left for another slot: the episode still covers the whole window.
         self.end_time_s = env.now if self.depleted else self.stop_s
         self.bank.sync(self.end_time_s)
 
-    def _finish_slot(self, move: Move) -> None:
+    def _finish_slot(self, move: Move, dx: int, dy: int, cost: float) -> None:
         now = self.env.now
         x, y = self.position
-        dx, dy = move.delta
         nx, ny = x + dx, y + dy
-        refused = not (0 <= nx < self.grid and 0 <= ny < self.grid)
-        parked = move is Move.hover and self.position in self.safe
+        m = self.grid
+        refused = not (0 <= nx < m and 0 <= ny < m)
+        hover = move is Move.hover
         self.slots += 1
-        bits, served = 0, -1
-        if parked:
-            # On the pad the charger powers the node: the energy is used, the battery is untouched.
+        if hover and self.position in self.safe:
+            # Parked on the pad, the charger powers the node: energy is used, the battery untouched.
             cost = self.park_j
-            self.energy_used_j += cost
-            used = cost
         else:
-            cost = self.hover_j if move is Move.hover else self.move_j
-            dest = self.position if refused or move is Move.hover else (nx, ny)
-            if cost > self.energy_j + EPS or (cost >= self.energy_j - EPS and dest not in self.safe):
+            dest = self.position if refused or hover else (nx, ny)
+            energy = self.energy_j
+            if cost > energy + EPS or (cost >= energy - EPS and dest not in self.safe):
                 self._deplete(now, move, refused)
                 return
-            self.energy_j -= cost
-            self.energy_used_j += cost
-            used = cost
+            self.energy_j = energy - cost
             if refused:
                 self.refused_moves += 1
-            elif move is not Move.hover:
-                self.position = (nx, ny)
-                self.distance_m += self.scenario.grid.cell_m
+            elif not hover:
+                self.position = dest
+                self.distance_m += self._cell_m
                 self._charging = False
+        self.energy_used_j += cost
         self.bank.sync(now)
-        self._refresh_active(now)
+        if now >= self._next_activation:
+            self._refresh_active(now)
         self._mark_visits(now)
         bits, served, rx_j = self._collect(now)
-        used += rx_j
-        reward = self._reward(bits, used, move)
+        reward = self._reward(bits, cost + rx_j, move)
         if self.energy_j <= EPS and self.position not in self.safe:
             self.energy_j = 0.0
             self.depleted = self.done = True
@@ -300,7 +319,7 @@ class Simulation:
         self.total_reward += reward
         self.last_reward, self.last_bits = reward, bits
         if self.record:
-            self._trace(now, move.value, refused, bits, served, reward)
+            self._trace(now, move._value_, refused, bits, served, reward)
 
     def _collect(self, now: float) -> tuple[int, int, float]:
         near = self._in_range.get(self.position)
@@ -321,26 +340,26 @@ class Simulation:
         self.energy_j = max(0.0, self.energy_j - rx_j)
         self.energy_used_j += rx_j
         self.mobile_rx_j += rx_j
-        self.relay_tx_j += tx_energy_j(self.scenario.radio, bits, self._relay_distance_m(k))
+        self.relay_tx_j += bits * (self._e_elec + self._eps_amp * self._relay_distance2_m2(k))
         self.collections[k] += 1
         self.last_collected[k] = float(now)
         return bits, k, rx_j
 
-    def _relay_distance_m(self, k: int) -> float:
-        cell = self.scenario.grid.cell_m
+    def _relay_distance2_m2(self, k: int) -> float:
+        cell = self._cell_m
         dx = (self.position[0] - self.relay_cells[k, 0]) * cell
         dy = (self.position[1] - self.relay_cells[k, 1]) * cell
-        h = self.scenario.mobile.platform.altitude_m
-        return math.sqrt(dx * dx + dy * dy + h * h)
+        return float(dx * dx + dy * dy + self._altitude2)
 
     def _mark_visits(self, now: float) -> None:
-        near = self._in_range.get(self.position)
-        current = frozenset(int(k) for k in near if self.active_from[k] <= now) if near is not None else frozenset()
-        for k in current:
+        near = self._in_range_sets.get(self.position, _EMPTY)
+        if self._some_inactive:
+            near = frozenset(k for k in near if self.active_from[k] <= now)
+        for k in near:
             self.last_visited[k] = float(now)
             if k not in self._in_range_now:
                 self.visits[k] += 1
-        self._in_range_now = current
+        self._in_range_now = near
 
     def _reward(self, bits: int, energy_j: float, move: Move) -> float:
         r = self.reward_cfg
@@ -369,17 +388,9 @@ class Simulation:
             self._trace(self.env.now, "recharge", False, 0, -1, 0.0)
 
     def _trace(self, now: float, action: str, refused: bool, bits: int, relay: int, reward: float) -> None:
-        t = self.trace
-        t.time_s.append(float(now))
-        t.x.append(self.position[0])
-        t.y.append(self.position[1])
-        t.action.append(action)
-        t.refused.append(refused)
-        t.energy_j.append(self.energy_j)
-        t.bits.append(bits)
-        t.relay.append(relay)
-        t.reward.append(reward)
-        t.buffered.append(self.bank.buffered_bits.copy())
+        x, y = self.position
+        self.trace.rows.append((float(now), x, y, action, refused, self.energy_j, bits, relay, reward))
+        self.trace.buffered.append(self.bank.buffered_bits.copy())
 
     # --- driving -----------------------------------------------------------------------------
 

@@ -97,3 +97,24 @@ class Decision(_Model):
     move: MoveName
     target: Cell | None = None
     target_kind: str | None = Field(None, description="'relay', 'safe_spot' or None")
+
+
+_setattr = object.__setattr__
+_new = object.__new__
+# Every trusted model has all fields set; sharing the set is safe (assignment only re-adds names).
+_ALL_FIELDS = {c: set(c.model_fields) for c in (RelayTable, Observation, Decision)}
+
+
+def trusted(cls: type[BaseModel], values: dict) -> BaseModel:
+    """Build a model from values the caller guarantees valid and complete, skipping validation.
+
+    Our own simulator builds an Observation every slot; validating what it just computed would
+    cost more than the rest of the slot. Everything received from outside is validated.
+    """
+    m = _new(cls)
+    every = _ALL_FIELDS.get(cls)
+    _setattr(m, "__dict__", values)
+    _setattr(m, "__pydantic_fields_set__", every if every is not None and len(values) == len(every) else set(values))
+    _setattr(m, "__pydantic_extra__", None)
+    _setattr(m, "__pydantic_private__", None)
+    return m

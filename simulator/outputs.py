@@ -10,7 +10,7 @@ from pathlib import Path
 from simulator import atomic
 from simulator.model import Simulation
 
-TRACE_COLUMNS = ("time_s", "x", "y", "action", "refused", "energy_j", "bits", "relay", "reward")
+from simulator.model import TRACE_FIELDS as TRACE_COLUMNS
 
 
 def metrics_json(metrics: dict) -> str:
@@ -18,12 +18,10 @@ def metrics_json(metrics: dict) -> str:
 
 
 def trace_csv(sim: Simulation) -> str:
-    t = sim.trace
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(TRACE_COLUMNS)
-    for row in zip(t.time_s, t.x, t.y, t.action, t.refused, t.energy_j, t.bits, t.relay, t.reward):
-        ts, x, y, a, refused, e, bits, relay, r = row
+    for ts, x, y, a, refused, e, bits, relay, r in sim.trace.rows:
         w.writerow((f"{ts:.3f}", x, y, a, int(refused), f"{e:.3f}", bits, relay, f"{r:.4f}"))
     return buf.getvalue()
 

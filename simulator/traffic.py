@@ -46,6 +46,7 @@ class RelaySpec:
 @dataclass(frozen=True)
 class TrafficPlan:
     relays: list[RelaySpec]
+    horizon_s: float
     # Arrivals, sorted by (relay, time).
     arrival_time: np.ndarray  # float64 seconds
     arrival_relay: np.ndarray  # int64 relay index
@@ -237,6 +238,7 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
 
     return TrafficPlan(
         relays=relays,
+        horizon_s=float(horizon),
         arrival_time=a_time,
         arrival_relay=a_relay.astype(np.int64),
         arrival_node=a_node.astype(np.int64),

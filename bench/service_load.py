@@ -1,0 +1,286 @@
+"""Load benchmark of the planner service against a bare FastAPI echo endpoint, same machine, same run.
+
+    .venv/bin/python bench/service_load.py [--seconds 5] [--connections 32]
+
+Starts ``uvicorn service.app:app`` (one worker) on 127.0.0.1 and drives it from a second process
+(a minimal keep-alive HTTP/1.1 client on asyncio, so the driver costs the server as little CPU as
+possible) at 32 concurrent connections with real observations recorded from ``diurnal.yaml``:
+single requests for greedy, tsp and dqn (skipped with a note when the service has no dqn), and
+256-observation batches for dqn. Then it starts a bare FastAPI app whose one endpoint echoes the
+body, and drives it with the same bodies: the baseline. Every loop is bounded in time and count.
+The last line is one JSON object; floors are reported, never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import orjson
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+HOST = "127.0.0.1"
+BATCH = 256
+FLOORS = {"greedy_rps": 1500, "greedy_p99_ms": 10.0, "single_vs_echo": 0.5, "dqn_batch_obs_per_s": 20000}
+
+try:  # the echo baseline app: `uvicorn service_load:echo_app --app-dir bench`
+    from fastapi import FastAPI, Request
+    from starlette.responses import Response
+
+    echo_app = FastAPI()
+
+    @echo_app.post("/echo")
+    async def echo(request: Request) -> Response:
+        return Response(await request.body(), media_type="application/json")
+except ImportError:  # pragma: no cover
+    echo_app = None
+
+
+# --- observations -------------------------------------------------------------------------------
+
+
+def recorded_observations(count: int, scenario: str = "scenarios/diurnal.yaml") -> list[bytes]:
+    """``count`` observations (JSON) spread over one greedy episode of the scenario."""
+    from planners.greedy import GreedyPlanner
+    from simulator.model import Simulation
+    from simulator.scenario import load_scenario
+
+    seen: list[bytes] = []
+
+    class Recorder(GreedyPlanner):
+        def act(self, obs):
+            seen.append(obs.model_dump_json().encode())
+            return super().act(obs)
+
+    Simulation(load_scenario(ROOT / scenario), Recorder(), record=False).run()
+    step = max(1, len(seen) // count)
+    return seen[::step][:count]
+
+
+def single_body(planner: str, obs: bytes) -> bytes:
+    return b'{"planner":' + orjson.dumps(planner) + b',"observation":' + obs + b"}"
+
+
+def batch_body(planner: str, observations: list[bytes]) -> bytes:
+    return b'{"planner":' + orjson.dumps(planner) + b',"observations":[' + b",".join(observations) + b"]}"
+
+
+def http_request(path: str, body: bytes) -> bytes:
+    head = f"POST {path} HTTP/1.1\r\nHost: {HOST}\r\nContent-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+    return head.encode() + body
+
+
+# --- the driver (runs in its own process) ---------------------------------------------------------
+
+
+async def _connection(port: int, requests: list[bytes], offset: int, deadline: float, limit: int,
+                      latencies: list[float], statuses: dict) -> None:
+    reader, writer = await asyncio.open_connection(HOST, port)
+    i, n = offset, len(requests)
+    try:
+        while time.perf_counter() < deadline and len(latencies) < limit:
+            t0 = time.perf_counter()
+            writer.write(requests[i % n])
+            head = await reader.readuntil(b"\r\n\r\n")
+            status = int(head[9:12])
+            length = 0
+            for line in head.split(b"\r\n"):
+                if line[:15].lower() == b"content-length:":
+                    length = int(line[15:])
+                    break
+            await reader.readexactly(length)
+            latencies.append(time.perf_counter() - t0)
+            statuses[status] = statuses.get(status, 0) + 1
+            i += 1
+    finally:
+        writer.close()
+
+
+async def _drive(port: int, requests: list[bytes], connections: int, seconds: float, limit: int,
+                 warmup_s: float) -> dict:
+    if warmup_s > 0:
+        await asyncio.gather(*(
+            _connection(port, requests, c, time.perf_counter() + warmup_s, limit, [], {}) for c in range(connections)
+        ))
+    latencies: list[float] = []
+    statuses: dict = {}
+    t0 = time.perf_counter()
+    await asyncio.gather(*(
+        _connection(port, requests, c * 7, t0 + seconds, limit, latencies, statuses) for c in range(connections)
+    ))
+    elapsed = time.perf_counter() - t0
+    latencies.sort()
+
+    def pct(q: float) -> float:
+        return round(1000 * latencies[min(len(latencies) - 1, int(q * len(latencies)))], 3) if latencies else None
+
+    return {
+        "requests": len(latencies),
+        "rps": round(len(latencies) / elapsed, 1),
+        "p50_ms": pct(0.50),
+        "p99_ms": pct(0.99),
+        "statuses": {str(k): v for k, v in statuses.items()},
+        "connections": connections,
+    }
+
+
+def driver_main(spec_path: str) -> None:
+    spec = json.loads(Path(spec_path).read_text())
+    requests = [bytes.fromhex(r) for r in spec["requests"]]
+    try:
+        import uvloop
+
+        uvloop.install()
+    except ImportError:
+        pass
+    result = asyncio.run(_drive(spec["port"], requests, spec["connections"], spec["seconds"], spec["limit"],
+                                spec["warmup_s"]))
+    sys.stdout.write(json.dumps(result) + "\n")
+
+
+def drive(port: int, requests: list[bytes], connections: int, seconds: float, tmp: Path, name: str,
+          warmup_s: float = 1.0, limit: int = 2_000_000) -> dict:
+    spec = tmp / f"{name}.json"
+    spec.write_text(json.dumps({
+        "port": port, "requests": [r.hex() for r in requests], "connections": connections,
+        "seconds": seconds, "limit": limit, "warmup_s": warmup_s,
+    }))
+    out = subprocess.run([sys.executable, __file__, "--driver", str(spec)], capture_output=True, text=True,
+                         timeout=seconds + warmup_s + 60)
+    if out.returncode != 0:
+        raise RuntimeError(f"driver failed: {out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+# --- servers -------------------------------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind((HOST, 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """One uvicorn worker in a subprocess, stopped by its own pid."""
+
+    def __init__(self, app: str, env: dict | None = None, app_dir: Path = ROOT):
+        self.port = free_port()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "uvicorn", app, "--host", HOST, "--port", str(self.port), "--workers", "1",
+             "--no-access-log", "--log-level", "warning", "--app-dir", str(app_dir)],
+            cwd=ROOT, env={**os.environ, **(env or {})}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        )
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"{app} exited: {self.proc.stderr.read().decode()[-2000:]}")
+            try:
+                with socket.create_connection((HOST, self.port), timeout=0.2):
+                    return
+            except OSError:
+                time.sleep(0.1)
+        self.stop()
+        raise RuntimeError(f"{app} did not start within 60 s")
+
+    def get_json(self, path: str) -> dict:
+        import httpx
+
+        return httpx.get(f"http://{HOST}:{self.port}{path}", timeout=10).json()
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+    def __enter__(self) -> Server:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=5.0, help="measured seconds per case (after 1 s warm-up)")
+    ap.add_argument("--connections", type=int, default=32)
+    ap.add_argument("--batch-connections", type=int, default=4)
+    args = ap.parse_args()
+
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="service_load-"))
+    observations = recorded_observations(512)
+    obs_size = sum(map(len, observations)) / len(observations)
+    print(f"{len(observations)} observations from diurnal.yaml, mean {obs_size:.0f} bytes", flush=True)
+    results: dict = {"connections": args.connections, "seconds": args.seconds}
+    notes: list[str] = []
+
+    with Server("service.app:app") as svc:
+        planners = {p["name"]: p for p in svc.get_json("/v1/planners")["planners"]}
+        for name in ("greedy", "tsp", "dqn"):
+            if not planners.get(name, {}).get("available"):
+                why = planners.get(name, {}).get("error") or "not registered"
+                notes.append(f"{name}: skipped ({why})")
+                print(f"{name}: skipped ({why})", flush=True)
+                continue
+            reqs = [http_request("/v1/next-move", single_body(name, o)) for o in observations]
+            results[name] = r = drive(svc.port, reqs, args.connections, args.seconds, tmp, name)
+            print(f"{name:>8}: {r['rps']:>8.0f} req/s  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  "
+                  f"statuses {r['statuses']}", flush=True)
+        if planners.get("dqn", {}).get("available"):
+            bodies = [batch_body("dqn", (observations * 2)[i:i + BATCH]) for i in range(0, len(observations), 64)]
+            reqs = [http_request("/v1/next-moves", b) for b in bodies]
+            r = drive(svc.port, reqs, args.batch_connections, args.seconds, tmp, "dqn_batch")
+            r["obs_per_s"] = round(r["rps"] * BATCH, 1)
+            results["dqn_batch"] = r
+            print(f"dqn batch {BATCH}: {r['obs_per_s']:>8.0f} obs/s  ({r['rps']:.1f} req/s, p50 {r['p50_ms']:.1f} ms, "
+                  f"{args.batch_connections} connections) statuses {r['statuses']}", flush=True)
+
+    with Server("service_load:echo_app", app_dir=ROOT / "bench") as echo_srv:
+        reqs = [http_request("/echo", single_body("greedy", o)) for o in observations]
+        results["echo"] = r = drive(echo_srv.port, reqs, args.connections, args.seconds, tmp, "echo")
+        print(f"{'echo':>8}: {r['rps']:>8.0f} req/s  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms", flush=True)
+
+    echo_rps = results["echo"]["rps"]
+    ratios = {f"{n}_vs_echo": round(results[n]["rps"] / echo_rps, 3) for n in ("greedy", "tsp", "dqn") if n in results}
+    floors = {
+        "greedy_rps": results.get("greedy", {}).get("rps", 0) >= FLOORS["greedy_rps"],
+        "greedy_p99": (results.get("greedy", {}).get("p99_ms") or 1e9) <= FLOORS["greedy_p99_ms"],
+        "single_vs_echo": all(v >= FLOORS["single_vs_echo"] for v in ratios.values()),
+    }
+    if "dqn_batch" in results:
+        floors["dqn_batch"] = results["dqn_batch"]["obs_per_s"] >= FLOORS["dqn_batch_obs_per_s"]
+    for k, v in ratios.items():
+        print(f"{k}: {v:.2f} (floor {FLOORS['single_vs_echo']})")
+    print("floors: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in floors.items()))
+    summary = {
+        **{n: {k: results[n][k] for k in ("rps", "p50_ms", "p99_ms")} for n in ("greedy", "tsp", "dqn") if n in results},
+        "dqn_batch_obs_per_s": results.get("dqn_batch", {}).get("obs_per_s"),
+        "echo": {k: results["echo"][k] for k in ("rps", "p50_ms", "p99_ms")},
+        "ratios": ratios,
+        "floors_met": floors,
+        "connections": args.connections,
+        "notes": notes,
+    }
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "--driver":
+        driver_main(sys.argv[2])
+    else:
+        main()

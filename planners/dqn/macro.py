@@ -1,0 +1,104 @@
+"""Macro-actions of the target-picking DQN, turned into moves by the grid path follower.
+
+One macro runs from a decision to the next: ``park`` goes to the nearest safe spot or, already
+there, waits parked for ``PARK_SLOTS`` slots (where there is no hover it steps off and back);
+``relay`` heads into the chosen relay's range by ``navigation.move_toward``, collects on arrival
+and hovers while that relay still holds data (a few slots at most). Every move is checked against
+the safety mask; a masked move turns the macro into a trip home. The env and the planner run the
+very same object, so what was trained is what is served.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners.dqn.encoding import move_mask
+from planners.navigation import legal_moves, move_toward, nearest_safe_steps, steps_into_range
+from simulator.moves import MOVE_ORDER, Move
+from simulator.observation import Observation
+
+PARK_SLOTS = 12
+MAX_DWELL = 5
+DONE_FILL = 0.05
+
+
+@dataclass
+class Macro:
+    kind: str  # "park" or "relay"
+    relay_id: int | None = None
+    slots: int = 0
+    dwell: int = 0
+    parked: int = 0
+    stepped_off: bool = False
+    homing: bool = False
+
+    def _open(self, obs: Observation, mv: Move, mask: np.ndarray | None = None) -> bool:
+        mask = move_mask(obs) if mask is None else mask
+        return bool(mask[MOVE_ORDER.index(mv)])
+
+    def _home(self, obs: Observation) -> Move | None:
+        x, y = obs.position
+        if [x, y] in obs.safe_spots:
+            return None
+        _, cell = nearest_safe_steps(x, y, obs)
+        return move_toward(obs, cell[0], cell[1], 0.0)
+
+    def next_move(self, obs: Observation) -> Move | None:
+        """The next move of this macro, or None when it is over."""
+        mv = self._next(obs)
+        if mv is not None:
+            self.slots += 1
+        return mv
+
+    def _next(self, obs: Observation) -> Move | None:
+        limit = 4 * obs.grid_size + PARK_SLOTS + MAX_DWELL
+        if self.slots >= limit:
+            return None
+        if self.homing:
+            return self._home(obs)
+        if self.kind == "park":
+            return self._park(obs)
+        return self._relay(obs)
+
+    def _park(self, obs: Observation) -> Move | None:
+        x, y = obs.position
+        if [x, y] not in obs.safe_spots:
+            if self.parked or self.stepped_off:  # stepped off a pad to wait: come straight back
+                return self._home(obs)
+            return self._home(obs)
+        if Move.hover in obs.allowed_moves:
+            if self.parked < PARK_SLOTS:
+                self.parked += 1
+                return Move.hover
+            return None
+        if not self.stepped_off:
+            mask = move_mask(obs)
+            for mv in legal_moves(obs):
+                if self._open(obs, mv, mask):
+                    self.stepped_off = True
+                    return mv
+        return None
+
+    def _relay(self, obs: Observation) -> Move | None:
+        rel = obs.relays
+        try:
+            i = rel.id.index(self.relay_id)
+        except ValueError:
+            return None
+        rx, ry = rel.x[i], rel.y[i]
+        x, y = obs.position
+        if steps_into_range(x, y, rx, ry, obs.range_cells) == 0:
+            emptied = rel.buffered_bits[i] <= DONE_FILL * rel.capacity_bits[i]
+            if self.slots > 0 and (emptied or self.dwell >= MAX_DWELL):
+                return None
+            if Move.hover in obs.allowed_moves and self._open(obs, Move.hover):
+                self.dwell += 1
+                return Move.hover
+            return None
+        mv = move_toward(obs, rx, ry, obs.range_cells)
+        if not self._open(obs, mv):
+            self.homing = True
+            return self._home(obs)
+        return mv

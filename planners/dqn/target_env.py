@@ -1,0 +1,65 @@
+"""The target-picking variant's env: one step = one macro (park, or go collect relay j).
+
+Same world choice, windows and rewards as ``simulator.gym_env.CollectorSimEnv``; the slots of a
+macro are played through the same SimPy model one by one. The reward of a step is the sum of its
+slots' rewards; ``info["slots"]`` and ``info["discounted_reward"]`` (the slots discounted by the
+per-slot ``gamma``) let a learner treat macros of different lengths correctly (an SMDP).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.dqn.encoding import N_TARGET_ACTIONS, PARK, TARGETS_DIM, TARGETS_VERSION, encode_targets
+from planners.dqn.macro import Macro
+from simulator.gym_env import CollectorSimEnv
+from simulator.observation import Observation
+
+TARGET_ENV_ID = "collector_sim/CollectorSimTargets-v0"
+
+
+def macro_for(action: int, candidates: np.ndarray, obs: Observation) -> Macro:
+    if action == PARK or action - 1 >= len(candidates):
+        return Macro("park")
+    return Macro("relay", relay_id=obs.relays.id[int(candidates[action - 1])])
+
+
+class TargetEnv(CollectorSimEnv):
+    encoding_version = TARGETS_VERSION
+
+    def __init__(self, *args, gamma: float = 0.999, **kwargs):
+        self.gamma = gamma
+        self.candidates = np.zeros(0, dtype=np.int64)
+        super().__init__(*args, **kwargs)
+
+    def obs_dim(self) -> int:
+        return TARGETS_DIM
+
+    def n_actions(self) -> int:
+        return N_TARGET_ACTIONS
+
+    def encode(self, obs: Observation):
+        features, mask, self.candidates = encode_targets(obs)
+        return features, mask
+
+    def step(self, action):
+        if self.sim is None:
+            raise RuntimeError("call reset() before step()")
+        if self.sim.done:
+            raise RuntimeError("the episode has ended; call reset()")
+        macro = macro_for(int(action), self.candidates, self.obs)
+        total, discounted, slots = 0.0, 0.0, 0
+        while self.obs is not None:
+            mv = macro.next_move(self.obs)
+            if mv is None:
+                if slots == 0:  # the chosen target needs no slot (e.g. already emptied): park instead
+                    macro = Macro("park")
+                    continue
+                break
+            r = self._slot(mv)
+            total += r
+            discounted += self.gamma**slots * r
+            slots += 1
+        features, reward, terminated, truncated, info = self._outcome(total)
+        info.update(slots=slots, discounted_reward=discounted)
+        return features, reward, terminated, truncated, info

@@ -1,0 +1,133 @@
+"""``collector-sim compare``: the typer command (registered in simulator/cli.py).
+
+Kept light at import time: the simulator, scipy and matplotlib load only when the command runs.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+from rich.console import Console
+
+err_console = Console(stderr=True)
+
+
+def _fail(message: str, code: int = 2) -> None:
+    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
+
+
+def compare(
+    scenarios: List[Path] = typer.Argument(..., help="scenario YAML files"),
+    planners: str = typer.Option("greedy,tsp,random", "--planners", "-p", help="comma-separated planner names (or module:Class)"),
+    seeds: int = typer.Option(10, "--seeds", "-n", help="paired seeds per scenario: scenario.seed + 0 .. N-1"),
+    out: Path = typer.Option(..., "--out", "-o", help="output folder"),
+    workers: Optional[int] = typer.Option(None, "--workers", "-w", help="parallel processes (default: all cores; Ray local: 2)"),
+    backend: str = typer.Option("local", "--backend", help="local (process pool) or ray"),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster to join (default: start a local one)"),
+    reference: Optional[str] = typer.Option(None, "--reference", help="planner the others are compared with (default tsp, else the first)"),
+    resume: bool = typer.Option(False, "--resume", help="continue a sweep in --out: run only the missing episodes"),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="with --resume, also rerun failed episodes"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
+) -> None:
+    """Compare planners over scenarios x paired seeds: results.csv, summary.csv/json, report.md/html."""
+    from simulator.compare.backends import BackendError, ray_module
+    from simulator.compare.plan import PlanError, build_plan, parse_planner_list
+    from simulator.scenario import ScenarioError, load_scenario
+
+    try:
+        names = parse_planner_list(planners)
+        if seeds < 1:
+            raise PlanError(f"--seeds {seeds}: need at least 1 seed per scenario and planner")
+        if workers is not None and workers < 1:
+            raise PlanError(f"--workers {workers}: need at least 1 worker")
+        if backend not in ("local", "ray"):
+            raise PlanError(f"--backend {backend!r}: choose local or ray")
+        if ray_address and backend != "ray":
+            raise PlanError("--ray-address only applies with --backend ray")
+        if retry_failed and not resume:
+            raise PlanError("--retry-failed only applies with --resume")
+        if reference is None:
+            reference = "tsp" if "tsp" in names else names[0]
+        elif reference not in names:
+            raise PlanError(f"--reference {reference}: not among --planners ({', '.join(names)})")
+        loaded = [(p, load_scenario(p)) for p in scenarios]
+        plan = build_plan(loaded, names, seeds)
+        if backend == "ray":
+            ray_module()
+        if out.exists() and not out.is_dir():
+            raise PlanError(f"--out {out}: exists and is not a folder")
+    except (PlanError, ScenarioError) as e:
+        _fail(str(e))
+    _warn_unavailable(names)
+
+    try:
+        result = _run(plan, out, backend, workers, ray_address, resume, retry_failed, quiet)
+    except PlanError as e:
+        _fail(str(e))
+    except BackendError as e:
+        _fail(f"{e}. Finished episodes are saved under {out / 'episodes'}; rerun with --resume to continue.", 1)
+    except KeyboardInterrupt:
+        from simulator.compare.store import EpisodeStore
+
+        _fail(f"interrupted; {EpisodeStore(out).count()} finished episodes are saved under {out / 'episodes'}; "
+              "rerun the same command with --resume to run only the missing ones.", 130)
+    except OSError as e:
+        _fail(f"--out {out}: cannot write the results: {e}", 1)
+
+    from simulator.compare.publish import publish
+
+    try:
+        written = publish(out, plan, result.records, reference)
+    except OSError as e:
+        _fail(f"--out {out}: cannot write the report: {e}", 1)
+    failed = result.failed
+    msg = f"{len(result.records)} episodes ({result.ran} run now, {result.reused} from an earlier run), {len(failed)} failed"
+    if failed:
+        msg += " (see report.md, 'Failed episodes')"
+    err_console.print(msg, highlight=False)
+    if not quiet:
+        err_console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
+
+
+def _warn_unavailable(names: list[str]) -> None:
+    from planners.registry import planner_names
+
+    known = set(planner_names())
+    missing = [n for n in names if ":" not in n and n not in known]
+    if missing:
+        err_console.print(
+            f"[yellow]warning:[/] planner(s) {', '.join(missing)} not available (known: {', '.join(sorted(known))}); "
+            "their episodes will be reported as failed.",
+            highlight=False, soft_wrap=True,
+        )
+
+
+def _run(plan, out, backend, workers, ray_address, resume, retry_failed, quiet):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from simulator.compare.sweep import run_sweep
+
+    if quiet or not sys.stderr.isatty():
+        return run_sweep(plan, out, backend=backend, workers=workers, ray_address=ray_address,
+                         resume=resume, retry_failed=retry_failed)
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("[red]{task.fields[failed]} failed"),
+        TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, transient=False,
+    ) as progress:
+        task = progress.add_task("episodes", total=len(plan.specs), failed=0)
+        failed = 0
+
+        def started(reused: int, todo: int) -> None:
+            progress.update(task, completed=reused, description=f"episodes ({reused} resumed)" if reused else "episodes")
+
+        def finished(record: dict) -> None:
+            nonlocal failed
+            failed += record["status"] != "ok"
+            progress.update(task, advance=1, failed=failed)
+
+        return run_sweep(plan, out, backend=backend, workers=workers, ray_address=ray_address, resume=resume,
+                         retry_failed=retry_failed, on_start=started, on_episode=finished)

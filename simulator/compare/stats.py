@@ -1,0 +1,160 @@
+"""Statistics of a sweep: per scenario x planner summaries and paired differences to a reference.
+
+- mean, median and IQM (interquartile mean: ``scipy.stats.trim_mean(x, 0.25)``, the mean of the
+  middle 50%; robust like the median, efficient like the mean - Agarwal et al., NeurIPS 2021);
+- 95% bootstrap confidence interval of the mean, ``scipy.stats.bootstrap`` (BCa, 9999 resamples,
+  a fixed seed so every run of the same sweep reports the same interval; percentile method when BCa
+  is undefined);
+- paired differences: per seed, planner minus reference on the same seed; mean difference with
+  its bootstrap CI, and the probability of improvement, the share of seeds on which the planner
+  does better than the reference (ties count one half), with its bootstrap CI.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+from scipy import stats
+
+from simulator.metrics import HEADLINE
+
+CONFIDENCE = 0.95
+N_RESAMPLES = 9999
+BOOTSTRAP_SEED = 20_240_601
+# +1: larger is better; -1: smaller is better.
+DIRECTION = {
+    "collection_ratio": +1,
+    "bits_per_joule": +1,
+    "energy_used_j": -1,
+    "data_dropped_bits": -1,
+    "latency_mean_s": -1,
+    "latency_p95_s": -1,
+    "depleted": -1,
+}
+assert set(DIRECTION) == set(HEADLINE)
+
+
+def _f(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def bootstrap_ci(
+    values, statistic=np.mean, *, confidence: float = CONFIDENCE, n_resamples: int = N_RESAMPLES,
+    seed: int = BOOTSTRAP_SEED, method: str = "BCa",
+) -> tuple[float | None, float | None]:
+    """Bootstrap CI of ``statistic`` over ``values`` with a fixed seed; (v, v) for constant data,
+    (None, None) below two values."""
+    x = np.asarray(values, dtype=float)
+    if len(x) < 2:
+        return None, None
+    if np.all(x == x[0]):
+        return float(x[0]), float(x[0])
+    for m in dict.fromkeys([method, "percentile"]):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            kw = dict(confidence_level=confidence, n_resamples=n_resamples, method=m, vectorized=True, axis=-1)
+            try:
+                res = stats.bootstrap((x,), statistic, rng=np.random.default_rng(seed), **kw)
+            except TypeError:  # scipy < 1.15 spells it random_state
+                res = stats.bootstrap((x,), statistic, random_state=np.random.default_rng(seed), **kw)
+        lo, hi = _f(res.confidence_interval.low), _f(res.confidence_interval.high)
+        if lo is not None and hi is not None:
+            return lo, hi
+    return None, None
+
+
+def iqm(values) -> float | None:
+    x = np.asarray(values, dtype=float)
+    return _f(stats.trim_mean(x, 0.25)) if len(x) else None
+
+
+def describe(values) -> dict:
+    x = np.asarray(values, dtype=float)
+    if len(x) == 0:
+        return {"n": 0, "mean": None, "median": None, "iqm": None, "ci_low": None, "ci_high": None}
+    lo, hi = bootstrap_ci(x)
+    return {"n": int(len(x)), "mean": _f(x.mean()), "median": _f(np.median(x)), "iqm": iqm(x), "ci_low": lo, "ci_high": hi}
+
+
+def ok_values(records: list[dict], metric: str) -> dict[int, float]:
+    """seed -> value over the successful episodes of one scenario x planner."""
+    return {r["seed"]: float(r["metrics"][metric]) for r in records if r["status"] == "ok"}
+
+
+def paired_difference(candidate: dict[int, float], reference: dict[int, float], direction: int) -> dict:
+    seeds = sorted(set(candidate) & set(reference))
+    d = np.array([candidate[s] - reference[s] for s in seeds], dtype=float)
+    out = {"n_pairs": len(seeds), "mean_diff": None, "ci_low": None, "ci_high": None,
+           "prob_improvement": None, "poi_ci_low": None, "poi_ci_high": None,
+           "wins": 0, "ties": 0, "losses": 0, "wilcoxon_p": None}
+    if not seeds:
+        return out
+    signed = direction * d
+    score = np.where(signed > 0, 1.0, np.where(signed < 0, 0.0, 0.5))
+    lo, hi = bootstrap_ci(d)
+    plo, phi = bootstrap_ci(score)
+    out.update(
+        mean_diff=_f(d.mean()), ci_low=lo, ci_high=hi,
+        prob_improvement=_f(score.mean()), poi_ci_low=plo, poi_ci_high=phi,
+        wins=int((signed > 0).sum()), ties=int((signed == 0).sum()), losses=int((signed < 0).sum()),
+    )
+    if np.any(d != 0) and len(d) >= 2:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                out["wilcoxon_p"] = _f(stats.wilcoxon(d, zero_method="zsplit").pvalue)
+            except ValueError:
+                pass
+    return out
+
+
+def group(records: list[dict]) -> dict[tuple[str, str], list[dict]]:
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in records:
+        groups.setdefault((r["scenario"], r["planner"]), []).append(r)
+    return groups
+
+
+def summarize(records: list[dict], scenarios: list[str], planners: list[str], metrics=HEADLINE) -> list[dict]:
+    groups = group(records)
+    rows = []
+    for sc in scenarios:
+        for pl in planners:
+            rs = groups.get((sc, pl), [])
+            failed = [r for r in rs if r["status"] != "ok"]
+            rows.append({
+                "scenario": sc, "planner": pl, "n_episodes": len(rs), "n_ok": len(rs) - len(failed),
+                "n_failed": len(failed),
+                "errors": sorted({r["error"] for r in failed}),
+                "metrics": {m: describe(list(ok_values(rs, m).values())) for m in metrics},
+            })
+    return rows
+
+
+def paired(records: list[dict], scenarios: list[str], planners: list[str], reference: str, metrics=HEADLINE) -> list[dict]:
+    groups = group(records)
+    rows = []
+    for sc in scenarios:
+        ref = groups.get((sc, reference), [])
+        for pl in planners:
+            if pl == reference:
+                continue
+            cand = groups.get((sc, pl), [])
+            for m in metrics:
+                rows.append({"scenario": sc, "planner": pl, "reference": reference, "metric": m,
+                             "better": "higher" if DIRECTION[m] > 0 else "lower",
+                             **paired_difference(ok_values(cand, m), ok_values(ref, m), DIRECTION[m])})
+    return rows
+
+
+def best_planners(summary: list[dict], scenario: str, metric: str) -> set[str]:
+    """The planner(s) with the best mean of ``metric`` in ``scenario`` (ties share the mark)."""
+    means = {r["planner"]: r["metrics"][metric]["mean"] for r in summary if r["scenario"] == scenario}
+    means = {p: v for p, v in means.items() if v is not None}
+    if not means:
+        return set()
+    best = (max if DIRECTION[metric] > 0 else min)(means.values())
+    return {p for p, v in means.items() if math.isclose(v, best, rel_tol=1e-12, abs_tol=1e-12)}

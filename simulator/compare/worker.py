@@ -1,0 +1,135 @@
+"""Run one sweep episode and return a plain, picklable record (what ``store`` persists).
+
+Planners are constructed once per worker process and reused (``run_episode`` calls ``reset``
+with the episode's seed), so a long sweep does not pay construction or model loading per episode.
+Any exception from constructing or running the planner becomes a ``failed`` record carrying the
+error; the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import threading
+import time
+import traceback
+from importlib import import_module
+
+import numpy as np
+
+from simulator.compare.plan import EpisodeSpec
+from simulator.episode import run_episode
+
+BUFFER_SAMPLES = 120  # points of the buffered-data-over-time curve per episode
+_planners: dict[str, object] = {}
+
+
+def make_sweep_planner(name: str):
+    """A registry planner by name, or ``module:Class`` for a Planner class importable from PYTHONPATH."""
+    from planners.base import Planner
+    from planners.registry import make_planner
+
+    if ":" not in name:
+        return make_planner(name)
+    module, _, attr = name.partition(":")
+    cls = getattr(import_module(module), attr)
+    if not (isinstance(cls, type) and issubclass(cls, Planner)):
+        raise TypeError(f"{name} is not a planners.base.Planner subclass")
+    return cls()
+
+
+def _planner(name: str):
+    p = _planners.get(name)
+    if p is None:
+        p = _planners[name] = make_sweep_planner(name)
+    return p
+
+
+def _error_text(e: BaseException) -> str:
+    text = f"{type(e).__name__}: {e}".strip()
+    return text if len(text) <= 500 else text[:497] + "..."
+
+
+class BufferSampler:
+    """Total buffered bits on a fixed time grid, sampled at the first slot end at or after each point."""
+
+    def __init__(self, horizon_s: float, n: int = BUFFER_SAMPLES):
+        self.times = np.linspace(0.0, horizon_s, n + 1)[1:]
+        self.values: list[int] = []
+
+    def __call__(self, sim) -> None:
+        now = sim.env.now
+        while len(self.values) < len(self.times) and now >= self.times[len(self.values)] - 1e-9:
+            self.values.append(int(sim.bank.buffered_bits.sum()))
+
+    def finish(self, sim) -> list[int]:
+        final = int(sim.bank.buffered_bits.sum())
+        return self.values + [final] * (len(self.times) - len(self.values))
+
+
+def _trajectory_png(sim, title: str) -> bytes:
+    import matplotlib.pyplot as plt
+
+    from simulator.plots import draw_trajectory
+
+    fig, ax = plt.subplots(figsize=(5.2, 5.2))
+    draw_trajectory(ax, sim, title)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def scalar_metrics(metrics: dict) -> dict:
+    """The scalar entries of metrics.json (the per-relay list aside), bools as 0/1."""
+    out = {}
+    for k, v in metrics.items():
+        if k in ("scenario", "seed") or isinstance(v, (list, dict)):
+            continue
+        out[k] = int(v) if isinstance(v, bool) else v
+    return out
+
+
+def run_spec(spec: EpisodeSpec) -> dict:
+    record = {**spec.identity(), "scenario_file": spec.scenario_file, "order": list(spec.order), "pid": os.getpid()}
+    t0 = time.perf_counter()
+    sampler = BufferSampler(spec.scenario.horizon_s)
+    try:
+        planner = _planner(spec.planner)
+        sim, metrics = run_episode(spec.scenario, planner, record=spec.showcase, on_slot=sampler)
+    except Exception as e:  # the planner raised, its model is missing, the name is unknown...
+        record.update(status="failed", error=_error_text(e), traceback=traceback.format_exc(limit=8))
+        record["wall_s"] = round(time.perf_counter() - t0, 4)
+        return record
+    record.update(
+        status="ok",
+        error=None,
+        metrics=scalar_metrics(metrics),
+        relays=metrics["relays"],
+        buffered={"t_s": [round(float(t), 3) for t in sampler.times], "bits": sampler.finish(sim)},
+    )
+    if spec.showcase:
+        try:
+            record["trajectory_png"] = _trajectory_png(sim, f"{spec.scenario_name} / {spec.planner} / seed {spec.seed}")
+        except Exception as e:  # a picture must not fail the episode
+            record["trajectory_error"] = _error_text(e)
+    record["wall_s"] = round(time.perf_counter() - t0, 4)
+    return record
+
+
+# --- worker process set-up --------------------------------------------------------------------
+
+
+def _exit_with_parent(parent: int) -> None:
+    while True:
+        time.sleep(0.5)
+        if os.getppid() != parent:
+            os._exit(0)
+
+
+def init_worker() -> None:
+    """Pool initializer: Ctrl-C is the sweep process's business (it stops the pool), and a worker
+    leaves when the sweep's process is gone (e.g. SIGKILLed) instead of lingering."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()

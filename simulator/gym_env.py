@@ -1,0 +1,189 @@
+"""Gymnasium environment over the SimPy model (``Simulation.begin``/``step``), not a copy of it.
+
+``CollectorSimEnv`` offers the paper's moves (north, east, south, west, hover) as ``Discrete(5)``;
+the observation is the shared, K- and grid-independent encoding of ``planners.dqn.encoding``, and
+``info["action_mask"]`` marks the moves that stay on the grid, are allowed by the scenario and leave
+a safe spot reachable with the energy left.
+
+The world is chosen at ``reset(seed, options)``: ``options["scenario"]`` (a path or a Scenario),
+else the env's own scenario, else a random training world. With ``window_s`` an episode covers a
+window of the horizon starting at a random time (the node starts charged at its start cell) and
+ends ``truncated`` when the window closes; without it, the whole horizon is run (evaluation).
+
+Rewards: ``"paper"`` (default) is the scenario's threshold reward, exactly as the model books it.
+``"efficiency"`` is an alternative for learning: collected data in buffer-fulls, minus a price per
+move-slot of energy, minus dropped data, minus data left in the buffers when the horizon ends,
+plus the scenario's depletion penalty; see docs/dqn.md for why.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, encode_moves
+from simulator.model import Simulation
+from simulator.moves import MOVE_ORDER, Move
+from simulator.observation import Observation
+from simulator.scenario import Scenario, load_scenario
+from simulator.traffic import build_traffic
+
+ENV_ID = "collector_sim/CollectorSim-v0"
+REWARDS = ("paper", "efficiency")
+
+
+def as_scenario(value: Scenario | str | Path) -> Scenario:
+    if isinstance(value, Scenario):
+        return value
+    if isinstance(value, (str, Path)):
+        return load_scenario(value)
+    raise TypeError(f"scenario: expected a Scenario or a path, got {type(value).__name__}")
+
+
+class CollectorSimEnv(gym.Env):
+    metadata = {"render_modes": []}
+    encoding_version = MOVES_VERSION
+
+    def __init__(
+        self,
+        scenario: Scenario | str | Path | None = None,
+        *,
+        window_s: float | None = None,
+        end_window_p: float = 0.3,
+        reward: str = "paper",
+        energy_price: float = 0.05,
+        world_episodes: int = 3,
+        world_horizon_s: float = 43200.0,
+        hover: bool = True,
+    ):
+        if reward not in REWARDS:
+            raise ValueError(f"reward: must be one of {REWARDS}, got {reward!r}")
+        if window_s is not None and window_s <= 0:
+            raise ValueError(f"window_s: must be positive, got {window_s}")
+        self.scenario = as_scenario(scenario) if scenario is not None else None
+        self.window_s = window_s
+        self.end_window_p = end_window_p
+        self.reward_mode = reward
+        self.energy_price = energy_price
+        self.world_episodes = world_episodes
+        self.world_horizon_s = world_horizon_s
+        self.hover = hover
+        self.observation_space = gym.spaces.Box(-5.0, 5.0, shape=(self.obs_dim(),), dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(self.n_actions())
+        self.sim: Simulation | None = None
+        self.obs: Observation | None = None
+        self._world: tuple[Scenario, object] | None = None
+        self._world_uses = 0
+
+    # --- subclass hooks (the target env changes these) -----------------------------------------
+
+    def obs_dim(self) -> int:
+        return MOVES_DIM
+
+    def n_actions(self) -> int:
+        return N_MOVES
+
+    def encode(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        return encode_moves(obs)
+
+    # --- world ---------------------------------------------------------------------------------
+
+    def _pick_world(self, options: dict) -> tuple[Scenario, object]:
+        chosen = options.get("scenario")
+        if chosen is not None:
+            s = as_scenario(chosen)
+            if "world_seed" in options:
+                s = s.with_seed(int(options["world_seed"]))
+            return s, build_traffic(s)
+        if self.scenario is not None:
+            s = self.scenario.with_seed(int(self.np_random.integers(2**31)))
+            return s, build_traffic(s)
+        if self._world is None or self._world_uses >= self.world_episodes:
+            from planners.dqn.worlds import random_world
+
+            s = random_world(self.np_random, horizon_s=self.world_horizon_s, hover=self.hover)
+            self._world, self._world_uses = (s, build_traffic(s)), 0
+        self._world_uses += 1
+        return self._world
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:  # a seeded reset draws a fresh world from that seed
+            self._world = None
+        options = dict(options or {})
+        s, plan = self._pick_world(options)
+        window = options.get("window_s", self.window_s)
+        start, stop = 0.0, None
+        if "start_s" in options:
+            start = float(options["start_s"])
+            stop = start + window if window else None
+        elif window and window < s.horizon_s:
+            latest = s.horizon_s - window
+            start = latest if self.np_random.uniform() < self.end_window_p else float(self.np_random.uniform(0, latest))
+            start = float(np.floor(start / s.slot_s) * s.slot_s)
+            stop = start + window
+        self.sim = Simulation(s, None, plan=plan, start_s=start, stop_s=stop, record=False)
+        self.obs = self.sim.begin()
+        self._cap_ref = float(self.sim.bank.capacity_bits.mean())
+        self._used = self.sim.energy_used_j
+        self._dropped = int(self.sim.bank.dropped_bits.sum())
+        if self.obs is None:
+            raise ValueError(f"scenario {s.name}: the window [{start}, {stop}) holds no decision slot")
+        features, mask = self.encode(self.obs)
+        self.mask = mask
+        return features, {"action_mask": mask.astype(np.int8)}
+
+    # --- one slot --------------------------------------------------------------------------------
+
+    def _slot(self, move: Move) -> float:
+        """Play one slot; return its reward under the env's reward mode."""
+        sim = self.sim
+        if move not in sim.allowed:
+            raise ValueError(f"action {move.value!r} is not allowed in scenario {sim.scenario.name!r}")
+        self.obs = sim.step(move)
+        if self.reward_mode == "paper":
+            return float(sim.last_reward)
+        used, dropped = sim.energy_used_j, int(sim.bank.dropped_bits.sum())
+        r = sim.last_bits / self._cap_ref
+        r -= self.energy_price * (used - self._used) / sim.move_j
+        r -= (dropped - self._dropped) / self._cap_ref
+        self._used, self._dropped = used, dropped
+        if sim.depleted:
+            r += sim.scenario.reward.r_finish
+        elif sim.done and self._at_horizon():
+            r -= float(sim.bank.buffered_bits.sum()) / self._cap_ref
+        return r
+
+    def _at_horizon(self) -> bool:
+        return self.sim.stop_s >= self.sim.scenario.horizon_s - 1e-9
+
+    def _outcome(self, reward: float):
+        sim = self.sim
+        terminated = bool(sim.depleted or (sim.done and self._at_horizon()))
+        truncated = bool(sim.done and not terminated)
+        obs = self.obs if self.obs is not None else sim.observe()
+        features, mask = self.encode(obs)
+        self.mask = mask
+        info = {"action_mask": mask.astype(np.int8), "bits": sim.last_bits, "depleted": sim.depleted}
+        return features, float(reward), terminated, truncated, info
+
+    def step(self, action):
+        if self.sim is None:
+            raise RuntimeError("call reset() before step()")
+        if self.sim.done:
+            raise RuntimeError("the episode has ended; call reset()")
+        return self._outcome(self._slot(MOVE_ORDER[int(action)]))
+
+
+def register() -> None:
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="simulator.gym_env:CollectorSimEnv")
+    from planners.dqn.target_env import TARGET_ENV_ID
+
+    if TARGET_ENV_ID not in gym.registry:
+        gym.register(id=TARGET_ENV_ID, entry_point="planners.dqn.target_env:TargetEnv")
+
+
+register()
