@@ -1,0 +1,104 @@
+"""Static planners: never deplete on the shipped scenarios, near-optimal tours, the registry."""
+
+from __future__ import annotations
+
+import itertools
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planners import make_planner, planner_names
+from planners.registry import UnknownPlannerError, planner_class
+from planners.tsp import solve_tour, tour_length
+from simulator.episode import run_episode
+from simulator.scenario import load_scenario
+
+SCENARIOS = sorted((Path(__file__).parent.parent / "scenarios").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("planner", ["greedy", "tsp"])
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_static_planners_finish_every_shipped_scenario(path, planner):
+    s = load_scenario(path)
+    sim, m = run_episode(s, make_planner(planner), record=False)
+    assert not m["depleted"]
+    assert m["end_time_s"] == s.horizon_s
+    assert m["collection_ratio"] > 0.5
+    assert m["data_generated_bits"] == m["data_collected_bits"] + m["data_dropped_bits"] + m["data_buffered_bits"]
+
+
+def test_shipped_scenarios_have_a_header_comment_and_cover_the_brief():
+    names = {p.stem for p in SCENARIOS}
+    assert {"diurnal", "static", "migration", "burst", "large", "paper"} <= names
+    for p in SCENARIOS:
+        assert p.read_text().startswith("# "), p
+    large = load_scenario(Path(SCENARIOS[0]).parent / "large.yaml")
+    assert large.relay_count >= 50 and large.grid.size == 50
+    assert sum(c.nodes * c.count for c in large.clusters) >= 1000
+    paper = load_scenario(Path(SCENARIOS[0]).parent / "paper.yaml")
+    assert [m.value for m in paper.moves] == ["north", "east", "south", "west"]
+
+
+def brute_force_length(cells) -> int:
+    first, rest = 0, range(1, len(cells))
+    return min(tour_length(cells, [first, *perm]) for perm in itertools.permutations(rest))
+
+
+@pytest.mark.parametrize("n", [4, 5, 6, 7, 8])
+def test_tsp_tour_within_one_percent_of_the_optimum(n):
+    rng = np.random.default_rng(n)
+    for _ in range(5):
+        cells = [tuple(map(int, c)) for c in rng.integers(0, 30, size=(n, 2))]
+        tour = solve_tour(cells)
+        assert sorted(tour) == list(range(n))
+        assert tour_length(cells, tour) <= 1.01 * brute_force_length(cells)
+
+
+def test_tsp_is_deterministic_above_the_exact_limit():
+    rng = np.random.default_rng(7)
+    cells = [tuple(map(int, c)) for c in rng.integers(0, 50, size=(30, 2))]
+    assert solve_tour(cells) == solve_tour(cells)
+
+
+def test_tsp_resolves_when_the_relay_set_changes():
+    s = load_scenario(SCENARIOS[0].parent / "migration.yaml")
+    tsp = make_planner("tsp")
+    run_episode(s.model_copy(update={"horizon_s": 7 * 3600.0}), tsp, record=False)
+    assert len(tsp._tours) == 2  # six relays, then seven once the new cluster appears
+
+
+def test_registry_lists_builtins_and_rejects_unknown_names():
+    assert {"greedy", "tsp", "random"} <= set(planner_names())
+    with pytest.raises(UnknownPlannerError, match="available"):
+        make_planner("no-such-planner")
+
+
+def test_third_party_planners_are_found_through_entry_points(tmp_path, monkeypatch):
+    pkg = tmp_path / "myplanner.py"
+    pkg.write_text(
+        textwrap.dedent(
+            """
+            from planners.base import Planner
+            from planners.navigation import decision
+            from simulator.moves import Move
+
+            class Stay(Planner):
+                name = "stay"
+                description = "always hovers"
+
+                def decide(self, obs):
+                    return decision(Move.hover)
+            """
+        )
+    )
+    dist = tmp_path / "myplanner-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: myplanner\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[collector_sim.planners]\nstay = myplanner:Stay\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "stay" in planner_names()
+    assert planner_class("stay").description == "always hovers"
+    sys.modules.pop("myplanner", None)
