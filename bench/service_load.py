@@ -16,8 +16,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
-import socket
 import subprocess
 import sys
 import time
@@ -28,7 +26,8 @@ import orjson
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-HOST = "127.0.0.1"
+from service.testing import HOST, ServiceProcess, sample_observations  # noqa: E402
+
 BATCH = 256
 FLOORS = {"greedy_rps": 1500, "greedy_p99_ms": 10.0, "single_vs_echo": 0.5, "dqn_batch_obs_per_s": 20000}
 
@@ -48,22 +47,9 @@ except ImportError:  # pragma: no cover
 # --- observations -------------------------------------------------------------------------------
 
 
-def recorded_observations(count: int, scenario: str = "scenarios/diurnal.yaml") -> list[bytes]:
-    """``count`` observations (JSON) spread over one greedy episode of the scenario."""
-    from planners.greedy import GreedyPlanner
-    from simulator.model import Simulation
-    from simulator.scenario import load_scenario
-
-    seen: list[bytes] = []
-
-    class Recorder(GreedyPlanner):
-        def act(self, obs):
-            seen.append(obs.model_dump_json().encode())
-            return super().act(obs)
-
-    Simulation(load_scenario(ROOT / scenario), Recorder(), record=False).run()
-    step = max(1, len(seen) // count)
-    return seen[::step][:count]
+def recorded_observations(count: int) -> list[bytes]:
+    """``count`` observations (JSON) spread over one greedy episode of diurnal.yaml."""
+    return [o.model_dump_json().encode() for o in sample_observations(count=count)]
 
 
 def single_body(planner: str, obs: bytes) -> bytes:
@@ -164,53 +150,10 @@ def drive(port: int, requests: list[bytes], connections: int, seconds: float, tm
 # --- servers -------------------------------------------------------------------------------------
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HOST, 0))
-        return s.getsockname()[1]
+def get_json(url: str) -> dict:
+    import httpx
 
-
-class Server:
-    """One uvicorn worker in a subprocess, stopped by its own pid."""
-
-    def __init__(self, app: str, env: dict | None = None, app_dir: Path = ROOT):
-        self.port = free_port()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "uvicorn", app, "--host", HOST, "--port", str(self.port), "--workers", "1",
-             "--no-access-log", "--log-level", "warning", "--app-dir", str(app_dir)],
-            cwd=ROOT, env={**os.environ, **(env or {})}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        )
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"{app} exited: {self.proc.stderr.read().decode()[-2000:]}")
-            try:
-                with socket.create_connection((HOST, self.port), timeout=0.2):
-                    return
-            except OSError:
-                time.sleep(0.1)
-        self.stop()
-        raise RuntimeError(f"{app} did not start within 60 s")
-
-    def get_json(self, path: str) -> dict:
-        import httpx
-
-        return httpx.get(f"http://{HOST}:{self.port}{path}", timeout=10).json()
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
-    def __enter__(self) -> Server:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
+    return httpx.get(url, timeout=10).json()
 
 
 def main() -> None:
@@ -229,8 +172,8 @@ def main() -> None:
     results: dict = {"connections": args.connections, "seconds": args.seconds}
     notes: list[str] = []
 
-    with Server("service.app:app") as svc:
-        planners = {p["name"]: p for p in svc.get_json("/v1/planners")["planners"]}
+    with ServiceProcess("service.app:app") as svc:
+        planners = {p["name"]: p for p in get_json(svc.url + "/v1/planners")["planners"]}
         for name in ("greedy", "tsp", "dqn"):
             if not planners.get(name, {}).get("available"):
                 why = planners.get(name, {}).get("error") or "not registered"
@@ -250,7 +193,7 @@ def main() -> None:
             print(f"dqn batch {BATCH}: {r['obs_per_s']:>8.0f} obs/s  ({r['rps']:.1f} req/s, p50 {r['p50_ms']:.1f} ms, "
                   f"{args.batch_connections} connections) statuses {r['statuses']}", flush=True)
 
-    with Server("service_load:echo_app", app_dir=ROOT / "bench") as echo_srv:
+    with ServiceProcess("service_load:echo_app", app_dir=ROOT / "bench") as echo_srv:
         reqs = [http_request("/echo", single_body("greedy", o)) for o in observations]
         results["echo"] = r = drive(echo_srv.port, reqs, args.connections, args.seconds, tmp, "echo")
         print(f"{'echo':>8}: {r['rps']:>8.0f} req/s  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms", flush=True)

@@ -1,0 +1,280 @@
+"""The planner service: ``uvicorn service.app:app``.
+
+External simulators POST what their mobile node sees (``simulator.observation.Observation``) and
+get the next move. Every planner in the registry is built once per worker at start-up and reused;
+requests are stateless, so the service scales by adding workers. See docs/service.md.
+
+The two decision endpoints read the raw body and validate it with pydantic's JSON parser in one
+pass (no ``json.loads`` + re-validation) and answer with orjson: the per-request overhead is close
+to a bare FastAPI endpoint's. Their OpenAPI request bodies are the same pydantic models.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+from contextlib import asynccontextmanager
+from time import perf_counter
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.utils import get_openapi
+from pydantic import ValidationError
+from pydantic.json_schema import models_json_schema
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.responses import Response
+
+from service.errors import error_response, json_response, validation_issues, validation_response
+from service.guard import Guard
+from service.metrics import CONTENT_TYPE, ServiceMetrics
+from service.planner_pool import PlannerNotFound, PlannerPool, PlannerUnavailable
+from service.schemas import (
+    ERROR_RESPONSES,
+    Health,
+    NextMoveRequest,
+    NextMoveResponse,
+    NextMovesRequest,
+    NextMovesResponse,
+    PlannersResponse,
+    Readiness,
+)
+from service.settings import ServiceSettings, get_settings
+
+log = logging.getLogger("collector_sim.service")
+
+API_VERSION = "1.0.0"
+REQUEST_MODELS = (NextMoveRequest, NextMovesRequest)
+
+
+def _body_schema(model) -> dict:
+    return {
+        "requestBody": {
+            "required": True,
+            "content": {"application/json": {"schema": {"$ref": f"#/components/schemas/{model.__name__}"}}},
+        }
+    }
+
+
+class PlannerError(Exception):
+    """A planner raised, or answered something unusable, for a valid observation."""
+
+
+def _decision_dict(decision, allowed, where: str) -> dict:
+    move = getattr(decision, "move", None)
+    if move is None:
+        raise PlannerError(f"answered no move ({where})")
+    if move not in allowed:
+        raise PlannerError(f"answered {getattr(move, 'value', move)!r}, not in {where}.allowed_moves")
+    return {"move": move, "target": decision.target, "target_kind": decision.target_kind}
+
+
+class Service:
+    """What one worker holds: settings, the planner pool and the metrics."""
+
+    def __init__(self, settings: ServiceSettings):
+        self.settings = settings
+        self.metrics = ServiceMetrics()
+        self.pool: PlannerPool | None = None
+
+    def start(self) -> None:
+        s = self.settings
+        names_with_models = {"dqn", *s.planner_models}
+        paths = {n: s.model_path_for(n) for n in names_with_models if s.model_path_for(n) is not None}
+        self.pool = PlannerPool(paths, s.extra_planners, s.seeded_instances).load()
+
+    def endpoint(self, label: str, decide):
+        """``body -> Response`` for one decision endpoint: timed, counted, and never raising."""
+        record = self.metrics.record
+
+        def handle(body: bytes) -> Response:
+            t0 = perf_counter()
+            try:
+                response, planner, count = decide(body)
+            except Exception as e:  # a bug of ours must still not become a 500
+                log.exception("%s failed", label)
+                response, planner, count = error_response(503, f"the service could not answer: {type(e).__name__}: {e}"), "(error)", 0
+            record(label, planner, response.status_code, perf_counter() - t0, count)
+            return response
+
+        return handle
+
+    def label(self, name: str) -> str:
+        return name if name in self.pool.entries else "(unknown)"
+
+    def lookup(self, name: str, seed: int | None):
+        try:
+            return self.pool.get(name, seed), None
+        except PlannerNotFound as e:
+            return None, error_response(404, str(e))
+        except PlannerUnavailable as e:
+            return None, error_response(503, str(e))
+
+    def next_move(self, body: bytes) -> tuple[Response, str, int]:
+        try:
+            req = NextMoveRequest.model_validate_json(body)
+        except ValidationError as e:
+            return validation_response(e), "(invalid)", 0
+        found, problem = self.lookup(req.planner, req.seed)
+        if problem is not None:
+            return problem, self.label(req.planner), 0
+        entry, planner = found
+        obs = req.observation
+        try:
+            out = _decision_dict(planner.decide(obs), obs.allowed_moves, "observation")
+        except Exception as e:  # a planner's failure on one observation is that request's problem
+            return _planner_failure(req.planner, e), req.planner, 1
+        out["planner"] = req.planner
+        out["model_version"] = entry.model_version
+        return json_response(out), req.planner, 1
+
+    def next_moves(self, body: bytes) -> tuple[Response, str, int]:
+        try:
+            req = NextMovesRequest.model_validate_json(body)
+        except ValidationError as e:
+            return validation_response(e), "(invalid)", 0
+        n = len(req.observations)
+        if n > self.settings.max_batch:
+            return error_response(422, [{
+                "loc": ["body", "observations"],
+                "msg": f"{n} observations; at most {self.settings.max_batch} per request",
+                "type": "too_long",
+            }]), self.label(req.planner), 0
+        found, problem = self.lookup(req.planner, req.seed)
+        if problem is not None:
+            return problem, self.label(req.planner), 0
+        entry, planner = found
+        try:
+            decisions = planner.decide_batch(req.observations)
+            if len(decisions) != n:
+                raise PlannerError(f"answered {len(decisions)} decisions for {n} observations")
+            out = [
+                _decision_dict(d, o.allowed_moves, f"observations[{i}]")
+                for i, (d, o) in enumerate(zip(decisions, req.observations))
+            ]
+        except Exception as e:
+            return _planner_failure(req.planner, e), req.planner, n
+        payload = {"planner": req.planner, "model_version": entry.model_version, "decisions": out}
+        return json_response(payload), req.planner, n
+
+
+def _planner_failure(name: str, e: Exception) -> Response:
+    if isinstance(e, PlannerError):
+        return error_response(422, f"planner {name!r} {e}")
+    log.warning("planner %s failed: %s: %s", name, type(e).__name__, e)
+    return error_response(422, f"planner {name!r} could not decide for this observation: {type(e).__name__}: {e}")
+
+
+def create_app(settings: ServiceSettings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    service = Service(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        service.start()
+        # The planners and their imports are long-lived: move them out of the collector's way, so
+        # full collections (latency spikes) only scan what requests allocate.
+        gc.collect()
+        gc.freeze()
+        log.info("planners ready: %s", ", ".join(service.pool.ready()) or "none")
+        yield
+
+    app = FastAPI(
+        title="collector-sim planner service",
+        version=API_VERSION,
+        description="Next move for a mobile data collector in a cluster-based IoT network. "
+        "The request's observation is the simulator's Observation model.",
+        lifespan=lifespan,
+    )
+    app.state.service = service
+
+    @app.get("/healthz", response_model=Health, tags=["health"])
+    async def healthz() -> Response:
+        """Alive (the process answers)."""
+        return json_response({"status": "ok"})
+
+    @app.get("/readyz", response_model=Readiness, tags=["health"], responses={503: ERROR_RESPONSES[503]})
+    async def readyz() -> Response:
+        """Planners loaded; 'degraded' when some failed (they answer 503, the others work)."""
+        if service.pool is None:
+            return error_response(503, "starting: planners not loaded yet")
+        states = {
+            n: "ready" if e.planner is not None else f"unavailable: {e.error}" for n, e in service.pool.entries.items()
+        }
+        if not service.pool.ready():
+            return error_response(503, "no planner could be loaded")
+        dqn = service.pool.entries.get("dqn")
+        return json_response({
+            "status": "ready" if all(v == "ready" for v in states.values()) else "degraded",
+            "planners": states,
+            "dqn_model_version": dqn.model_version if dqn is not None else None,
+        })
+
+    @app.get("/v1/planners", response_model=PlannersResponse, tags=["planners"],
+             responses={401: ERROR_RESPONSES[401]})
+    async def list_planners() -> Response:
+        """Every planner this worker serves: description, learned or not, model version, moves."""
+        return json_response({"planners": [e.info() for e in service.pool.entries.values()]})
+
+    decide_errors = {k: ERROR_RESPONSES[k] for k in (401, 404, 413, 422, 503)}
+
+    @app.post("/v1/next-move", response_model=NextMoveResponse, tags=["planners"], responses=decide_errors,
+              openapi_extra=_body_schema(NextMoveRequest))
+    async def next_move(request: Request) -> Response:
+        """The next move for one observation (body: planner name + Observation)."""
+        return handle_next_move(await request.body())
+
+    @app.post("/v1/next-moves", response_model=NextMovesResponse, tags=["planners"], responses=decide_errors,
+              openapi_extra=_body_schema(NextMovesRequest))
+    async def next_moves(request: Request) -> Response:
+        """The next moves for a batch of observations (many nodes or simulations); the DQN answers
+        the whole batch in one forward pass."""
+        return handle_next_moves(await request.body())
+
+    @app.get("/metrics", tags=["health"], response_class=Response,
+             responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}, 401: ERROR_RESPONSES[401]})
+    async def metrics() -> Response:
+        """Prometheus counters and latency histograms per planner (this worker)."""
+        return Response(service.metrics.exposition(), media_type=CONTENT_TYPE)
+
+    @app.exception_handler(RequestValidationError)
+    async def on_request_validation(request: Request, exc: RequestValidationError) -> Response:
+        return error_response(422, [
+            {"loc": list(e.get("loc", ())), "msg": str(e.get("msg", "")), "type": str(e.get("type", ""))}
+            for e in exc.errors()
+        ])
+
+    @app.exception_handler(StarletteHTTPException)
+    async def on_http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        return error_response(exc.status_code, str(exc.detail))
+
+    @app.exception_handler(Exception)
+    async def on_unexpected(request: Request, exc: Exception) -> Response:
+        # Last resort: never a 500. Planner failures are caught per request above.
+        log.exception("unexpected error on %s", request.url.path)
+        return error_response(503, f"the service could not answer: {type(exc).__name__}: {exc}")
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = get_openapi(title=app.title, version=app.version, description=app.description,
+                                 routes=app.routes)
+            _, defs = models_json_schema(
+                [(m, "validation") for m in REQUEST_MODELS], ref_template="#/components/schemas/{model}"
+            )
+            schema.setdefault("components", {}).setdefault("schemas", {}).update(defs.get("$defs", {}))
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi
+
+    handle_next_move = service.endpoint("next-move", service.next_move)
+    handle_next_moves = service.endpoint("next-moves", service.next_moves)
+    fast = {("POST", "/v1/next-move"): handle_next_move, ("POST", "/v1/next-moves"): handle_next_moves}
+    app.add_middleware(Guard, api_key=settings.api_key, max_body_bytes=settings.max_body_bytes, fast=fast)
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
+                           allow_headers=["Content-Type", "X-API-Key", "Authorization"])
+    return app
+
+
+app = create_app()

@@ -1,0 +1,99 @@
+"""A pure-ASGI guard in front of the app: the API key, the request body size limit, and the fast
+path of the decision endpoints.
+
+It reads a request's whole body (at most ``max_body_bytes``) before the app runs and replays it,
+so an oversized body gets a clean 413 whether or not it announced its length, and the app never
+sees half a body. Health, readiness and the API docs need no key (probes and browsers).
+
+``fast`` maps ``(method, path)`` to a handler ``body -> Response``: those requests are answered
+here, without FastAPI's routing and middleware stack (they are the hot path; the FastAPI routes of
+the same paths call the same handlers and document them in OpenAPI). A handler must not raise.
+"""
+
+from __future__ import annotations
+
+import hmac
+
+import orjson
+
+OPEN_PATHS = frozenset({"/healthz", "/readyz", "/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json"})
+
+
+async def _send_error(send, status: int, detail: str, headers: tuple = ()) -> None:
+    body = orjson.dumps({"detail": detail})
+    await send({
+        "type": "http.response.start",
+        "status": status,
+        "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()), *headers],
+    })
+    await send({"type": "http.response.body", "body": body})
+
+
+def _key_from(headers: list[tuple[bytes, bytes]]) -> bytes | None:
+    for name, value in headers:
+        if name == b"x-api-key":
+            return value
+        if name == b"authorization" and value[:7].lower() == b"bearer ":
+            return value[7:].strip()
+    return None
+
+
+class Guard:
+    def __init__(self, app, api_key: str | None, max_body_bytes: int, fast: dict | None = None):
+        self.app = app
+        self.fast = fast or {}
+        self.api_key = api_key.encode() if api_key else None
+        self.max_body_bytes = max_body_bytes
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        headers = scope["headers"]
+        if self.api_key is not None and scope["path"] not in OPEN_PATHS:
+            key = _key_from(headers)
+            if key is None or not hmac.compare_digest(key, self.api_key):
+                return await _send_error(
+                    send, 401, "missing or wrong API key (header X-API-Key or Authorization: Bearer)",
+                    ((b"www-authenticate", b"Bearer"),),
+                )
+        if scope["method"] in ("GET", "HEAD", "OPTIONS"):
+            return await self.app(scope, receive, send)
+        limit = self.max_body_bytes
+        for name, value in headers:
+            if name == b"content-length":
+                try:
+                    announced = int(value)
+                except ValueError:
+                    return await _send_error(send, 400, "invalid Content-Length header")
+                if announced > limit:
+                    return await _send_error(send, 413, f"request body larger than {limit} bytes")
+                break
+        chunks, size = [], 0
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > limit:
+                return await _send_error(send, 413, f"request body larger than {limit} bytes")
+            chunks.append(chunk)
+            if not message.get("more_body", False):
+                break
+        body = chunks[0] if len(chunks) == 1 else b"".join(chunks)
+        handler = self.fast.get((scope["method"], scope["path"]))
+        if handler is not None:
+            response = handler(body)
+            await send({"type": "http.response.start", "status": response.status_code, "headers": response.raw_headers})
+            await send({"type": "http.response.body", "body": response.body})
+            return
+        replayed = False
+
+        async def replay():
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
+
+        return await self.app(scope, replay, send)

@@ -1,0 +1,144 @@
+"""The planners one worker serves: every registered planner, built once at start-up and reused.
+
+A planner that fails to load (import error, missing or corrupt checkpoint) is kept as an
+``unavailable`` entry with the reason, so requests for it get 503 while the others keep working.
+Planners with a seed (they override ``reset``, like ``random``) get one shallow copy per seed,
+kept in a bounded LRU, so a request carrying the episode's seed decides as the in-process planner.
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+import logging
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from importlib import import_module
+from pathlib import Path
+from threading import Lock
+
+from planners.base import Planner
+from planners.registry import planner_class, planner_names
+from simulator.moves import MOVE_ORDER
+
+log = logging.getLogger("collector_sim.service")
+
+MODEL_PARAMETERS = ("model_path", "model", "checkpoint", "path")
+
+
+class PlannerUnavailable(Exception):
+    def __init__(self, name: str, reason: str):
+        self.name, self.reason = name, reason
+        super().__init__(f"planner {name!r} is unavailable: {reason}")
+
+
+class PlannerNotFound(LookupError):
+    def __init__(self, name: str, available: list[str]):
+        self.name = name
+        super().__init__(f"unknown planner {name!r}; available: {', '.join(available)}")
+
+
+@dataclass
+class PlannerEntry:
+    name: str
+    planner: Planner | None = None
+    error: str | None = None
+    description: str = ""
+    learned: bool = False
+    seeded: bool = False
+    moves: tuple[str, ...] = tuple(m.value for m in MOVE_ORDER)
+    _by_seed: OrderedDict[int, Planner] = field(default_factory=OrderedDict)
+
+    @property
+    def model_version(self) -> str | None:
+        return None if self.planner is None else getattr(self.planner, "model_version", None)
+
+    def info(self) -> dict:
+        return {
+            "name": self.name,
+            "description": self.description,
+            "learned": self.learned,
+            "model_version": self.model_version,
+            "allowed_moves": list(self.moves),
+            "available": self.planner is not None,
+            "error": self.error,
+        }
+
+
+def _load_class(name: str, extra: dict[str, str]) -> type[Planner]:
+    if name in extra:
+        module, _, attr = extra[name].partition(":")
+        cls = getattr(import_module(module), attr)
+        if not (isinstance(cls, type) and issubclass(cls, Planner)):
+            raise TypeError(f"{extra[name]} is not a planners.base.Planner subclass")
+        return cls
+    return planner_class(name)
+
+
+def _construct(cls: type[Planner], name: str, model_path: Path | None) -> Planner:
+    if model_path is None:
+        return cls()
+    params = inspect.signature(cls).parameters
+    for p in MODEL_PARAMETERS:
+        if p in params:
+            if not Path(model_path).is_file():
+                raise FileNotFoundError(f"model file {model_path} does not exist")
+            return cls(**{p: model_path})
+    raise TypeError(f"a model path is configured for {name!r} but {cls.__name__} takes none")
+
+
+class PlannerPool:
+    def __init__(self, model_paths: dict[str, Path] | None = None, extra: dict[str, str] | None = None,
+                 seeded_instances: int = 64):
+        self.model_paths = dict(model_paths or {})
+        self.extra = dict(extra or {})
+        self.seeded_instances = seeded_instances
+        self.entries: dict[str, PlannerEntry] = {}
+        self._lock = Lock()
+
+    def names(self) -> list[str]:
+        return sorted(set(planner_names()) | set(self.extra))
+
+    def load(self) -> PlannerPool:
+        for name in self.names():
+            self.entries[name] = self._load_one(name)
+        return self
+
+    def _load_one(self, name: str) -> PlannerEntry:
+        entry = PlannerEntry(name=name)
+        try:
+            cls = _load_class(name, self.extra)
+            entry.description = getattr(cls, "description", "")
+            entry.learned = bool(getattr(cls, "learned", False))
+            entry.seeded = cls.reset is not Planner.reset
+            entry.planner = _construct(cls, name, self.model_paths.get(name))
+            moves = getattr(entry.planner, "moves", None) or getattr(cls, "moves", None)
+            if moves:
+                entry.moves = tuple(getattr(m, "value", m) for m in moves)
+        except Exception as e:  # any failure of a plugin or checkpoint makes only this planner 503
+            entry.planner, entry.error = None, f"{type(e).__name__}: {e}"
+            log.warning("planner %s failed to load: %s", name, entry.error)
+        return entry
+
+    def get(self, name: str, seed: int | None = None) -> tuple[PlannerEntry, Planner]:
+        entry = self.entries.get(name)
+        if entry is None:
+            raise PlannerNotFound(name, sorted(self.entries))
+        if entry.planner is None:
+            raise PlannerUnavailable(name, entry.error or "not loaded")
+        if seed is None or not entry.seeded:
+            return entry, entry.planner
+        with self._lock:
+            planner = entry._by_seed.get(seed)
+            if planner is None:
+                planner = copy.copy(entry.planner)
+                planner.reset(seed=seed)
+                entry._by_seed[seed] = planner
+                if len(entry._by_seed) > self.seeded_instances:
+                    entry._by_seed.popitem(last=False)
+            else:
+                entry._by_seed.move_to_end(seed)
+        return entry, planner
+
+    def ready(self) -> list[str]:
+        return [n for n, e in self.entries.items() if e.planner is not None]

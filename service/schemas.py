@@ -1,0 +1,101 @@
+"""Request and response bodies of the planner service.
+
+The observation in a request *is* ``simulator.observation.Observation`` (the model our simulator
+builds), so an external simulator sends exactly what our own sends.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from simulator.moves import MoveName
+from simulator.observation import Cell, Observation
+
+PlannerName = Annotated[str, Field(min_length=1, max_length=100, examples=["greedy"])]
+Seed = Annotated[
+    int | None,
+    Field(
+        None,
+        ge=0,
+        le=2**63 - 1,
+        description="the episode's seed, for planners that draw random numbers (random); others ignore it",
+    ),
+]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class NextMoveRequest(_Strict):
+    planner: PlannerName
+    observation: Observation
+    seed: Seed = None
+
+
+class NextMovesRequest(_Strict):
+    planner: PlannerName
+    observations: Annotated[list[Observation], Field(min_length=1)]
+    seed: Seed = None
+
+
+class DecisionOut(_Strict):
+    move: MoveName
+    target: Cell | None = Field(None, description="the cell the planner heads to, when it has one")
+    target_kind: str | None = Field(None, description="'relay', 'safe_spot' or null")
+
+
+class NextMoveResponse(DecisionOut):
+    planner: str
+    model_version: str | None
+
+
+class NextMovesResponse(_Strict):
+    planner: str
+    model_version: str | None
+    decisions: list[DecisionOut]
+
+
+class PlannerInfo(_Strict):
+    name: str
+    description: str
+    learned: bool
+    model_version: str | None
+    allowed_moves: list[str]
+    available: bool
+    error: str | None = Field(None, description="why the planner is unavailable (its requests get 503)")
+
+
+class PlannersResponse(_Strict):
+    planners: list[PlannerInfo]
+
+
+class Health(_Strict):
+    status: str
+
+
+class Readiness(_Strict):
+    status: str = Field(description="'ready', or 'degraded' when some planner failed to load")
+    planners: dict[str, str] = Field(description="planner name -> 'ready' or 'unavailable: <reason>'")
+    dqn_model_version: str | None
+
+
+class ValidationIssue(BaseModel):
+    loc: list[str | int]
+    msg: str
+    type: str
+
+
+class ErrorResponse(BaseModel):
+    detail: str | list[ValidationIssue]
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    401: {"model": ErrorResponse, "description": "API key missing or wrong"},
+    404: {"model": ErrorResponse, "description": "unknown planner"},
+    413: {"model": ErrorResponse, "description": "request body too large"},
+    422: {"model": ErrorResponse, "description": "malformed or inconsistent observation (names the field)"},
+    503: {"model": ErrorResponse, "description": "this planner failed to load; the others keep working"},
+}

@@ -1,0 +1,49 @@
+"""Service settings, read from environment variables (prefix ``COLLECTOR_SIM_``).
+
+Checkpoints are loaded only from paths given here, never from a request.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class ServiceSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="COLLECTOR_SIM_", extra="ignore")
+
+    dqn_model_path: Path | None = Field(
+        None, description="checkpoint for the `dqn` planner; unset: the planner's own default model"
+    )
+    planner_models: dict[str, Path] = Field(
+        default_factory=dict,
+        description='checkpoints for other learned planners, JSON: {"name": "/path/to/model"}',
+    )
+    extra_planners: dict[str, str] = Field(
+        default_factory=dict,
+        description='planners served besides the registry\'s, JSON: {"name": "package.module:PlannerClass"}',
+    )
+    api_key: str | None = Field(
+        None, description="when set, every /v1 and /metrics request needs header X-API-Key (or Bearer)"
+    )
+    max_body_bytes: int = Field(4_194_304, gt=0, description="larger request bodies get 413")
+    max_batch: int = Field(4096, gt=0, description="most observations in one /v1/next-moves request")
+    cors_origins: list[str] = Field(
+        default_factory=list, description='JSON list of allowed origins; empty (default): CORS off'
+    )
+    seeded_instances: int = Field(
+        64, gt=0, description="planners with a seed (random): most per-seed instances kept per worker"
+    )
+
+    def model_path_for(self, planner: str) -> Path | None:
+        if planner == "dqn" and self.dqn_model_path is not None:
+            return self.dqn_model_path
+        return self.planner_models.get(planner)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> ServiceSettings:
+    return ServiceSettings()

@@ -1,0 +1,72 @@
+"""API key on: /v1 and /metrics need it (401 without or wrong), probes and docs do not. CORS only
+for the configured origins."""
+
+from __future__ import annotations
+
+import json
+
+import httpx
+import pytest
+
+from service.testing import ServiceProcess, sample_observations
+
+KEY = "s3cret-key"
+
+
+@pytest.fixture(scope="module")
+def svc():
+    env = {"COLLECTOR_SIM_API_KEY": KEY, "COLLECTOR_SIM_CORS_ORIGINS": json.dumps(["https://sim.example.org"])}
+    with ServiceProcess(env=env) as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def request_body():
+    return {"planner": "greedy", "observation": sample_observations(count=1, horizon_s=600)[0].model_dump(mode="json")}
+
+
+@pytest.mark.parametrize("method,path", [("GET", "/v1/planners"), ("POST", "/v1/next-move"),
+                                         ("POST", "/v1/next-moves"), ("GET", "/metrics")])
+@pytest.mark.parametrize("headers", [{}, {"X-API-Key": "wrong"}, {"Authorization": "Bearer wrong"},
+                                     {"Authorization": KEY}])
+def test_without_the_right_key_is_401(svc, request_body, method, path, headers):
+    r = httpx.request(method, svc.url + path, json=request_body, headers=headers)
+    assert r.status_code == 401
+    assert "API key" in r.json()["detail"]
+
+
+@pytest.mark.parametrize("headers", [{"X-API-Key": KEY}, {"Authorization": f"Bearer {KEY}"}])
+def test_with_the_key_it_answers(svc, request_body, headers):
+    r = httpx.post(svc.url + "/v1/next-move", json=request_body, headers=headers)
+    assert r.status_code == 200 and r.json()["planner"] == "greedy"
+    assert httpx.get(svc.url + "/v1/planners", headers=headers).status_code == 200
+    assert httpx.get(svc.url + "/metrics", headers=headers).status_code == 200
+
+
+@pytest.mark.parametrize("path", ["/healthz", "/readyz", "/openapi.json", "/docs"])
+def test_probes_and_docs_need_no_key(svc, path):
+    assert httpx.get(svc.url + path).status_code == 200
+
+
+def test_cors_answers_the_configured_origin_only(svc):
+    ok = httpx.options(svc.url + "/v1/next-move", headers={
+        "Origin": "https://sim.example.org", "Access-Control-Request-Method": "POST",
+        "Access-Control-Request-Headers": "x-api-key,content-type"})
+    assert ok.status_code == 200
+    assert ok.headers["access-control-allow-origin"] == "https://sim.example.org"
+    other = httpx.options(svc.url + "/v1/next-move", headers={
+        "Origin": "https://evil.example.com", "Access-Control-Request-Method": "POST"})
+    assert other.headers.get("access-control-allow-origin") != "https://evil.example.com"
+
+
+def test_remote_planner_sends_the_key_from_the_environment(svc, request_body, monkeypatch):
+    from simulator.observation import Observation
+    from simulator.remote import RemotePlanner, RemotePlannerError
+
+    obs = Observation.model_validate(request_body["observation"])
+    monkeypatch.delenv("COLLECTOR_SIM_API_KEY", raising=False)
+    with pytest.raises(RemotePlannerError, match="401"):
+        RemotePlanner.connect(svc.url, "greedy")
+    monkeypatch.setenv("COLLECTOR_SIM_API_KEY", KEY)
+    with RemotePlanner.connect(svc.url, "greedy") as remote:
+        assert remote.act(obs).value in obs.allowed_moves

@@ -1,0 +1,110 @@
+"""Remote vs in-process: with the same seed, an episode whose every move comes from the service
+writes a byte-identical metrics.json (the Observation carries everything a planner needs). And
+`collector-sim run --planner-url` fails cleanly (exit 2, one message, no traceback)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from planners.registry import make_planner
+from service.testing import ROOT, ServiceProcess
+from simulator.episode import run_episode
+from simulator.outputs import metrics_json
+from simulator.remote import RemotePlanner
+from simulator.scenario import load_scenario
+
+CLI = [sys.executable, "-c", "from simulator.cli import main; main()"]
+
+
+@pytest.fixture(scope="module")
+def svc():
+    with ServiceProcess() as s:
+        yield s
+
+
+def short_scenario(tmp_path: Path, name: str, horizon_s: float, seed: int) -> Path:
+    data = yaml.safe_load((ROOT / "scenarios" / f"{name}.yaml").read_text())
+    data["horizon_s"], data["seed"] = horizon_s, seed
+    path = tmp_path / f"{name}-{int(horizon_s)}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, "run", *args], cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("scenario,planner,horizon", [("diurnal", "greedy", 20000), ("migration", "tsp", 25000)])
+def test_cli_remote_run_writes_identical_metrics(svc, tmp_path, scenario, planner, horizon):
+    path = short_scenario(tmp_path, scenario, horizon, seed=3)
+    local = run_cli(str(path), "-p", planner, "-q", "--no-plots", "-o", str(tmp_path / "local"))
+    remote = run_cli(str(path), "-p", planner, "-q", "--no-plots", "-o", str(tmp_path / "remote"),
+                     "--planner-url", svc.url)
+    assert local.returncode == 0, local.stderr
+    assert remote.returncode == 0, remote.stderr
+    a, b = (tmp_path / "local" / "metrics.json").read_bytes(), (tmp_path / "remote" / "metrics.json").read_bytes()
+    assert a == b
+    assert (tmp_path / "local" / "trace.csv").read_bytes() == (tmp_path / "remote" / "trace.csv").read_bytes()
+    assert b'"slots": ' in a and b'"recharges": 0,' not in a  # long enough to recharge at least once
+
+
+# migration: past 21600 s, when its seventh relay appears (the relay set of the observation changes)
+HORIZONS = {"diurnal": 12000, "migration": 24000, "burst": 12000}
+
+
+@pytest.mark.parametrize("scenario", sorted(HORIZONS))
+@pytest.mark.parametrize("planner", ["greedy", "tsp", "random"])
+def test_remote_planner_episode_is_identical_to_in_process(svc, tmp_path, scenario, planner):
+    s = load_scenario(short_scenario(tmp_path, scenario, HORIZONS[scenario], seed=5))
+    _, local = run_episode(s, make_planner(planner), record=False)
+    with RemotePlanner.connect(svc.url, planner) as remote:
+        _, over_http = run_episode(s, remote, record=False)
+        assert remote.requests == local["slots"]
+    assert metrics_json(over_http) == metrics_json(local)
+
+
+def test_remote_batch_answers_as_in_process(svc):
+    from service.testing import sample_observations
+
+    observations = sample_observations(count=30, horizon_s=20000)
+    with RemotePlanner.connect(svc.url, "tsp") as remote:
+        got = remote.decide_batch(observations)
+    want = make_planner("tsp").decide_batch(observations)
+    assert [d.model_dump() for d in got] == [d.model_dump() for d in want]
+
+
+def assert_clean_failure(result: subprocess.CompletedProcess, *needles: str) -> None:
+    assert result.returncode == 2, (result.returncode, result.stderr)
+    assert "Traceback" not in result.stderr and "Traceback" not in result.stdout
+    for needle in needles:
+        assert needle in result.stderr, result.stderr
+
+
+def test_cli_unreachable_service_exits_2(tmp_path):
+    from service.testing import free_port
+
+    path = short_scenario(tmp_path, "static", 600, seed=1)
+    r = run_cli(str(path), "-q", "--no-plots", "-o", str(tmp_path / "o"), "--planner-url", f"http://127.0.0.1:{free_port()}")
+    assert_clean_failure(r, "cannot reach the planner service")
+    assert not (tmp_path / "o" / "metrics.json").exists()
+
+
+def test_cli_unknown_remote_planner_and_bad_url_exit_2(svc, tmp_path):
+    path = short_scenario(tmp_path, "static", 600, seed=1)
+    r = run_cli(str(path), "-p", "nope", "-q", "--no-plots", "-o", str(tmp_path / "o"), "--planner-url", svc.url)
+    assert_clean_failure(r, "no planner 'nope'", "greedy")
+    r = run_cli(str(path), "-q", "--no-plots", "-o", str(tmp_path / "o"), "--planner-url", "localhost:1")
+    assert_clean_failure(r, "not an http")
+
+
+def test_cli_service_answering_an_error_mid_run_exits_2(tmp_path):
+    path = short_scenario(tmp_path, "static", 600, seed=1)
+    with ServiceProcess(env={"COLLECTOR_SIM_MAX_BODY_BYTES": "300"}) as tiny:  # every observation is too big
+        r = run_cli(str(path), "-q", "--no-plots", "-o", str(tmp_path / "o"), "--planner-url", tiny.url)
+    assert_clean_failure(r, "answered 413")
+    assert not (tmp_path / "o" / "metrics.json").exists()
