@@ -264,14 +264,30 @@ _Loader.add_implicit_resolver(
 )
 
 
+_LEADING_FIELD = re.compile(r"^([A-Za-z_][\w\[\]\.]*): (.*)$", re.S)
+_UNION_FIELDS = {"traffic", "platform"}  # discriminated unions: pydantic puts the tag in the path
+
+
+def field_path(loc: tuple) -> str:
+    parts: list[str] = []
+    for i, p in enumerate(loc):
+        if i > 0 and loc[i - 1] in _UNION_FIELDS and isinstance(p, str):
+            continue  # drop the union tag ("constant", "uav"): it is the value the user wrote
+        parts.append(f"[{p}]" if isinstance(p, int) else str(p))
+    return ".".join(parts).replace(".[", "[")
+
+
 def format_validation_error(source: str, err: ValidationError) -> str:
     lines = []
     for e in err.errors():
-        path = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in e["loc"])
-        path = path.replace(".[", "[")
+        path = field_path(tuple(e["loc"]))
         got = e.get("input")
         shown = "" if isinstance(got, (dict, list)) or got is None else f" (got {got!r})"
         msg = e["msg"].removeprefix("Value error, ")
+        inner = _LEADING_FIELD.match(msg)
+        if inner:  # a model-level check names the field itself: fold it into the path
+            path = ".".join(p for p in (path, inner.group(1)) if p)
+            msg = inner.group(2)
         lines.append(f"  {path or '<top level>'}: {msg}{shown}")
     return f"{source}: invalid scenario, {len(lines)} problem(s):\n" + "\n".join(lines)
 

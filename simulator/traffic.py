@@ -190,12 +190,14 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
     # Migration: per node, Poisson switch times and a uniformly chosen other active cluster.
     mig_rate = scenario.migration.rate_per_node_per_h / 3600.0
     seq_cluster, seq_pos, seq_start, switch_time, switch_start = [], [], [0], [], [0]
-    counts = mig_rng.poisson(mig_rate * (horizon - birth)) if mig_rate > 0 else np.zeros(n, int)
+    alive = np.maximum(horizon - birth, 0.0)  # a cluster may appear after the horizon: never born
+    counts = mig_rng.poisson(mig_rate * alive) if mig_rate > 0 else np.zeros(n, int)
     for i in range(n):
         cur = int(home[i])
         seq_cluster.append(cur)
         seq_pos.append(start_pos[i])
-        for t in np.sort(mig_rng.uniform(birth[i], horizon, size=counts[i])):
+        times = np.sort(mig_rng.uniform(birth[i], horizon, size=counts[i])) if counts[i] else ()
+        for t in times:
             options = np.flatnonzero((active_from <= t) & (np.arange(len(relays)) != cur))
             if len(options) == 0:
                 continue
@@ -213,7 +215,7 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
 
     # Thinning: candidates at the largest rate any cluster ever has.
     lam_max = max((r.max_rate for r in relays), default=0.0)
-    cand = pkt_rng.poisson(lam_max * (horizon - birth)) if lam_max > 0 else np.zeros(n, int)
+    cand = pkt_rng.poisson(lam_max * alive) if lam_max > 0 else np.zeros(n, int)
     c_node = np.repeat(np.arange(n), cand)
     c_time = birth[c_node] + pkt_rng.uniform(size=len(c_node)) * (horizon - birth[c_node])
     # Which membership each candidate falls in (number of the node's switches before it).

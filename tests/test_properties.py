@@ -38,7 +38,7 @@ def worlds(draw):
             "radius_m": 60.0,
             "traffic": draw(traffic),
             "packet_bits": draw(st.sampled_from([256, 1000, 1024])),
-            "active_from_s": 0.0 if i == 0 else draw(st.sampled_from([0.0, 200.0])),
+            "active_from_s": 0.0 if i == 0 else draw(st.sampled_from([0.0, 200.0, 1000.0])),
         }
         for i in range(k)
     ]

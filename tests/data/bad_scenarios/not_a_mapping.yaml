@@ -1,0 +1,4 @@
+# expect: must be a mapping
+- just
+- a
+- list

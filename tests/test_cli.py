@@ -1,0 +1,137 @@
+"""The collector-sim command line: outputs, reproducibility and bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib.image
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from simulator.cli import app
+from simulator.scenario import Scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+BAD = sorted((Path(__file__).parent / "data" / "bad_scenarios").glob("*.yaml"))
+REQUIRED_KEYS = {
+    "data_generated_bits", "data_collected_bits", "data_dropped_bits", "data_buffered_bits",
+    "collection_ratio", "energy_used_j", "bits_per_joule", "latency_mean_s", "latency_p95_s",
+    "recharges", "distance_m", "depleted", "total_reward", "slots", "relays",
+}
+runner = CliRunner()
+
+
+def short_copy(tmp_path: Path, name: str = "diurnal", hours: float = 2.0) -> Path:
+    data = yaml.safe_load((ROOT / "scenarios" / f"{name}.yaml").read_text())
+    data["horizon_s"] = hours * 3600
+    out = tmp_path / f"{name}-short.yaml"
+    out.write_text(yaml.safe_dump(data))
+    return out
+
+
+def test_run_writes_every_output(tmp_path):
+    scen = short_copy(tmp_path)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["run", str(scen), "--planner", "tsp", "--seed", "4", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    assert REQUIRED_KEYS <= set(m)
+    assert m["seed"] == 4
+    assert m["data_generated_bits"] == m["data_collected_bits"] + m["data_dropped_bits"] + m["data_buffered_bits"]
+    with open(out / "trace.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == m["slots"] + sum(1 for r in rows if r["action"] == "recharge")
+    assert {"time_s", "x", "y", "action", "energy_j", "bits", "reward"} <= set(rows[0])
+    assert sum(int(r["bits"]) for r in rows) == m["data_collected_bits"]
+    for png in ("trajectory.png", "timeline.png"):
+        img = matplotlib.image.imread(out / png)
+        assert img.shape[0] > 200 and img.shape[1] > 200
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
+
+
+def test_same_seed_gives_byte_identical_metrics(tmp_path):
+    scen = short_copy(tmp_path, "migration")
+    outs = []
+    for i, seed in enumerate([5, 5, 6]):
+        out = tmp_path / f"o{i}"
+        res = runner.invoke(app, ["run", str(scen), "-p", "greedy", "-s", str(seed), "-o", str(out), "--no-plots", "-q"])
+        assert res.exit_code == 0, res.output
+        outs.append((out / "metrics.json").read_bytes())
+    assert outs[0] == outs[1]
+    assert outs[0] != outs[2]
+
+
+def test_default_output_folder_is_named_after_scenario_planner_and_seed(tmp_path, monkeypatch):
+    scen = short_copy(tmp_path, hours=0.5)
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, ["run", str(scen), "-p", "greedy", "--no-plots", "-q"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "runs" / "diurnal-greedy-1" / "metrics.json").is_file()
+
+
+@pytest.mark.parametrize("path", BAD, ids=lambda p: p.stem)
+def test_malformed_scenarios_exit_2_naming_the_field(path):
+    expect = path.read_text().splitlines()[0].removeprefix("# expect:").strip()
+    for command in (["validate", str(path)], ["run", str(path), "--no-plots", "-q"]):
+        res = runner.invoke(app, command)
+        assert res.exit_code == 2, res.output
+        assert expect in res.output
+        assert str(path) in res.output
+        assert "Traceback" not in res.output
+        assert not isinstance(res.exception, Exception) or isinstance(res.exception, SystemExit)
+
+
+def test_there_are_at_least_ten_kinds_of_mistake():
+    assert len(BAD) >= 10
+
+
+@pytest.mark.parametrize(
+    "args, expect",
+    [
+        (["run", "no/such/file.yaml"], "no such scenario file"),
+        (["run", "scenarios/diurnal.yaml", "--planner", "warp-drive"], "--planner"),
+        (["validate", "README.md"], "README.md"),
+    ],
+)
+def test_other_bad_input_exits_2(args, expect):
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2
+    assert expect in res.output
+    assert "Traceback" not in res.output
+
+
+def test_unwritable_output_folder_exits_2(tmp_path):
+    scen = short_copy(tmp_path, hours=0.2)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    res = runner.invoke(app, ["run", str(scen), "-o", str(blocker / "sub"), "--no-plots", "-q"])
+    assert res.exit_code == 2
+    assert "--out" in res.output
+
+
+def test_schema_is_the_scenario_json_schema():
+    res = runner.invoke(app, ["schema"])
+    assert res.exit_code == 0
+    schema = json.loads(res.output)
+    assert schema == Scenario.model_json_schema()
+    assert {"grid", "clusters", "mobile", "reward"} <= set(schema["properties"])
+
+
+def test_console_script_runs_the_headline_scenario_and_fails_cleanly(tmp_path):
+    exe = shutil.which("collector-sim", path=os.path.dirname(sys.executable))
+    assert exe, "the collector-sim console script is installed beside the interpreter"
+    ok = subprocess.run([exe, "run", str(ROOT / "scenarios/diurnal.yaml"), "-o", str(tmp_path / "d")],
+                        capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    assert "collection ratio" in ok.stdout
+    assert (tmp_path / "d" / "trajectory.png").is_file()
+    bad = subprocess.run([exe, "run", str(BAD[0])], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2
+    assert "Traceback" not in bad.stderr + bad.stdout
