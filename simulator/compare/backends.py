@@ -42,7 +42,8 @@ def run_local(specs: Iterable[EpisodeSpec], workers: int) -> Iterator[dict]:
     if not specs:
         return
     workers = max(1, min(workers, len(specs)))
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=init_worker)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=init_worker,
+                               initargs=(os.getpid(),))
     try:
         pending = {pool.submit(run_spec, s) for s in specs}
         while pending:

@@ -10,17 +10,17 @@ from pathlib import Path
 
 from simulator import atomic
 from simulator.compare.stats import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES
+from simulator.metrics import HEADLINE
 
 BASE_COLUMNS = ("scenario", "planner", "seed", "status", "error")
 SUMMARY_COLUMNS = ("scenario", "planner", "metric", "n_ok", "n_failed", "mean", "median", "iqm", "ci_low", "ci_high")
 
 
 def metric_columns(records: list[dict]) -> list[str]:
-    cols: dict[str, None] = {}
-    for r in records:
-        if r["status"] == "ok":
-            cols.update(dict.fromkeys(r["metrics"]))
-    return list(cols)
+    """The headline metrics first, then every other scalar of metrics.json alphabetically (the
+    order does not depend on which episode finished first or came from --resume)."""
+    names = {k for r in records if r["status"] == "ok" for k in r["metrics"]}
+    return [m for m in HEADLINE if m in names] + sorted(names - set(HEADLINE))
 
 
 def _csv(rows, header) -> str:

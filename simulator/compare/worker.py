@@ -121,15 +121,32 @@ def run_spec(spec: EpisodeSpec) -> dict:
 # --- worker process set-up --------------------------------------------------------------------
 
 
-def _exit_with_parent(parent: int) -> None:
+def process_alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie, killed but not yet reaped, counts as gone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _exit_with(sweep_pid: int) -> None:
     while True:
         time.sleep(0.5)
-        if os.getppid() != parent:
+        if not process_alive(sweep_pid):
             os._exit(0)
 
 
-def init_worker() -> None:
+def init_worker(sweep_pid: int) -> None:
     """Pool initializer: Ctrl-C is the sweep process's business (it stops the pool), and a worker
-    leaves when the sweep's process is gone (e.g. SIGKILLed) instead of lingering."""
+    leaves when the sweep's process is gone (e.g. SIGKILLed) instead of lingering. (The sweep
+    process is watched by pid: a forkserver worker's parent is the fork server, which itself stays
+    up while its workers do.)"""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+    threading.Thread(target=_exit_with, args=(sweep_pid,), daemon=True).start()

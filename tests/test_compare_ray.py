@@ -1,0 +1,35 @@
+"""The Ray backend runs the same sweep as the local pool, with identical results (local Ray, 2 CPUs)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from simulator.compare.plan import build_plan
+from simulator.compare.publish import publish
+from simulator.compare.sweep import run_sweep
+from simulator.scenario import load_scenario
+
+ray = pytest.importorskip("ray", reason="the optional extra collector-sim[ray] is not installed")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ray_backend_equals_local(tmp_path):
+    paths = []
+    for shipped in ("static.yaml", "migration.yaml"):
+        text = (ROOT / "scenarios" / shipped).read_text().splitlines()
+        p = tmp_path / shipped
+        p.write_text("\n".join("horizon_s: 1800" if ln.startswith("horizon_s:") else ln for ln in text) + "\n")
+        paths.append(p)
+    plan = build_plan([(p, load_scenario(p)) for p in paths], ["greedy", "tsp", "no_such_planner"], 3)
+    local, on_ray = tmp_path / "local", tmp_path / "ray"
+    a = run_sweep(plan, local, workers=2)
+    b = run_sweep(plan, on_ray, backend="ray", workers=2)
+    assert b.ran == len(plan.specs) and not ray.is_initialized()  # it started its own Ray and stopped it
+    assert {r["pid"] for r in a.records if "pid" in r}.isdisjoint({r["pid"] for r in b.records if "pid" in r})
+    publish(local, plan, a.records, "tsp")
+    publish(on_ray, plan, b.records, "tsp")
+    for name in ("results.csv", "summary.csv", "summary.json", "report.md"):
+        assert (on_ray / name).read_text() == (local / name).read_text(), name
+    assert sum(r["status"] == "failed" for r in b.records) == 2 * 3

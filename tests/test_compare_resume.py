@@ -1,0 +1,129 @@
+"""An interrupted `collector-sim compare` (Ctrl-C, then a real SIGKILL of the running process)
+continues with --resume and runs only the episodes that are missing."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import csv
+import sys
+
+from simulator.compare.plan import build_plan
+from simulator.compare.publish import publish
+from simulator.compare.sweep import run_sweep
+from simulator.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+_EXE = ROOT / ".venv" / "bin" / "collector-sim"
+CLI = [str(_EXE)] if _EXE.exists() else [sys.executable, "-m", "simulator.cli"]
+
+PLANNERS = "greedy,tsp"
+SEEDS = 20
+
+
+def short_copy(tmp_path: Path, shipped: str, horizon_s: int) -> Path:
+    text = (ROOT / "scenarios" / shipped).read_text().splitlines()
+    p = tmp_path / shipped
+    p.write_text("\n".join(f"horizon_s: {horizon_s}" if ln.startswith("horizon_s:") else ln for ln in text) + "\n")
+    return p
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def episodes(out: Path) -> dict[str, dict]:
+    found = {}
+    for p in (out / "episodes").glob("*.json"):
+        if not p.name.startswith("."):
+            found[p.name] = json.loads(p.read_text())
+    return found
+
+
+def start(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
+    cmd = [*CLI, "compare", str(scenario), "--planners", PLANNERS, "--seeds", str(SEEDS), "--out", str(out),
+           "--workers", "1", "-q", *extra]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_episodes(proc: subprocess.Popen, out: Path, at_least: int, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while len(episodes(out)) < at_least:
+        assert proc.poll() is None, f"sweep ended before it could be interrupted: {proc.stderr.read()}"
+        assert time.monotonic() < deadline, "no progress"
+        time.sleep(0.01)
+
+
+def gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return True
+    return "\nState:\tZ" in state
+
+
+def test_resume_after_ctrl_c_and_sigkill_runs_only_the_missing_episodes(tmp_path):
+    scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=14400)
+    out = tmp_path / "cmp"
+    total = 2 * SEEDS
+
+    first = start(scenario, out)
+    try:
+        wait_for_episodes(first, out, 3)
+        first.send_signal(signal.SIGINT)
+        _, err = first.communicate(timeout=60)
+    finally:
+        if first.poll() is None:
+            first.kill()
+    assert first.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    after_first = episodes(out)
+    assert 3 <= len(after_first) < total
+
+    second = start(scenario, out, "--resume")
+    try:
+        wait_for_episodes(second, out, len(after_first) + 3)
+        os.kill(second.pid, signal.SIGKILL)
+        second.wait(timeout=30)
+    finally:
+        if second.poll() is None:
+            second.kill()
+    after_second = episodes(out)
+    assert len(after_first) < len(after_second) < total
+    # The killed sweep's pool workers leave with it instead of lingering.
+    workers = {r["pid"] for r in after_second.values()} - {r["pid"] for r in after_first.values()}
+    deadline = time.monotonic() + 10
+    while not all(gone(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert workers and all(gone(p) for p in workers)
+    # Episodes that finished earlier are untouched.
+    for name, rec in after_first.items():
+        assert after_second[name] == rec
+
+    third = subprocess.run([*CLI, "compare", str(scenario), "--planners", PLANNERS, "--seeds", str(SEEDS),
+                            "--out", str(out), "--workers", "2", "-q", "--resume"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert third.returncode == 0, third.stderr
+    final = episodes(out)
+    assert len(final) == total
+    for name, rec in after_second.items():
+        assert final[name] == rec
+    new = [r for name, r in final.items() if name not in after_second]
+    assert len(new) == total - len(after_second)
+    assert len({r["run_id"] for r in new}) == 1
+    assert f"{total - len(after_second)} run now, {len(after_second)} from an earlier run" in third.stderr.replace("\n", " ")
+
+    # And the pieced-together sweep says exactly what an uninterrupted one says.
+    fresh = tmp_path / "fresh"
+    plan = build_plan([(scenario, load_scenario(scenario))], PLANNERS.split(","), SEEDS)
+    result = run_sweep(plan, fresh, workers=2)
+    publish(fresh, plan, result.records, "tsp")
+    assert (fresh / "results.csv").read_text() == (out / "results.csv").read_text()
+    assert (fresh / "summary.json").read_text() == (out / "summary.json").read_text()
+    assert len(read_csv(out / "results.csv")) == total

@@ -1,0 +1,91 @@
+"""Statistics of `collector-sim compare` against cases whose answer is known independently."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from simulator.compare import stats
+
+
+def test_bootstrap_ci_of_a_normal_sample_matches_the_analytic_interval():
+    rng = np.random.default_rng(7)
+    x = rng.normal(10.0, 2.0, size=400)
+    lo, hi = stats.bootstrap_ci(x)
+    half = 1.959964 * x.std(ddof=1) / np.sqrt(len(x))
+    assert lo < x.mean() < hi
+    assert lo == pytest.approx(x.mean() - half, abs=0.1 * half)
+    assert hi == pytest.approx(x.mean() + half, abs=0.1 * half)
+
+
+def test_percentile_bootstrap_equals_the_hand_computed_one_on_a_small_sample():
+    # Every resample of (0, 1) with n = 2 is (0,0), (0,1), (1,0) or (1,1): the mean's bootstrap
+    # distribution is 0, 1/2, 1 with probabilities 1/4, 1/2, 1/4, so the 95% percentile interval is [0, 1].
+    lo, hi = stats.bootstrap_ci([0.0, 1.0], method="percentile")
+    assert (lo, hi) == (0.0, 1.0)
+    # Ten values, 80% interval: the 10th and 90th percentiles of the resampled means, computed here
+    # with plain numpy resampling, agree with scipy's to within resampling noise.
+    x = np.arange(10.0)
+    rng = np.random.default_rng(1)
+    means = x[rng.integers(0, len(x), size=(200_000, len(x)))].mean(axis=1)
+    want = np.percentile(means, [10, 90])
+    got = stats.bootstrap_ci(x, confidence=0.8, method="percentile", n_resamples=99_999)
+    assert got == pytest.approx(tuple(want), abs=0.06)
+
+
+def test_bootstrap_ci_covers_the_true_mean_about_95_percent_of_the_time():
+    rng = np.random.default_rng(11)
+    hits = 0
+    trials = 200
+    for _ in range(trials):
+        lo, hi = stats.bootstrap_ci(rng.normal(3.0, 1.0, size=25), n_resamples=1999)
+        hits += lo <= 3.0 <= hi
+    assert 0.88 <= hits / trials <= 0.99
+
+
+def test_bootstrap_is_reproducible_and_handles_degenerate_samples():
+    x = [0.3, 0.9, 0.1, 0.5, 0.7]
+    assert stats.bootstrap_ci(x) == stats.bootstrap_ci(list(x))
+    assert stats.bootstrap_ci([4.0, 4.0, 4.0]) == (4.0, 4.0)
+    assert stats.bootstrap_ci([4.0]) == (None, None)
+    d = stats.describe([])
+    assert d["n"] == 0 and d["mean"] is None
+
+
+def test_describe_mean_median_and_iqm():
+    x = [1.0, 2.0, 3.0, 4.0, 100.0, 5.0, 6.0, 7.0]
+    d = stats.describe(x)
+    assert d["mean"] == pytest.approx(np.mean(x))
+    assert d["median"] == pytest.approx(4.5)
+    # IQM of 8 values: drop the 2 lowest and the 2 highest, average the middle 4 (3, 4, 5, 6).
+    assert d["iqm"] == pytest.approx(4.5)
+    assert d["ci_low"] <= d["mean"] <= d["ci_high"]
+
+
+def test_paired_difference_and_probability_of_improvement():
+    cand = {1: 0.9, 2: 0.8, 3: 0.5, 4: 0.7, 5: 0.6}
+    ref = {1: 0.8, 2: 0.8, 3: 0.6, 4: 0.6, 5: 0.5, 6: 0.99}  # seed 6 has no partner: left out
+    up = stats.paired_difference(cand, ref, +1)
+    diffs = [cand[s] - ref[s] for s in range(1, 6)]
+    assert up["n_pairs"] == 5
+    assert up["mean_diff"] == pytest.approx(np.mean(diffs))
+    assert (up["wins"], up["ties"], up["losses"]) == (3, 1, 1)
+    assert up["prob_improvement"] == pytest.approx((3 + 0.5) / 5)
+    assert up["ci_low"] <= up["mean_diff"] <= up["ci_high"]
+    assert up["poi_ci_low"] <= up["prob_improvement"] <= up["poi_ci_high"]
+    assert up["wilcoxon_p"] == pytest.approx(sps.wilcoxon(diffs, zero_method="zsplit").pvalue)
+    down = stats.paired_difference(cand, ref, -1)  # "lower is better": wins and losses swap
+    assert (down["wins"], down["losses"]) == (1, 3)
+    assert down["prob_improvement"] == pytest.approx(1 - up["prob_improvement"])
+    assert stats.paired_difference({1: 1.0}, {2: 1.0}, +1)["n_pairs"] == 0
+
+
+def test_best_planner_follows_the_metric_direction():
+    def row(planner, ratio, energy):
+        return {"scenario": "s", "planner": planner,
+                "metrics": {"collection_ratio": {"mean": ratio}, "energy_used_j": {"mean": energy}}}
+
+    summary = [row("a", 0.9, 50.0), row("b", 0.7, 10.0), row("c", None, None)]
+    assert stats.best_planners(summary, "s", "collection_ratio") == {"a"}
+    assert stats.best_planners(summary, "s", "energy_used_j") == {"b"}
