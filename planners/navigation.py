@@ -45,6 +45,10 @@ def nearest_safe_steps(x: int, y: int, obs: Observation) -> tuple[int, list[int]
     return best, cell
 
 
+def r2_of(radius: float) -> float:
+    return radius * radius + EPS
+
+
 class Layout:
     """What the static planners derive from a relay layout, safe spots and range."""
 
@@ -52,9 +56,12 @@ class Layout:
         rel = obs.relays
         self.radius = obs.range_cells
         self.big = int(math.floor(obs.range_cells + EPS))
-        self.back = [nearest_safe_steps(x, y, obs)[0] + self.big for x, y in zip(rel.x, rel.y)]
+        # Slots from anywhere in a relay's range to a safe spot are at most the relay's own
+        # distance plus the largest Manhattan offset inside the disk (2 for a radius of 1.5).
+        reach = max(a + b for a in range(self.big + 1) for b in range(self.big + 1) if a * a + b * b <= r2_of(obs.range_cells))
+        self.back = [nearest_safe_steps(x, y, obs)[0] + reach for x, y in zip(rel.x, rel.y)]
         self.heading: dict[tuple, Decision] = {}  # (x, y, tx, ty, radius, kind) -> Decision
-        r2 = obs.range_cells * obs.range_cells + EPS
+        r2 = r2_of(obs.range_cells)
         self.in_range: dict[tuple[int, int], list[int]] = {}
         for i, (x, y) in enumerate(zip(rel.x, rel.y)):
             for dx in range(-self.big, self.big + 1):

@@ -158,6 +158,7 @@ class Simulation:
         self.pending: Observation | None = None
         self.process = self.env.process(self._mobile())
         self._static_columns: tuple | None = None
+        self._snapshots: tuple | None = None
         self._obs_constants = {
             "grid_size": self.grid,
             "cell_m": float(s.grid.cell_m),
@@ -197,6 +198,7 @@ class Simulation:
             self._some_inactive = len(self._active_idx) < self.bank.count
             self._next_activation = self._upcoming_activation(t)
             self._static_columns = None
+            self._snapshots = None
 
     # --- observation -------------------------------------------------------------------------
 
@@ -214,8 +216,15 @@ class Simulation:
             )
         ids, xs, ys, caps = self._static_columns
         every = len(ids) == self.bank.count
+        if self._snapshots is None:  # copy-on-write: observations already handed out keep theirs
+            collected = self.bank.collected_bits if every else self.bank.collected_bits[idx]
+            self._snapshots = (
+                collected.tolist(),
+                list(self.last_collected) if every else [self.last_collected[i] for i in ids],
+                list(self.last_visited) if every else [self.last_visited[i] for i in ids],
+            )
+        collected, last_collected, last_visited = self._snapshots
         buffered = self.bank.buffered_bits if every else self.bank.buffered_bits[idx]
-        collected = self.bank.collected_bits if every else self.bank.collected_bits[idx]
         relays = trusted(
             RelayTable,
             {
@@ -224,9 +233,9 @@ class Simulation:
                 "y": ys,
                 "buffered_bits": buffered.tolist(),
                 "capacity_bits": caps,
-                "collected_bits": collected.tolist(),
-                "last_collected_s": list(self.last_collected) if every else [self.last_collected[i] for i in ids],
-                "last_visited_s": list(self.last_visited) if every else [self.last_visited[i] for i in ids],
+                "collected_bits": collected,
+                "last_collected_s": last_collected,
+                "last_visited_s": last_visited,
             },
         )
         values = dict(self._obs_constants)
@@ -297,8 +306,7 @@ class Simulation:
         self.bank.sync(now)
         if now >= self._next_activation:
             self._refresh_active(now)
-        self._mark_visits(now)
-        bits, served, rx_j = self._collect(now)
+        bits, served, rx_j = self._collect(now, self._mark_visits(now))
         reward = self._reward(bits, cost + rx_j, move)
         if self.energy_j <= EPS and self.position not in self.safe:
             self.energy_j = 0.0
@@ -321,15 +329,16 @@ class Simulation:
         if self.record:
             self._trace(now, move._value_, refused, bits, served, reward)
 
-    def _collect(self, now: float) -> tuple[int, int, float]:
-        near = self._in_range.get(self.position)
-        if near is None:
+    def _collect(self, now: float, near: frozenset[int]) -> tuple[int, int, float]:
+        if not near:
             return 0, -1, 0.0
-        near = near[self.active_from[near] <= now]
-        if len(near) == 0:
+        buffered = self.bank.buffered_bits
+        if len(near) == 1:
+            (k,) = near
+        else:
+            k = max(near, key=lambda r: (buffered[r], -r))
+        if buffered[k] == 0:
             return 0, -1, 0.0
-        buf = self.bank.buffered_bits[near]
-        k = int(near[int(np.argmax(buf))])
         budget = self.budget_bits
         if self.rx_j_per_bit > 0:
             budget = min(budget, int(self.energy_j / self.rx_j_per_bit))
@@ -343,6 +352,7 @@ class Simulation:
         self.relay_tx_j += bits * (self._e_elec + self._eps_amp * self._relay_distance2_m2(k))
         self.collections[k] += 1
         self.last_collected[k] = float(now)
+        self._snapshots = None
         return bits, k, rx_j
 
     def _relay_distance2_m2(self, k: int) -> float:
@@ -351,15 +361,19 @@ class Simulation:
         dy = (self.position[1] - self.relay_cells[k, 1]) * cell
         return float(dx * dx + dy * dy + self._altitude2)
 
-    def _mark_visits(self, now: float) -> None:
+    def _mark_visits(self, now: float) -> frozenset[int]:
+        """Record the relays in range of the node's cell; returns them."""
         near = self._in_range_sets.get(self.position, _EMPTY)
-        if self._some_inactive:
+        if self._some_inactive and near:
             near = frozenset(k for k in near if self.active_from[k] <= now)
-        for k in near:
-            self.last_visited[k] = float(now)
-            if k not in self._in_range_now:
-                self.visits[k] += 1
+        if near:
+            for k in near:
+                self.last_visited[k] = float(now)
+                if k not in self._in_range_now:
+                    self.visits[k] += 1
+            self._snapshots = None
         self._in_range_now = near
+        return near
 
     def _reward(self, bits: int, energy_j: float, move: Move) -> float:
         r = self.reward_cfg

@@ -50,7 +50,7 @@ def worlds(draw):
             "grid": {"size": m, "cell_m": 100.0},
             "clusters": clusters,
             "relays": {"buffer_bits": draw(st.sampled_from([3000, 20_000, 200_000]))},
-            "link": {"rate_bps": draw(st.sampled_from([500.0, 5000.0])), "range_cells": draw(st.sampled_from([0.0, 1.0, 1.5]))},
+            "link": {"rate_bps": draw(st.sampled_from([500.0, 5000.0])), "range_cells": draw(st.sampled_from([0.0, 1.0, 1.5, 2.0, 2.3]))},
             "mobile": {
                 "battery_j": draw(st.sampled_from([4000.0, 30_000.0, 300_000.0])),
                 "start": [0, 0],
