@@ -268,6 +268,7 @@ def test_a_planner_that_raises_and_dqn_do_not_stop_the_sweep(scenarios, tmp_path
         (["{s}", "--seeds", "0"], "--seeds 0"),
         (["{s}", "--planners", "greedy,random", "--reference", "tsp"], "--reference tsp"),
         (["{s}", "--backend", "slurm"], "--backend"),
+        (["{s}", "{s}"], "also the name of"),
     ],
 )
 def test_bad_input_is_one_clear_error_and_exit_2(scenarios, tmp_path, args, says):
@@ -285,6 +286,21 @@ def test_an_existing_sweep_needs_resume(sweep_w2):
     r = run_cli("compare", *[f for _, f, _ in plan.scenarios], "--seeds", 4, "--out", out)
     assert r.returncode == 2 and "--resume" in r.stderr and "Traceback" not in r.stderr
     assert sorted(p.stat().st_mtime_ns for p in (out / "episodes").glob("*.json")) == before
+
+
+def test_a_sweep_episode_is_reproduced_by_a_single_run(sweep_w2):
+    from planners.registry import make_planner
+    from simulator.compare.worker import scalar_metrics
+    from simulator.episode import run_episode
+
+    plan, out, _ = sweep_w2
+    rows = read_csv(out / "results.csv")
+    name, path, scenario = plan.scenarios[1]
+    seed = sweep_seeds(scenario, 4)[2]
+    row = next(r for r in rows if r["scenario"] == name and r["planner"] == "tsp" and r["seed"] == str(seed))
+    _, metrics = run_episode(load_scenario(path).with_seed(seed), make_planner("tsp"), record=False)
+    for k, v in scalar_metrics(metrics).items():
+        assert row[k] == str(v), k
 
 
 def test_planner_list_syntax():

@@ -1,0 +1,69 @@
+"""Wall time of a `collector-sim compare` sweep with 1 and 2 workers, and the speed-up.
+
+The sweep: 2 scenarios (diurnal, static: the shipped files, full horizons) x 3 planners (greedy,
+tsp, random) x 8 paired seeds = 48 episodes, run by ``simulator.compare.sweep.run_sweep`` exactly
+as the command does (process pool, planners cached per worker, every episode persisted atomically,
+showcase trajectories rendered). The report step (serial statistics and figures) is timed once,
+separately. A tiny warm-up sweep starts the fork server first, so neither timed run pays for it.
+
+    .venv/bin/python bench/compare_scaling.py [--seeds 8] [--repeat 1]
+
+Last line: a JSON object with both times and the speed-up (the floor is 1.7 on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from simulator.compare.plan import build_plan
+from simulator.compare.publish import publish
+from simulator.compare.sweep import run_sweep
+from simulator.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = [ROOT / "scenarios" / "diurnal.yaml", ROOT / "scenarios" / "static.yaml"]
+PLANNERS = ["greedy", "tsp", "random"]
+
+
+def timed_sweep(plan, workers: int) -> tuple[float, list[dict], Path]:
+    out = Path(tempfile.mkdtemp(prefix=f"compare-w{workers}-"))
+    t0 = time.perf_counter()
+    result = run_sweep(plan, out, workers=workers)
+    return time.perf_counter() - t0, result.records, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--repeat", type=int, default=1, help="best of N runs per worker count")
+    args = ap.parse_args()
+
+    plan = build_plan([(p, load_scenario(p)) for p in SCENARIOS], PLANNERS, args.seeds)
+    warm = build_plan([(SCENARIOS[1], load_scenario(SCENARIOS[1]).model_copy(update={"horizon_s": 600.0}))], ["greedy"], 2)
+    run_sweep(warm, Path(tempfile.mkdtemp(prefix="compare-warm-")), workers=2)
+
+    times = {1: [], 2: []}
+    for _ in range(args.repeat):
+        for w in (1, 2):
+            t, records, out = timed_sweep(plan, w)
+            times[w].append(t)
+            if w == 1:
+                episode_s = sum(r["wall_s"] for r in records)
+                t0 = time.perf_counter()
+                publish(out, plan, records, "tsp")
+                report_s = time.perf_counter() - t0
+            print(f"workers={w}: {len(records)} episodes in {t:.2f} s", flush=True)
+    t1, t2 = min(times[1]), min(times[2])
+    print(f"sum of per-episode times (1 worker): {episode_s:.2f} s; report (serial, once): {report_s:.2f} s")
+    print(json.dumps({
+        "episodes": len(plan.specs), "workers_1_s": round(t1, 3), "workers_2_s": round(t2, 3),
+        "speedup": round(t1 / t2, 3), "report_s": round(report_s, 3), "floor": 1.7,
+    }))
+
+
+if __name__ == "__main__":
+    main()
