@@ -38,13 +38,18 @@ from service.schemas import (
     NextMovesResponse,
     PlannersResponse,
     Readiness,
+    SessionInfo,
+    SessionRequest,
+    SessionStepRequest,
+    SessionStepResponse,
 )
+from service.sessions import SessionLimit, SessionNotFound, SessionStore, StepConflict
 from service.settings import ServiceSettings, get_settings
 
 log = logging.getLogger("collector_sim.service")
 
 API_VERSION = "1.0.0"
-REQUEST_MODELS = (NextMoveRequest, NextMovesRequest)
+REQUEST_MODELS = (NextMoveRequest, NextMovesRequest, SessionRequest, SessionStepRequest)
 
 
 def _body_schema(model) -> dict:
@@ -76,12 +81,13 @@ class Service:
         self.settings = settings
         self.metrics = ServiceMetrics()
         self.pool: PlannerPool | None = None
+        self.sessions = SessionStore(settings.max_sessions, settings.session_ttl_s)
 
     def start(self) -> None:
         s = self.settings
         names_with_models = {"dqn", *s.planner_models}
         paths = {n: s.model_path_for(n) for n in names_with_models if s.model_path_for(n) is not None}
-        self.pool = PlannerPool(paths, s.extra_planners, s.seeded_instances).load()
+        self.pool = PlannerPool(paths, s.extra_planners).load()
 
     def endpoint(self, label: str, decide):
         """``body -> Response`` for one decision endpoint: timed, counted, and never raising."""
@@ -127,6 +133,54 @@ class Service:
         out["planner"] = req.planner
         out["model_version"] = entry.model_version
         return json_response(out), req.planner, 1
+
+    def open_session(self, body: bytes) -> tuple[Response, str, int]:
+        try:
+            req = SessionRequest.model_validate_json(body)
+        except ValidationError as e:
+            return validation_response(e), "(invalid)", 0
+        try:
+            session = self.sessions.open(self.pool.entry(req.planner), req.seed)
+        except PlannerNotFound as e:
+            return error_response(404, str(e)), "(unknown)", 0
+        except PlannerUnavailable as e:
+            return error_response(503, str(e)), req.planner, 0
+        except SessionLimit as e:
+            return error_response(429, str(e)), req.planner, 0
+        return json_response({
+            "session": session.id, "planner": req.planner, "model_version": session.entry.model_version,
+            "seed": req.seed, "ttl_s": self.settings.session_ttl_s,
+        }, 201), req.planner, 0
+
+    def session_step(self, session_id: str, body: bytes) -> tuple[Response, str, int]:
+        try:
+            req = SessionStepRequest.model_validate_json(body)
+        except ValidationError as e:
+            return validation_response(e), "(invalid)", 0
+        try:
+            session = self.sessions.get(session_id)
+            repeat = self.sessions.check_step(session, req.step)
+        except SessionNotFound as e:
+            return error_response(404, str(e)), "(unknown)", 0
+        except StepConflict as e:
+            return error_response(409, str(e)), "(conflict)", 0
+        name = session.entry.name
+        if not repeat:
+            obs = req.observation
+            try:
+                out = _decision_dict(session.planner.decide(obs), obs.allowed_moves, "observation")
+            except Exception as e:
+                return _planner_failure(name, e), name, 1
+            out.update(planner=name, model_version=session.entry.model_version, session=session.id, step=req.step)
+            session.last_step, session.last_answer = req.step, out
+        return json_response(session.last_answer), name, 0 if repeat else 1
+
+    def close_session(self, session_id: str) -> Response:
+        try:
+            self.sessions.close(session_id)
+        except SessionNotFound as e:
+            return error_response(404, str(e))
+        return Response(status_code=204)
 
     def next_moves(self, body: bytes) -> tuple[Response, str, int]:
         try:
@@ -230,6 +284,31 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         """The next moves for a batch of observations (many nodes or simulations); the DQN answers
         the whole batch in one forward pass."""
         return handle_next_moves(await request.body())
+
+    handle_open_session = service.endpoint("sessions", service.open_session)
+
+    @app.post("/v1/sessions", status_code=201, response_model=SessionInfo, tags=["sessions"],
+              responses={k: ERROR_RESPONSES[k] for k in (401, 404, 413, 422, 429, 503)},
+              openapi_extra=_body_schema(SessionRequest))
+    async def open_session(request: Request) -> Response:
+        """Open an episode for a planner that keeps memory between moves (``episodic`` in
+        /v1/planners); stateless planners work in sessions too."""
+        return handle_open_session(await request.body())
+
+    step_handler = service.endpoint("session-next-move", lambda pair: service.session_step(*pair))
+
+    @app.post("/v1/sessions/{session_id}/next-move", response_model=SessionStepResponse, tags=["sessions"],
+              responses={k: ERROR_RESPONSES[k] for k in (401, 404, 409, 413, 422, 503)},
+              openapi_extra=_body_schema(SessionStepRequest))
+    async def session_next_move(session_id: str, request: Request) -> Response:
+        """The next move of the session's episode; repeating a step returns the same answer."""
+        return step_handler((session_id, await request.body()))
+
+    @app.delete("/v1/sessions/{session_id}", status_code=204, response_class=Response, tags=["sessions"],
+                responses={401: ERROR_RESPONSES[401], 404: ERROR_RESPONSES[404]})
+    async def close_session(session_id: str) -> Response:
+        """Close a session (idle sessions also expire)."""
+        return service.close_session(session_id)
 
     @app.get("/metrics", tags=["health"], response_class=Response,
              responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}, 401: ERROR_RESPONSES[401]})

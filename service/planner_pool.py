@@ -2,8 +2,11 @@
 
 A planner that fails to load (import error, missing or corrupt checkpoint) is kept as an
 ``unavailable`` entry with the reason, so requests for it get 503 while the others keep working.
-Planners with a seed (they override ``reset``, like ``random``) get one shallow copy per seed,
-kept in a bounded LRU, so a request carrying the episode's seed decides as the in-process planner.
+
+*Episodic* planners (they override ``reset``: ``random`` takes the episode's seed there,
+``dqn-target`` keeps the target it flies to) never share state between requests: a stateless
+request gets a fresh shallow copy (the loaded network is shared, read-only), reset with the request's
+seed; a session (service.sessions) keeps its own copy for the whole episode.
 """
 
 from __future__ import annotations
@@ -11,11 +14,9 @@ from __future__ import annotations
 import copy
 import inspect
 import logging
-from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import import_module
 from pathlib import Path
-from threading import Lock
 
 from planners.base import Planner
 from planners.registry import planner_class, planner_names
@@ -45,9 +46,8 @@ class PlannerEntry:
     error: str | None = None
     description: str = ""
     learned: bool = False
-    seeded: bool = False
+    episodic: bool = False
     moves: tuple[str, ...] = tuple(m.value for m in MOVE_ORDER)
-    _by_seed: OrderedDict[int, Planner] = field(default_factory=OrderedDict)
 
     @property
     def model_version(self) -> str | None:
@@ -60,9 +60,18 @@ class PlannerEntry:
             "learned": self.learned,
             "model_version": self.model_version,
             "allowed_moves": list(self.moves),
+            "episodic": self.episodic,
             "available": self.planner is not None,
             "error": self.error,
         }
+
+    def fresh(self, seed: int | None) -> Planner:
+        """A planner for one episode (episodic planners) or the shared one (stateless planners)."""
+        if not self.episodic:
+            return self.planner
+        planner = copy.copy(self.planner)
+        planner.reset(seed=seed)
+        return planner
 
 
 def _load_class(name: str, extra: dict[str, str]) -> type[Planner]:
@@ -81,20 +90,15 @@ def _construct(cls: type[Planner], name: str, model_path: Path | None) -> Planne
     params = inspect.signature(cls).parameters
     for p in MODEL_PARAMETERS:
         if p in params:
-            if not Path(model_path).is_file():
-                raise FileNotFoundError(f"model file {model_path} does not exist")
             return cls(**{p: model_path})
     raise TypeError(f"a model path is configured for {name!r} but {cls.__name__} takes none")
 
 
 class PlannerPool:
-    def __init__(self, model_paths: dict[str, Path] | None = None, extra: dict[str, str] | None = None,
-                 seeded_instances: int = 64):
+    def __init__(self, model_paths: dict[str, Path] | None = None, extra: dict[str, str] | None = None):
         self.model_paths = dict(model_paths or {})
         self.extra = dict(extra or {})
-        self.seeded_instances = seeded_instances
         self.entries: dict[str, PlannerEntry] = {}
-        self._lock = Lock()
 
     def names(self) -> list[str]:
         return sorted(set(planner_names()) | set(self.extra))
@@ -110,7 +114,7 @@ class PlannerPool:
             cls = _load_class(name, self.extra)
             entry.description = getattr(cls, "description", "")
             entry.learned = bool(getattr(cls, "learned", False))
-            entry.seeded = cls.reset is not Planner.reset
+            entry.episodic = cls.reset is not Planner.reset
             entry.planner = _construct(cls, name, self.model_paths.get(name))
             moves = getattr(entry.planner, "moves", None) or getattr(cls, "moves", None)
             if moves:
@@ -120,25 +124,17 @@ class PlannerPool:
             log.warning("planner %s failed to load: %s", name, entry.error)
         return entry
 
-    def get(self, name: str, seed: int | None = None) -> tuple[PlannerEntry, Planner]:
+    def entry(self, name: str) -> PlannerEntry:
         entry = self.entries.get(name)
         if entry is None:
             raise PlannerNotFound(name, sorted(self.entries))
         if entry.planner is None:
             raise PlannerUnavailable(name, entry.error or "not loaded")
-        if seed is None or not entry.seeded:
-            return entry, entry.planner
-        with self._lock:
-            planner = entry._by_seed.get(seed)
-            if planner is None:
-                planner = copy.copy(entry.planner)
-                planner.reset(seed=seed)
-                entry._by_seed[seed] = planner
-                if len(entry._by_seed) > self.seeded_instances:
-                    entry._by_seed.popitem(last=False)
-            else:
-                entry._by_seed.move_to_end(seed)
-        return entry, planner
+        return entry
+
+    def get(self, name: str, seed: int | None = None) -> tuple[PlannerEntry, Planner]:
+        entry = self.entry(name)
+        return entry, entry.fresh(seed)
 
     def ready(self) -> list[str]:
         return [n for n, e in self.entries.items() if e.planner is not None]

@@ -41,6 +41,17 @@ class NextMovesRequest(_Strict):
     seed: Seed = None
 
 
+class SessionRequest(_Strict):
+    planner: PlannerName
+    seed: Seed = None
+
+
+class SessionStepRequest(_Strict):
+    step: Annotated[int, Field(ge=0, le=2**63 - 1, description="0 for the first move, then 1, 2, ...; "
+                                                                "repeat a step to get the same answer again")]
+    observation: Observation
+
+
 class DecisionOut(_Strict):
     move: MoveName
     target: Cell | None = Field(None, description="the cell the planner heads to, when it has one")
@@ -58,12 +69,27 @@ class NextMovesResponse(_Strict):
     decisions: list[DecisionOut]
 
 
+class SessionStepResponse(NextMoveResponse):
+    session: str
+    step: int
+
+
+class SessionInfo(_Strict):
+    session: str
+    planner: str
+    model_version: str | None
+    seed: int | None
+    ttl_s: float = Field(description="the session closes after this long without a request")
+
+
 class PlannerInfo(_Strict):
     name: str
     description: str
     learned: bool
     model_version: str | None
     allowed_moves: list[str]
+    episodic: bool = Field(description="keeps memory within an episode (or takes its seed): use a session "
+                                       "for in-process behaviour; stateless requests get a fresh planner")
     available: bool
     error: str | None = Field(None, description="why the planner is unavailable (its requests get 503)")
 
@@ -95,7 +121,9 @@ class ErrorResponse(BaseModel):
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     401: {"model": ErrorResponse, "description": "API key missing or wrong"},
     404: {"model": ErrorResponse, "description": "unknown planner"},
+    409: {"model": ErrorResponse, "description": "session step out of order"},
     413: {"model": ErrorResponse, "description": "request body too large"},
     422: {"model": ErrorResponse, "description": "malformed or inconsistent observation (names the field)"},
+    429: {"model": ErrorResponse, "description": "too many open sessions"},
     503: {"model": ErrorResponse, "description": "this planner failed to load; the others keep working"},
 }

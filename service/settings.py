@@ -34,9 +34,8 @@ class ServiceSettings(BaseSettings):
     cors_origins: list[str] = Field(
         default_factory=list, description='JSON list of allowed origins; empty (default): CORS off'
     )
-    seeded_instances: int = Field(
-        64, gt=0, description="planners with a seed (random): most per-seed instances kept per worker"
-    )
+    max_sessions: int = Field(1024, gt=0, description="most open sessions per worker (more: 429)")
+    session_ttl_s: float = Field(600.0, gt=0, description="a session idle this long is closed")
 
     def model_path_for(self, planner: str) -> Path | None:
         if planner == "dqn" and self.dqn_model_path is not None:

@@ -2,8 +2,11 @@
 
 It sends the Observation our simulator built, as JSON, to ``POST /v1/next-move`` over one kept-alive
 HTTP connection, with the episode's seed (``reset``), so the service's planner decides exactly as the
-same planner in-process and the run's metrics.json is identical. ``decide_batch`` uses
-``POST /v1/next-moves`` for callers that step many simulations together.
+same planner in-process and the run's metrics.json is identical. A planner the service marks
+``episodic`` (it keeps memory within an episode) is asked through a session instead: ``reset`` opens
+one, each move is a numbered step, and a step whose answer was lost is retried once (the service
+answers a repeated step with the same move). ``decide_batch`` uses ``POST /v1/next-moves`` for
+callers that step many simulations together.
 """
 
 from __future__ import annotations
@@ -40,10 +43,13 @@ def _detail(response: httpx.Response) -> str:
 
 class RemotePlanner:
     def __init__(self, url: str, planner: str, *, api_key: str | None = None, timeout_s: float = 30.0,
-                 client: httpx.Client | None = None):
+                 client: httpx.Client | None = None, session: bool | None = None):
         self.url = url.rstrip("/")
         self.planner = planner
         self.seed: int | None = None
+        self.use_session = session  # None: decided by check() from the planner's ``episodic``
+        self.session_id: str | None = None
+        self.step = 0
         key = api_key if api_key is not None else os.environ.get(API_KEY_ENV)
         headers = {"content-type": "application/json"}
         if key:
@@ -73,16 +79,32 @@ class RemotePlanner:
 
     def reset(self, seed: int | None = None) -> None:
         self.seed = seed
+        if self.use_session:
+            self._close_session()
+            self._open_session()
+
+    def _answer(self, observation: Observation) -> dict:
+        self.requests += 1
+        obs_json = observation.model_dump_json().encode()
+        if not self.use_session:
+            return self._post("/v1/next-move", b'"observation":' + obs_json)
+        if self.session_id is None:
+            self._open_session()
+        content = b'{"step":' + str(self.step).encode() + b',"observation":' + obs_json + b"}"
+        path = f"/v1/sessions/{self.session_id}/next-move"
+        body = self._send(path, content, retries=1)
+        self.step += 1
+        return body
 
     def decide(self, observation: Observation) -> Decision:
-        body = self._post("/v1/next-move", b'"observation":' + observation.model_dump_json().encode())
+        body = self._answer(observation)
         return Decision(move=body["move"], target=body.get("target"), target_kind=body.get("target_kind"))
 
     def act(self, observation: Observation) -> Move:
-        body = self._post("/v1/next-move", b'"observation":' + observation.model_dump_json().encode())
-        return Move(body["move"])
+        return Move(self._answer(observation)["move"])
 
     def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
+        self.requests += 1
         items = b",".join(o.model_dump_json().encode() for o in observations)
         body = self._post("/v1/next-moves", b'"observations":[' + items + b"]")
         return [Decision(**d) for d in body["decisions"]]
@@ -103,9 +125,25 @@ class RemotePlanner:
                 f"planner {self.planner!r} is unavailable at {self.url}: {entry.get('error') or 'failed to load'}"
             )
         self.model_version = entry.get("model_version")
+        if self.use_session is None:
+            self.use_session = bool(entry.get("episodic", False))
         return entry
 
+    def _open_session(self) -> None:
+        seed = b"null" if self.seed is None else str(int(self.seed)).encode()
+        info = self._send("/v1/sessions", b'{"planner":' + self._name_json + b',"seed":' + seed + b"}")
+        self.session_id, self.step = info["session"], 0
+
+    def _close_session(self) -> None:
+        if self.session_id is not None:
+            try:
+                self._client.delete(f"/v1/sessions/{self.session_id}")
+            except httpx.HTTPError:
+                pass  # it expires on its own
+            self.session_id = None
+
     def close(self) -> None:
+        self._close_session()
         self._client.close()
 
     def __enter__(self) -> RemotePlanner:
@@ -123,12 +161,20 @@ class RemotePlanner:
 
     def _post(self, path: str, payload: bytes) -> dict:
         seed = b"null" if self.seed is None else str(int(self.seed)).encode()
-        content = b'{"planner":' + self._name_json + b',"seed":' + seed + b"," + payload + b"}"
-        try:
-            response = self._client.post(path, content=content)
-        except httpx.HTTPError as e:
-            raise RemotePlannerError(f"cannot reach the planner service at {self.url}: {str(e) or type(e).__name__}") from None
-        self.requests += 1
+        return self._send(path, b'{"planner":' + self._name_json + b',"seed":' + seed + b"," + payload + b"}")
+
+    def _send(self, path: str, content: bytes, retries: int = 0) -> dict:
+        for attempt in range(retries + 1):
+            try:
+                response = self._client.post(path, content=content)
+                break
+            except httpx.TransportError as e:
+                if attempt == retries:
+                    raise RemotePlannerError(
+                        f"cannot reach the planner service at {self.url}: {str(e) or type(e).__name__}"
+                    ) from None
+            except httpx.HTTPError as e:
+                raise RemotePlannerError(f"the planner service at {self.url} failed: {str(e) or type(e).__name__}") from None
         return self._json(response, path)
 
     def _json(self, response: httpx.Response, path: str) -> dict:

@@ -145,7 +145,8 @@ def test_planners_lists_every_registered_and_extra_planner(client):
     assert ckpt["allowed_moves"] == ["north", "east", "south", "west"]
     assert not by_name["broken"]["available"] and "no such file" in by_name["broken"]["error"]
     assert not by_name["ckpt_corrupt"]["available"]
-    assert "does not exist" in by_name["ckpt_missing"]["error"]
+    assert "FileNotFoundError" in by_name["ckpt_missing"]["error"]
+    assert by_name["random"]["episodic"] and not by_name["greedy"]["episodic"]
 
 
 # --- decisions -----------------------------------------------------------------------------------

@@ -1,0 +1,217 @@
+"""Sessions: episodes of planners that keep memory between moves. Step numbering and retries,
+limits and expiry, independence of sessions, and remote-vs-in-process parity for a stateful planner."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+
+import httpx
+import pytest
+
+from planners.registry import planner_names
+from service.planner_pool import PlannerPool
+from service.sessions import SessionLimit, SessionNotFound, SessionStore, StepConflict
+from service.testing import ROOT, ServiceProcess, sample_observations
+from simulator.episode import run_episode
+from simulator.outputs import metrics_json
+from simulator.remote import RemotePlanner
+from simulator.scenario import load_scenario
+
+STATEFUL = textwrap.dedent('''
+    from planners.base import Planner
+    from planners.greedy import GreedyPlanner
+    from simulator.observation import Decision
+
+    CYCLE = ["north", "east", "south", "west"]
+
+
+    class LapPlanner(Planner):
+        """Greedy, but every 7th move of an episode it takes the next move of a fixed cycle:
+        its answers depend on how many moves it has made, so only a session reproduces it."""
+
+        name = "lap"
+        description = "greedy with a move counter"
+
+        def __init__(self):
+            self.greedy = GreedyPlanner()
+            self.count = 0
+
+        def reset(self, seed=None):
+            self.count = 0
+
+        def decide(self, obs):
+            self.count += 1
+            if self.count % 7 == 0:
+                return Decision(move=CYCLE[(self.count // 7) % 4])
+            return self.greedy.decide(obs)
+''')
+
+
+@pytest.fixture(scope="module")
+def svc(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("sessions")
+    (tmp / "svc_stateful.py").write_text(STATEFUL)
+    env = {"COLLECTOR_SIM_EXTRA_PLANNERS": json.dumps({"lap": "svc_stateful:LapPlanner"}),
+           "COLLECTOR_SIM_MAX_SESSIONS": "6"}
+    with ServiceProcess(env=env, extra_pythonpath=[tmp]) as s:
+        s.tmp = tmp
+        yield s
+
+
+@pytest.fixture(scope="module")
+def observations():
+    return [o.model_dump(mode="json") for o in sample_observations(count=30, horizon_s=20000)]
+
+
+def open_session(url: str, planner: str = "lap", seed: int | None = None) -> str:
+    r = httpx.post(url + "/v1/sessions", json={"planner": planner, "seed": seed})
+    assert r.status_code == 201, r.text
+    return r.json()["session"]
+
+
+def step(url: str, sid: str, k: int, obs: dict) -> httpx.Response:
+    return httpx.post(f"{url}/v1/sessions/{sid}/next-move", json={"step": k, "observation": obs})
+
+
+def test_session_steps_repeat_and_conflict(svc, observations):
+    sid = open_session(svc.url)
+    try:
+        answers = []
+        for k in range(8):
+            r = step(svc.url, sid, k, observations[k])
+            assert r.status_code == 200, r.text
+            assert r.json()["step"] == k and r.json()["session"] == sid
+            answers.append(r.json()["move"])
+        # a retried step gets the same answer, though the planner would now answer differently
+        again = step(svc.url, sid, 7, observations[0])
+        assert again.status_code == 200 and again.json()["move"] == answers[7]
+        assert answers[6] in ("east", "north", "south", "west")  # the 7th move came from the cycle
+        for wrong in (5, 9):
+            r = step(svc.url, sid, wrong, observations[0])
+            assert r.status_code == 409 and "send step 8" in r.json()["detail"]
+        assert step(svc.url, sid, 8, observations[8]).status_code == 200
+    finally:
+        assert httpx.delete(f"{svc.url}/v1/sessions/{sid}").status_code == 204
+    assert step(svc.url, sid, 9, observations[9]).status_code == 404
+    assert httpx.delete(f"{svc.url}/v1/sessions/{sid}").status_code == 404
+
+
+def test_sessions_are_independent(svc, observations):
+    a, b = open_session(svc.url), open_session(svc.url)
+    try:
+        moves_a = [step(svc.url, a, k, observations[k]).json()["move"] for k in range(7)]
+        moves_b = [step(svc.url, b, k, observations[k]).json()["move"] for k in range(7)]
+        assert moves_a == moves_b  # b's counter did not see a's moves
+    finally:
+        httpx.delete(f"{svc.url}/v1/sessions/{a}")
+        httpx.delete(f"{svc.url}/v1/sessions/{b}")
+
+
+def test_session_errors(svc, observations):
+    assert httpx.post(svc.url + "/v1/sessions", json={"planner": "nope"}).status_code == 404
+    assert httpx.post(svc.url + "/v1/sessions", json={"planner": "lap", "seed": -1}).status_code == 422
+    assert step(svc.url, "no-such-session", 0, observations[0]).status_code == 404
+    sid = open_session(svc.url)
+    try:
+        bad = dict(observations[0], position=[99, 99])
+        r = step(svc.url, sid, 0, bad)
+        assert r.status_code == 422 and ["body", "observation", "position"] in [i["loc"] for i in r.json()["detail"]]
+        r = httpx.post(f"{svc.url}/v1/sessions/{sid}/next-move", json={"step": -1, "observation": observations[0]})
+        assert r.status_code == 422
+        assert step(svc.url, sid, 0, observations[0]).status_code == 200  # the failures did not advance it
+    finally:
+        httpx.delete(f"{svc.url}/v1/sessions/{sid}")
+
+
+def test_too_many_sessions_is_429(svc):
+    opened = []
+    try:
+        while True:
+            r = httpx.post(svc.url + "/v1/sessions", json={"planner": "greedy"})
+            if r.status_code != 201:
+                break
+            opened.append(r.json()["session"])
+            assert len(opened) <= 6
+        assert r.status_code == 429 and "sessions are open" in r.json()["detail"]
+    finally:
+        for sid in opened:
+            httpx.delete(f"{svc.url}/v1/sessions/{sid}")
+    assert httpx.post(svc.url + "/v1/sessions", json={"planner": "greedy"}).status_code == 201
+
+
+def test_stateful_planner_over_a_session_matches_in_process(svc, tmp_path):
+    import sys
+
+    sys.path.insert(0, str(svc.tmp))
+    try:
+        from svc_stateful import LapPlanner
+    finally:
+        sys.path.remove(str(svc.tmp))
+    s = load_scenario(ROOT / "scenarios" / "static.yaml").model_copy(update={"horizon_s": 8000.0})
+    _, local = run_episode(s, LapPlanner(), record=False)
+    with RemotePlanner.connect(svc.url, "lap") as remote:
+        assert remote.use_session
+        _, over_http = run_episode(s, remote, record=False)
+    assert metrics_json(over_http) == metrics_json(local)
+    with RemotePlanner.connect(svc.url, "lap", session=False) as stateless:  # a fresh planner per move
+        _, forgetful = run_episode(s, stateless, record=False)
+    assert metrics_json(forgetful) != metrics_json(local)
+
+
+def test_dqn_target_over_a_session_matches_in_process(svc):
+    if "dqn-target" not in planner_names():
+        pytest.skip("dqn-target is not registered")
+    pool = PlannerPool().load()
+    entry = pool.entries["dqn-target"]
+    if entry.planner is None:
+        pytest.skip(f"dqn-target has no model yet: {entry.error}")
+    s = load_scenario(ROOT / "scenarios" / "diurnal.yaml").model_copy(update={"horizon_s": 8000.0})
+    _, local = run_episode(s, entry.fresh(s.seed), record=False)
+    with RemotePlanner.connect(svc.url, "dqn-target") as remote:
+        _, over_http = run_episode(s, remote, record=False)
+    assert metrics_json(over_http) == metrics_json(local)
+
+
+# --- the store itself, on a fake clock ----------------------------------------------------------------
+
+
+class Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_store_expires_idle_sessions_and_bounds_their_number():
+    entry = PlannerPool().load().entries["greedy"]
+    clock = Clock()
+    store = SessionStore(max_sessions=2, ttl_s=10, clock=clock)
+    a = store.open(entry, None)
+    clock.now = 6
+    b = store.open(entry, None)
+    with pytest.raises(SessionLimit):
+        store.open(entry, None)
+    clock.now = 12  # a idle for 12 s: expired; b for 6 s: kept
+    c = store.open(entry, None)
+    with pytest.raises(SessionNotFound):
+        store.get(a.id)
+    assert store.get(b.id) is b and store.get(c.id) is c
+    clock.now = 21  # b was touched at 12
+    assert store.get(b.id) is b
+    assert len(store) == 2
+    assert a.planner is not entry.planner  # each session has its own planner
+
+
+def test_step_rule():
+    entry = PlannerPool().load().entries["greedy"]
+    session = SessionStore(2, 10).open(entry, None)
+    assert SessionStore.check_step(session, 0) is False
+    with pytest.raises(StepConflict):
+        SessionStore.check_step(session, 1)
+    session.last_step, session.last_answer = 0, {"move": "north"}
+    assert SessionStore.check_step(session, 0) is True
+    assert SessionStore.check_step(session, 1) is False
+    with pytest.raises(StepConflict):
+        SessionStore.check_step(session, 2)
