@@ -217,21 +217,21 @@ class Simulation:
         ids, xs, ys, caps = self._static_columns
         every = len(ids) == self.bank.count
         if self._snapshots is None:  # copy-on-write: observations already handed out keep theirs
-            collected = self.bank.collected_bits if every else self.bank.collected_bits[idx]
+            collected = self.bank.collected
             self._snapshots = (
-                collected.tolist(),
+                collected[:] if every else [collected[i] for i in ids],
                 list(self.last_collected) if every else [self.last_collected[i] for i in ids],
                 list(self.last_visited) if every else [self.last_visited[i] for i in ids],
             )
         collected, last_collected, last_visited = self._snapshots
-        buffered = self.bank.buffered_bits if every else self.bank.buffered_bits[idx]
+        buffered = self.bank.buffered
         relays = trusted(
             RelayTable,
             {
                 "id": ids,
                 "x": xs,
                 "y": ys,
-                "buffered_bits": buffered.tolist(),
+                "buffered_bits": buffered[:] if every else [buffered[i] for i in ids],
                 "capacity_bits": caps,
                 "collected_bits": collected,
                 "last_collected_s": last_collected,
@@ -332,7 +332,7 @@ class Simulation:
     def _collect(self, now: float, near: frozenset[int]) -> tuple[int, int, float]:
         if not near:
             return 0, -1, 0.0
-        buffered = self.bank.buffered_bits
+        buffered = self.bank.buffered
         if len(near) == 1:
             (k,) = near
         else:
@@ -404,7 +404,7 @@ class Simulation:
     def _trace(self, now: float, action: str, refused: bool, bits: int, relay: int, reward: float) -> None:
         x, y = self.position
         self.trace.rows.append((float(now), x, y, action, refused, self.energy_j, bits, relay, reward))
-        self.trace.buffered.append(self.bank.buffered_bits.copy())
+        self.trace.buffered.append(self.bank.buffered[:])
 
     # --- driving -----------------------------------------------------------------------------
 

@@ -1,14 +1,20 @@
 """Relay buffers, taking in pre-generated arrivals lazily and exactly.
 
 Between two looks at the relays nothing leaves a buffer (collection only happens at slot
-instants, right after a sync), so bringing every relay up to time ``t`` in one vectorised step
-gives the same buffers, drops and latencies as processing packet by packet: the packets that
-arrived since the last sync are taken in order until the buffer is full (tail drop, whole
-packets), the rest are dropped and counted. All quantities are integers of bits, so
-generated = collected + dropped + buffered holds exactly.
+instants, right after a sync), so bringing every relay up to time ``t`` at once gives the same
+buffers, drops and latencies as an event per packet: the packets that arrived since the last sync
+are taken in time order until the buffer is full (tail drop, whole packets), the rest are dropped
+and counted. All quantities are integers of bits, so generated = collected + dropped + buffered
+holds exactly.
+
+Profiling showed a sync costs ~4x less as a plain loop over the few packets of one slot, on
+Python lists, than as a dozen NumPy calls on tiny arrays, so the per-relay counters are lists;
+read-only NumPy views (``buffered_bits`` ...) are offered for analysis.
 """
 
 from __future__ import annotations
+
+from bisect import bisect_right
 
 import numpy as np
 
@@ -19,93 +25,102 @@ class RelayBank:
     def __init__(self, plan: TrafficPlan):
         k = len(plan.relays)
         self.count = k
-        # Each relay's arrivals are followed by one sentinel (time +inf, never taken in), so
-        # "the next arrival of every relay" is a plain gather with no bounds checks.
+        # Relay-major arrival times (each relay's packets contiguous, in time order), for latency.
         counts = np.bincount(plan.arrival_relay, minlength=k)
-        self.seg_start = np.concatenate([[0], np.cumsum(counts + 1)[:-1]]).astype(np.int64)
-        self.seg_end = self.seg_start + counts  # index of the sentinel
-        n = len(plan.arrival_time) + k
-        real = np.ones(n, dtype=bool)
-        real[self.seg_end] = False
-        self.times = np.full(n, np.inf)
-        self.times[real] = plan.arrival_time
-        self.node_energy = np.zeros(n)
-        self.node_energy[real] = plan.arrival_node_energy_j
-        # One sorted key per arrival (relay band + time) so a single searchsorted syncs all relays.
-        top = float(plan.arrival_time.max()) if len(plan.arrival_time) else 0.0
-        stride = max(top, plan.horizon_s) + 2.0
-        relay_of = np.repeat(np.arange(k), counts + 1)
-        self._keys = np.where(real, self.times, stride - 0.5) + stride * relay_of
-        self._offsets = stride * np.arange(k)
-        self._horizon = stride - 2.0
+        self.seg_start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self.times = plan.arrival_time
+        self.node_energy = plan.arrival_node_energy_j
+        self.dropped = np.zeros(len(self.times), dtype=bool)
+        # The same arrivals merged in time order (stable: a relay's own order is kept).
+        order = np.argsort(self.times, kind="stable")
+        self._arrival_time = self.times[order].tolist()
+        self._arrival_relay = plan.arrival_relay[order].tolist()
+        self._cursor = 0
+        self._horizon = plan.horizon_s
         self.packet_bits = np.array([r.packet_bits for r in plan.relays], dtype=np.int64)
         self.capacity_bits = np.array([r.buffer_bits for r in plan.relays], dtype=np.int64)
-        self.next_idx = self.seg_start.copy()  # first arrival not yet taken in
-        self.head_idx = self.seg_start.copy()  # oldest packet possibly still buffered
-        self.head_taken = np.zeros(k, dtype=np.int64)  # bits already collected of the head packet
-        self.buffered_bits = np.zeros(k, dtype=np.int64)
-        self.dropped_bits = np.zeros(k, dtype=np.int64)
-        self.collected_bits = np.zeros(k, dtype=np.int64)
-        self.dropped = np.zeros(n, dtype=bool)
-        self._room = self.capacity_bits // self.packet_bits  # whole packets that still fit
+        self._pkt = self.packet_bits.tolist()
+        self._cap = self.capacity_bits.tolist()
+        self.buffered = [0] * k  # bits
+        self.collected = [0] * k
+        self.dropped_count = [0] * k  # packets
+        self.room = [c // p for c, p in zip(self._cap, self._pkt)]  # whole packets that still fit
+        self.next_idx = self.seg_start.tolist()  # first arrival of each relay not yet taken in
+        self.head_idx = self.seg_start.tolist()  # oldest packet possibly still buffered
+        self.head_taken = [0] * k  # bits already collected of the head packet
         self._maybe_dropped = [False] * k  # a dropped packet may lie between head and next arrival
         self.now = -1.0  # not synced yet
         self.latencies: list[np.ndarray] = []  # per collection: ages of the packets completed
+
+    # NumPy views for analysis and metrics (copies: the lists are the state).
+    @property
+    def buffered_bits(self) -> np.ndarray:
+        return np.array(self.buffered, dtype=np.int64)
+
+    @property
+    def collected_bits(self) -> np.ndarray:
+        return np.array(self.collected, dtype=np.int64)
+
+    @property
+    def dropped_bits(self) -> np.ndarray:
+        return np.array(self.dropped_count, dtype=np.int64) * self.packet_bits
 
     def sync(self, t: float) -> None:
         """Take in every arrival with time <= t."""
         if t == self.now:
             return
-        self.now = t
-        if t > self._horizon:
+        if t > self._horizon + 1e-6:
             raise ValueError(f"relays: cannot advance to {t} s, traffic was generated up to {self._horizon} s")
-        new_idx = self._keys.searchsorted(self._offsets + t, side="right")
-        n_new = new_idx - self.next_idx
-        if np.count_nonzero(self._room < n_new):
-            accepted = np.minimum(n_new, self._room)
-            overflow = n_new - accepted
-            self.dropped_bits += overflow * self.packet_bits
-            for k in np.flatnonzero(overflow):
-                self.dropped[self.next_idx[k] + accepted[k] : new_idx[k]] = True
-                self._maybe_dropped[k] = True
-        else:
-            accepted = n_new
-        self._room -= accepted
-        self.buffered_bits += accepted * self.packet_bits
-        self.next_idx = new_idx
+        self.now = t
+        start = self._cursor
+        end = bisect_right(self._arrival_time, t, start)
+        if end == start:
+            return
+        relay_of, room, buffered, nxt, pkt = self._arrival_relay, self.room, self.buffered, self.next_idx, self._pkt
+        for a in range(start, end):
+            r = relay_of[a]
+            if room[r]:
+                room[r] -= 1
+                buffered[r] += pkt[r]
+            else:
+                self.dropped[nxt[r]] = True
+                self.dropped_count[r] += 1
+                self._maybe_dropped[r] = True
+            nxt[r] += 1
+        self._cursor = end
 
     def collect(self, k: int, budget_bits: int, t: float) -> int:
         """Move up to ``budget_bits`` from relay k's buffer (FIFO); returns the bits collected."""
-        take = int(min(budget_bits, self.buffered_bits[k]))
+        take = min(budget_bits, self.buffered[k])
         if take <= 0:
             return 0
-        pkt = int(self.packet_bits[k])
-        lo, hi = int(self.head_idx[k]), int(self.next_idx[k])
-        done_bits = int(self.head_taken[k]) + take
+        pkt = self._pkt[k]
+        lo, hi = self.head_idx[k], self.next_idx[k]
+        done_bits = self.head_taken[k] + take
         completed = done_bits // pkt
         if self._maybe_dropped[k]:
             held = lo + np.flatnonzero(~self.dropped[lo:hi])  # buffered packets, oldest first
             if completed:
                 self.latencies.append(t - self.times[held[:completed]])
-            self.head_idx[k] = held[completed] if completed < len(held) else hi
+            self.head_idx[k] = int(held[completed]) if completed < len(held) else hi
         else:
             if completed:
                 self.latencies.append(t - self.times[lo : lo + completed])
             self.head_idx[k] = lo + completed
         self.head_taken[k] = done_bits % pkt
-        self.buffered_bits[k] -= take
-        self.collected_bits[k] += take
-        if self.buffered_bits[k] == 0:
+        self.buffered[k] -= take
+        self.collected[k] += take
+        if self.buffered[k] == 0:
             self._maybe_dropped[k] = False
-        self._room[k] = (self.capacity_bits[k] - self.buffered_bits[k]) // pkt
+        self.room[k] = (self._cap[k] - self.buffered[k]) // pkt
         return take
 
+    def received_packets(self) -> np.ndarray:
+        return np.array(self.next_idx, dtype=np.int64) - self.seg_start
+
     def generated_bits(self) -> np.ndarray:
-        return (self.next_idx - self.seg_start) * self.packet_bits
+        return self.received_packets() * self.packet_bits
 
     def received_node_energy_j(self) -> float:
         """Radio energy the IoT nodes spent on every packet generated so far."""
-        return float(sum(self.node_energy[s:e].sum() for s, e in zip(self.seg_start, self.next_idx)))
-
-    def received_packets(self) -> np.ndarray:
-        return self.next_idx - self.seg_start
+        return float(sum(self.node_energy[s:e].sum() for s, e in zip(self.seg_start.tolist(), self.next_idx)))
