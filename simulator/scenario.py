@@ -144,14 +144,15 @@ class UAV(Strict):
 class UGV(Strict):
     """Ground robot: traction energy per metre plus constant electronics power.
 
-    Defaults after Mei, Lu, Hu, Lee (ICRA 2005), Pioneer 3DX: ~7.4 W motion power at ~0.3 m/s
-    beyond a ~0.3 W/(m/s) term, i.e. ~25 J/m, and a few watts of idle electronics.
+    Default traction after Mei, Lu, Hu, Lee, "A case study of mobile robot's energy consumption
+    and conservation techniques" (ICAR 2005): Pioneer 3DX motion power 0.29 + 7.4 v W, i.e.
+    about 8 J/m at 0.5 m/s. The electronics (controller and radio) power is our assumption.
     """
 
     type: Literal["ugv"]
     speed_mps: PositiveFloat = 0.5
     altitude_m: NonNegFloat = 0.0
-    move_j_per_m: NonNegFloat = 25.0
+    move_j_per_m: NonNegFloat = 8.0
     idle_w: NonNegFloat = 5.0
 
 
