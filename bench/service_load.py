@@ -147,6 +147,22 @@ def drive(port: int, requests: list[bytes], connections: int, seconds: float, tm
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def untrained_dqn_model(folder: Path) -> Path:
+    """A four-move DQN model with the default architecture and untrained weights: the same cost per
+    forward pass as a trained one, for measuring before a trained model ships."""
+    import torch
+
+    from planners.dqn.checkpoint import KINDS, model_meta, write_model
+    from planners.dqn.network import QNetwork
+
+    torch.manual_seed(0)
+    spec = KINDS["moves"]
+    net = QNetwork(spec["obs_dim"], spec["n_actions"], (256, 256))
+    stem = folder / "untrained"
+    write_model(net, model_meta("moves", {"hidden": [256, 256]}, ["bench/service_load.py"]), stem)
+    return stem
+
+
 # --- servers -------------------------------------------------------------------------------------
 
 
@@ -161,6 +177,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0, help="measured seconds per case (after 1 s warm-up)")
     ap.add_argument("--connections", type=int, default=32)
     ap.add_argument("--batch-connections", type=int, default=4)
+    ap.add_argument("--dqn-model", type=Path, help="model for the dqn planner (default: the shipped one)")
     args = ap.parse_args()
 
     import tempfile
@@ -172,7 +189,16 @@ def main() -> None:
     results: dict = {"connections": args.connections, "seconds": args.seconds}
     notes: list[str] = []
 
-    with ServiceProcess("service.app:app") as svc:
+    env = {"COLLECTOR_SIM_DQN_MODEL_PATH": str(args.dqn_model)} if args.dqn_model else {}
+    with ServiceProcess("service.app:app", env=env) as svc:
+        planners = {p["name"]: p for p in get_json(svc.url + "/v1/planners")["planners"]}
+    dqn = planners.get("dqn", {})
+    if not args.dqn_model and dqn and not dqn.get("available") and "no model there" in (dqn.get("error") or ""):
+        env = {"COLLECTOR_SIM_DQN_MODEL_PATH": str(untrained_dqn_model(tmp))}
+        notes.append("dqn: no shipped model yet; measured with untrained weights of the default 256x256 network")
+        print(notes[-1], flush=True)
+
+    with ServiceProcess("service.app:app", env=env) as svc:
         planners = {p["name"]: p for p in get_json(svc.url + "/v1/planners")["planners"]}
         for name in ("greedy", "tsp", "dqn"):
             if not planners.get(name, {}).get("available"):

@@ -74,6 +74,17 @@ def _decision_dict(decision, allowed, where: str) -> dict:
     return {"move": move, "target": decision.target, "target_kind": decision.target_kind}
 
 
+def _range_problem(observations, limit: float, where) -> Response | None:
+    for i, obs in enumerate(observations):
+        if obs.range_cells > limit:
+            return error_response(422, [{
+                "loc": ["body", *where(i), "range_cells"],
+                "msg": f"range_cells {obs.range_cells:g} is over this service's limit of {limit:g} cells",
+                "type": "less_than_equal",
+            }])
+    return None
+
+
 class Service:
     """What one worker holds: settings, the planner pool and the metrics."""
 
@@ -126,6 +137,9 @@ class Service:
             return problem, self.label(req.planner), 0
         entry, planner = found
         obs = req.observation
+        problem = _range_problem((obs,), self.settings.max_range_cells, lambda i: ("observation",))
+        if problem is not None:
+            return problem, req.planner, 0
         try:
             out = _decision_dict(planner.decide(obs), obs.allowed_moves, "observation")
         except Exception as e:  # a planner's failure on one observation is that request's problem
@@ -167,6 +181,9 @@ class Service:
         name = session.entry.name
         if not repeat:
             obs = req.observation
+            problem = _range_problem((obs,), self.settings.max_range_cells, lambda i: ("observation",))
+            if problem is not None:
+                return problem, name, 0
             try:
                 out = _decision_dict(session.planner.decide(obs), obs.allowed_moves, "observation")
             except Exception as e:
@@ -198,6 +215,9 @@ class Service:
         if problem is not None:
             return problem, self.label(req.planner), 0
         entry, planner = found
+        problem = _range_problem(req.observations, self.settings.max_range_cells, lambda i: ("observations", i))
+        if problem is not None:
+            return problem, req.planner, 0
         try:
             decisions = planner.decide_batch(req.observations)
             if len(decisions) != n:

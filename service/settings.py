@@ -34,6 +34,10 @@ class ServiceSettings(BaseSettings):
     cors_origins: list[str] = Field(
         default_factory=list, description='JSON list of allowed origins; empty (default): CORS off'
     )
+    max_range_cells: float = Field(
+        20.0, gt=0, description="observations with a larger range_cells get 422 (planner geometry grows "
+        "with the square of the range or faster: a guard against requests that would stall a worker)"
+    )
     max_sessions: int = Field(1024, gt=0, description="most open sessions per worker (more: 429)")
     session_ttl_s: float = Field(600.0, gt=0, description="a session idle this long is closed")
 

@@ -265,6 +265,7 @@ def mutated(obs, path: list, value):
         (["safe_spots"], [[0, 0], [50, 50]], ["body", "observation", "safe_spots", 1]),
         (["grid_size"], "20", ["body", "observation", "grid_size"]),
         (["teleport"], True, ["body", "observation", "teleport"]),
+        (["range_cells"], 500.0, ["body", "observation", "range_cells"]),  # over the service's limit
     ],
 )
 def test_malformed_or_inconsistent_observation_is_422_naming_the_field(client, observations, path, value, loc):
