@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -46,22 +47,30 @@ def main() -> None:
     warm = build_plan([(SCENARIOS[1], load_scenario(SCENARIOS[1]).model_copy(update={"horizon_s": 600.0}))], ["greedy"], 2)
     run_sweep(warm, Path(tempfile.mkdtemp(prefix="compare-warm-")), workers=2)
 
+    load = os.getloadavg()[0]
+    if load > 0.5:
+        print(f"note: load average {load:.1f} before the runs: other processes compete for the cores, "
+              "so the speed-up understates the sweep's", flush=True)
     times = {1: [], 2: []}
+    report_s = None
     for _ in range(args.repeat):
         for w in (1, 2):
             t, records, out = timed_sweep(plan, w)
             times[w].append(t)
-            if w == 1:
-                episode_s = sum(r["wall_s"] for r in records)
+            wall = sum(r["wall_s"] for r in records)
+            cpu = sum(r["cpu_s"] for r in records)
+            if report_s is None:
                 t0 = time.perf_counter()
                 publish(out, plan, records, "tsp")
                 report_s = time.perf_counter() - t0
-            print(f"workers={w}: {len(records)} episodes in {t:.2f} s", flush=True)
+            print(f"workers={w}: {len(records)} episodes in {t:.2f} s (sum over episodes: {wall:.2f} s wall, "
+                  f"{cpu:.2f} s CPU)", flush=True)
     t1, t2 = min(times[1]), min(times[2])
-    print(f"sum of per-episode times (1 worker): {episode_s:.2f} s; report (serial, once): {report_s:.2f} s")
+    print(f"report (serial, once, not in the sweep times): {report_s:.2f} s")
     print(json.dumps({
         "episodes": len(plan.specs), "workers_1_s": round(t1, 3), "workers_2_s": round(t2, 3),
-        "speedup": round(t1 / t2, 3), "report_s": round(report_s, 3), "floor": 1.7,
+        "speedup": round(t1 / t2, 3), "report_s": round(report_s, 3), "load_avg_before": round(load, 2),
+        "floor": 1.7,
     }))
 
 

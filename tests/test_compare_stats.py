@@ -81,6 +81,19 @@ def test_paired_difference_and_probability_of_improvement():
     assert stats.paired_difference({1: 1.0}, {2: 1.0}, +1)["n_pairs"] == 0
 
 
+def test_wilson_interval_of_the_probability_of_improvement():
+    # Textbook values: 8 successes in 10 at 95% -> [0.490, 0.943] (Wilson 1927; e.g. Newcombe 1998).
+    lo, hi = stats.wilson_interval(0.8, 10)
+    assert (round(lo, 3), round(hi, 3)) == (0.490, 0.943)
+    for k, n in [(0, 7), (3, 7), (12, 20), (20, 20)]:
+        ref = sps.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        assert stats.wilson_interval(k / n, n) == pytest.approx((ref.low, ref.high))
+    lo, hi = stats.wilson_interval(1.0, 10)  # winning every seed is not certainty
+    assert hi == pytest.approx(1.0) and 0.6 < lo < 0.8
+    all_wins = stats.paired_difference({s: 1.0 for s in range(10)}, {s: 0.0 for s in range(10)}, +1)
+    assert all_wins["prob_improvement"] == 1.0 and all_wins["poi_ci_low"] == pytest.approx(lo)
+
+
 def test_best_planner_follows_the_metric_direction():
     def row(planner, ratio, energy):
         return {"scenario": "s", "planner": planner,

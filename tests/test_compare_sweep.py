@@ -16,8 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planners.base import Planner
-from planners.greedy import GreedyPlanner
 from planners.registry import planner_names
 from simulator.compare.plan import build_plan, parse_planner_list, sweep_seeds
 from simulator.compare.publish import publish
@@ -31,22 +29,6 @@ CLI = [str(ROOT / ".venv" / "bin" / "collector-sim")] if (ROOT / ".venv" / "bin"
     sys.executable, "-m", "simulator.cli"]
 
 
-class ExplodingPlanner(GreedyPlanner):
-    """Greedy, except that on odd seeds it raises ten minutes into the episode."""
-
-    name = "exploding"
-    description = "raises on odd seeds (test double for a planner that crashes)"
-
-    def reset(self, seed=None):
-        self.seed = seed
-
-    def decide(self, obs):
-        if self.seed % 2 == 1 and obs.time_s > 600:
-            raise RuntimeError(f"boom on seed {self.seed}")
-        return super().decide(obs)
-
-
-assert issubclass(ExplodingPlanner, Planner)
 
 
 def short_copy(tmp_path: Path, shipped: str, horizon_s: int = 1800, name: str | None = None) -> Path:
@@ -235,7 +217,7 @@ def run_cli(*args, env=None, timeout=120):
 def test_a_planner_that_raises_and_dqn_do_not_stop_the_sweep(scenarios, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
     out = tmp_path / "cmp"
-    planners = "tsp,dqn,test_compare_sweep:ExplodingPlanner"
+    planners = "tsp,dqn,test_compare_doubles:ExplodingPlanner"
     r = run_cli("compare", scenarios[0], "--planners", planners, "--seeds", 4, "--out", out, "--workers", 2, "-q", env=env)
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stderr
@@ -257,6 +239,21 @@ def test_a_planner_that_raises_and_dqn_do_not_stop_the_sweep(scenarios, tmp_path
     assert all(r["status"] == "ok" for r in rows if r["planner"] == "tsp")
     stored = json.loads(next((out / "episodes").glob("*ExplodingPlanner*__3.json")).read_text())
     assert stored["status"] == "failed" and "boom" in stored["traceback"]
+
+
+def test_an_episode_that_kills_its_worker_fails_alone(scenarios, tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
+    out = tmp_path / "cmp"
+    r = run_cli("compare", scenarios[0], "--planners", "tsp,test_compare_doubles:SuicidalPlanner", "--seeds", 4,
+                "--out", out, "--workers", 2, "-q", env=env)
+    assert r.returncode == 0, r.stderr
+    rows = read_csv(out / "results.csv")
+    assert len(rows) == 8
+    for row in rows:
+        if row["planner"] == "tsp" or int(row["seed"]) % 2 == 0:
+            assert row["status"] == "ok", row
+        else:
+            assert row["status"] == "failed" and row["error"].startswith("WorkerDied"), row
 
 
 @pytest.mark.parametrize(

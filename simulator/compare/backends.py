@@ -10,7 +10,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Iterable, Iterator
 
 from simulator.compare.plan import EpisodeSpec, PlanError
-from simulator.compare.worker import init_worker, run_spec
+from simulator.compare.worker import crashed_record, init_worker, run_spec
 
 RAY_LOCAL_CPUS = 2
 
@@ -36,25 +36,55 @@ def _pool_context():
     return multiprocessing.get_context("spawn")
 
 
-def run_local(specs: Iterable[EpisodeSpec], workers: int) -> Iterator[dict]:
-    """A process pool of ``workers`` processes, reused for every episode."""
-    specs = list(specs)
-    if not specs:
-        return
-    workers = max(1, min(workers, len(specs)))
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(), initializer=init_worker,
-                               initargs=(os.getpid(),))
+def _pool_pass(specs: list[EpisodeSpec], workers: int, ctx):
+    """Run ``specs`` in one pool. Returns None when all finished, or, if a worker process died,
+    (episodes that had started and not finished, episodes not started)."""
+    started = ctx.SimpleQueue()
+    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(specs))), mp_context=ctx,
+                               initializer=init_worker, initargs=(os.getpid(), started))
+    finished: set[tuple] = set()
     try:
-        pending = {pool.submit(run_spec, s) for s in specs}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for f in done:
-                try:
-                    yield f.result()
-                except BrokenProcessPool as e:
-                    raise BackendError(f"a worker process died unexpectedly ({e})") from None
+        try:
+            pending = {pool.submit(run_spec, s) for s in specs}
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for f in done:
+                    record = f.result()
+                    finished.add(tuple(record["order"]))
+                    yield record
+        except BrokenProcessPool:
+            seen = set()
+            while not started.empty():
+                seen.add(started.get())
+            left = [s for s in specs if s.order not in finished]
+            suspects = [s for s in left if s.order in seen]
+            if not suspects:
+                raise BackendError(
+                    "the worker processes died before running any episode (could they not start? "
+                    "the sweep's main module must be importable by multiprocessing)"
+                ) from None
+            return suspects, [s for s in left if s.order not in seen]
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        started.close()
+    return None
+
+
+def run_local(specs: Iterable[EpisodeSpec], workers: int) -> Iterator[dict]:
+    """A process pool of ``workers`` processes, reused for every episode. If a worker process
+    dies (a crash Python cannot catch), the episodes it may have been running are rerun one at a
+    time in a pool of their own: the one that kills its worker again is recorded as failed, the
+    innocent ones finish, and the rest of the sweep continues in a fresh pool."""
+    todo = list(specs)
+    ctx = _pool_context()
+    while todo:
+        broken = yield from _pool_pass(todo, workers, ctx)
+        if broken is None:
+            return
+        suspects, todo = broken
+        for spec in suspects:
+            if (yield from _pool_pass([spec], 1, ctx)) is not None:
+                yield crashed_record(spec)
 
 
 def ray_module():
@@ -90,14 +120,18 @@ def run_ray(specs: Iterable[EpisodeSpec], address: str | None, workers: int | No
     refs = []
     try:
         refs = [task.remote(s) for s in specs]
+        spec_of = dict(zip(refs, specs))
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
                 try:
-                    yield ray.get(ref)
+                    record = ray.get(ref)
+                except ray.exceptions.WorkerCrashedError:  # this episode killed its worker
+                    record = crashed_record(spec_of[ref])
                 except Exception as e:  # run_spec catches planner errors; this is Ray itself
                     raise BackendError(f"a Ray task failed: {e}") from None
+                yield record
     finally:
         for ref in refs:
             try:

@@ -144,7 +144,7 @@ def build_blocks(records: list[dict], document: dict, trajectories: dict[tuple[s
     b.append(Block("p", (
         f"Per seed, planner minus {reference} on the same seed, over the seeds where both succeeded. "
         "Mean difference with its 95% bootstrap CI († and bold: the CI excludes 0); P(improvement) is the share of seeds on "
-        f"which the planner beats {reference} (ties count 1/2), with its bootstrap CI; Wilcoxon signed-rank p-values "
+        f"which the planner beats {reference} (ties count 1/2), with its Wilson score interval; Wilcoxon signed-rank p-values "
         "are in summary.json."
     )))
     for sc in scenarios:

@@ -7,7 +7,8 @@
   is undefined);
 - paired differences: per seed, planner minus reference on the same seed; mean difference with
   its bootstrap CI, and the probability of improvement, the share of seeds on which the planner
-  does better than the reference (ties count one half), with its bootstrap CI.
+  does better than the reference (ties count one half), with a Wilson score interval (a bootstrap
+  interval collapses to [1, 1] when a planner wins every seed, which overstates 10 seeds).
 """
 
 from __future__ import annotations
@@ -66,6 +67,18 @@ def bootstrap_ci(
     return None, None
 
 
+def wilson_interval(p: float, n: int, confidence: float = CONFIDENCE) -> tuple[float | None, float | None]:
+    """Wilson score interval of a proportion ``p`` observed over ``n`` trials (ties as half wins
+    make ``p * n`` fractional; the formula does not need an integer count)."""
+    if n < 1:
+        return None, None
+    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def iqm(values) -> float | None:
     x = np.asarray(values, dtype=float)
     return _f(stats.trim_mean(x, 0.25)) if len(x) else None
@@ -95,7 +108,7 @@ def paired_difference(candidate: dict[int, float], reference: dict[int, float], 
     signed = direction * d
     score = np.where(signed > 0, 1.0, np.where(signed < 0, 0.0, 0.5))
     lo, hi = bootstrap_ci(d)
-    plo, phi = bootstrap_ci(score)
+    plo, phi = wilson_interval(float(score.mean()), len(score))
     out.update(
         mean_diff=_f(d.mean()), ci_low=lo, ci_high=hi,
         prob_improvement=_f(score.mean()), poi_ci_low=plo, poi_ci_high=phi,

@@ -64,7 +64,8 @@ def summary_document(plan_info: dict, reference: str, summary: list[dict], paire
             "bootstrap_seed": BOOTSTRAP_SEED,
             "iqm": "scipy.stats.trim_mean(x, 0.25)",
             "over": "successful episodes only; failed episodes are counted in n_failed",
-            "prob_improvement": "share of paired seeds on which the planner beats the reference (ties 1/2)",
+            "prob_improvement": "share of paired seeds on which the planner beats the reference (ties 1/2); "
+            "poi_ci_*: Wilson score interval",
         },
         "summary": summary,
         "paired": paired,

@@ -23,6 +23,7 @@ from simulator.episode import run_episode
 
 BUFFER_SAMPLES = 120  # points of the buffered-data-over-time curve per episode
 _planners: dict[str, object] = {}
+_started = None  # local pool: a queue that hears which episode a worker starts
 
 
 def make_sweep_planner(name: str):
@@ -91,16 +92,32 @@ def scalar_metrics(metrics: dict) -> dict:
     return out
 
 
+def base_record(spec: EpisodeSpec) -> dict:
+    return {**spec.identity(), "scenario_file": spec.scenario_file, "order": list(spec.order), "pid": os.getpid()}
+
+
+def crashed_record(spec: EpisodeSpec) -> dict:
+    """The record of an episode whose worker process died under it (alone in its pool, so it is
+    this episode's doing: a crash in native code, a signal, os._exit...)."""
+    record = base_record(spec)
+    del record["pid"]
+    record.update(status="failed", traceback=None, wall_s=None,
+                  error="WorkerDied: the worker process died while running this episode (native crash, signal or exit)")
+    return record
+
+
 def run_spec(spec: EpisodeSpec) -> dict:
-    record = {**spec.identity(), "scenario_file": spec.scenario_file, "order": list(spec.order), "pid": os.getpid()}
-    t0 = time.perf_counter()
+    if _started is not None:
+        _started.put(spec.order)
+    record = base_record(spec)
+    t0, c0 = time.perf_counter(), time.process_time()
     sampler = BufferSampler(spec.scenario.horizon_s)
     try:
         planner = _planner(spec.planner)
         sim, metrics = run_episode(spec.scenario, planner, record=spec.showcase, on_slot=sampler)
     except Exception as e:  # the planner raised, its model is missing, the name is unknown...
         record.update(status="failed", error=_error_text(e), traceback=traceback.format_exc(limit=8))
-        record["wall_s"] = round(time.perf_counter() - t0, 4)
+        record.update(wall_s=round(time.perf_counter() - t0, 4), cpu_s=round(time.process_time() - c0, 4))
         return record
     record.update(
         status="ok",
@@ -114,7 +131,7 @@ def run_spec(spec: EpisodeSpec) -> dict:
             record["trajectory_png"] = _trajectory_png(sim, f"{spec.scenario_name} / {spec.planner} / seed {spec.seed}")
         except Exception as e:  # a picture must not fail the episode
             record["trajectory_error"] = _error_text(e)
-    record["wall_s"] = round(time.perf_counter() - t0, 4)
+    record.update(wall_s=round(time.perf_counter() - t0, 4), cpu_s=round(time.process_time() - c0, 4))
     return record
 
 
@@ -143,10 +160,12 @@ def _exit_with(sweep_pid: int) -> None:
             os._exit(0)
 
 
-def init_worker(sweep_pid: int) -> None:
+def init_worker(sweep_pid: int, started=None) -> None:
     """Pool initializer: Ctrl-C is the sweep process's business (it stops the pool), and a worker
     leaves when the sweep's process is gone (e.g. SIGKILLed) instead of lingering. (The sweep
     process is watched by pid: a forkserver worker's parent is the fork server, which itself stays
     up while its workers do.)"""
+    global _started
+    _started = started
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_exit_with, args=(sweep_pid,), daemon=True).start()
