@@ -98,7 +98,7 @@ class Service:
         s = self.settings
         names_with_models = {"dqn", *s.planner_models}
         paths = {n: s.model_path_for(n) for n in names_with_models if s.model_path_for(n) is not None}
-        self.pool = PlannerPool(paths, s.extra_planners).load()
+        self.pool = PlannerPool(paths, s.extra_planners, s.planners).load()
 
     def endpoint(self, label: str, decide):
         """``body -> Response`` for one decision endpoint: timed, counted, and never raising."""

@@ -95,13 +95,16 @@ def _construct(cls: type[Planner], name: str, model_path: Path | None) -> Planne
 
 
 class PlannerPool:
-    def __init__(self, model_paths: dict[str, Path] | None = None, extra: dict[str, str] | None = None):
+    def __init__(self, model_paths: dict[str, Path] | None = None, extra: dict[str, str] | None = None,
+                 only: list[str] | None = None):
         self.model_paths = dict(model_paths or {})
         self.extra = dict(extra or {})
+        self.only = list(only or [])
         self.entries: dict[str, PlannerEntry] = {}
 
     def names(self) -> list[str]:
-        return sorted(set(planner_names()) | set(self.extra))
+        registered = set(self.only) if self.only else set(planner_names())
+        return sorted(registered | set(self.extra))
 
     def load(self) -> PlannerPool:
         for name in self.names():

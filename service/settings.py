@@ -22,6 +22,9 @@ class ServiceSettings(BaseSettings):
         default_factory=dict,
         description='checkpoints for other learned planners, JSON: {"name": "/path/to/model"}',
     )
+    planners: list[str] = Field(
+        default_factory=list, description='JSON list: serve only these planners (and the extra ones); empty: all registered'
+    )
     extra_planners: dict[str, str] = Field(
         default_factory=dict,
         description='planners served besides the registry\'s, JSON: {"name": "package.module:PlannerClass"}',

@@ -15,7 +15,7 @@ KEY = "s3cret-key"
 
 @pytest.fixture(scope="module")
 def svc():
-    env = {"COLLECTOR_SIM_API_KEY": KEY, "COLLECTOR_SIM_CORS_ORIGINS": json.dumps(["https://sim.example.org"])}
+    env = {"COLLECTOR_SIM_PLANNERS": '["greedy"]', "COLLECTOR_SIM_API_KEY": KEY, "COLLECTOR_SIM_CORS_ORIGINS": json.dumps(["https://sim.example.org"])}
     with ServiceProcess(env=env) as s:
         yield s
 
@@ -70,3 +70,8 @@ def test_remote_planner_sends_the_key_from_the_environment(svc, request_body, mo
     monkeypatch.setenv("COLLECTOR_SIM_API_KEY", KEY)
     with RemotePlanner.connect(svc.url, "greedy") as remote:
         assert remote.act(obs).value in obs.allowed_moves
+
+
+def test_only_the_configured_planners_are_served(svc):
+    listed = httpx.get(svc.url + "/v1/planners", headers={"X-API-Key": KEY}).json()["planners"]
+    assert [p["name"] for p in listed] == ["greedy"]

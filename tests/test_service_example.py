@@ -19,7 +19,7 @@ EXAMPLE = ROOT / "examples" / "external_sim.py"
 
 @pytest.fixture(scope="module")
 def svc():
-    with ServiceProcess() as s:
+    with ServiceProcess(env={"COLLECTOR_SIM_PLANNERS": '["greedy", "tsp"]'}) as s:
         yield s
 
 

@@ -23,7 +23,7 @@ CLI = [sys.executable, "-c", "from simulator.cli import main; main()"]
 
 @pytest.fixture(scope="module")
 def svc():
-    with ServiceProcess() as s:
+    with ServiceProcess(env={"COLLECTOR_SIM_PLANNERS": '["greedy", "tsp", "random"]'}) as s:
         yield s
 
 
@@ -104,7 +104,8 @@ def test_cli_unknown_remote_planner_and_bad_url_exit_2(svc, tmp_path):
 
 def test_cli_service_answering_an_error_mid_run_exits_2(tmp_path):
     path = short_scenario(tmp_path, "static", 600, seed=1)
-    with ServiceProcess(env={"COLLECTOR_SIM_MAX_BODY_BYTES": "300"}) as tiny:  # every observation is too big
+    env = {"COLLECTOR_SIM_MAX_BODY_BYTES": "300", "COLLECTOR_SIM_PLANNERS": '["greedy"]'}
+    with ServiceProcess(env=env) as tiny:  # every observation is too big
         r = run_cli(str(path), "-q", "--no-plots", "-o", str(tmp_path / "o"), "--planner-url", tiny.url)
     assert_clean_failure(r, "answered 413")
     assert not (tmp_path / "o" / "metrics.json").exists()

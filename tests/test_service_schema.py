@@ -37,7 +37,8 @@ OPERATIONS = [
 
 @pytest.fixture(scope="module")
 def api_schema():
-    with ServiceProcess(env={"COLLECTOR_SIM_MAX_SESSIONS": "100000"}) as svc:
+    env = {"COLLECTOR_SIM_MAX_SESSIONS": "100000", "COLLECTOR_SIM_PLANNERS": '["greedy", "tsp", "random"]'}
+    with ServiceProcess(env=env) as svc:
         yield schemathesis.openapi.from_url(svc.url + "/openapi.json")
 
 

@@ -52,7 +52,9 @@ STATEFUL = textwrap.dedent('''
 def svc(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sessions")
     (tmp / "svc_stateful.py").write_text(STATEFUL)
-    env = {"COLLECTOR_SIM_EXTRA_PLANNERS": json.dumps({"lap": "svc_stateful:LapPlanner"}),
+    served = ["greedy"] + (["dqn-target"] if "dqn-target" in planner_names() else [])
+    env = {"COLLECTOR_SIM_PLANNERS": json.dumps(served),
+           "COLLECTOR_SIM_EXTRA_PLANNERS": json.dumps({"lap": "svc_stateful:LapPlanner"}),
            "COLLECTOR_SIM_MAX_SESSIONS": "6"}
     with ServiceProcess(env=env, extra_pythonpath=[tmp]) as s:
         s.tmp = tmp
