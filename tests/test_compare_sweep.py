@@ -277,6 +277,15 @@ def test_bad_input_is_one_clear_error_and_exit_2(scenarios, tmp_path, args, says
     assert not (tmp_path / "o" / "episodes").exists()
 
 
+def test_backend_ray_without_ray_installed_says_how_to_get_it(scenarios, tmp_path):
+    fake = tmp_path / "no_ray"
+    (fake / "ray").mkdir(parents=True)
+    (fake / "ray" / "__init__.py").write_text("raise ImportError(\"No module named 'ray'\")\n")
+    env = {**os.environ, "PYTHONPATH": str(fake)}
+    r = run_cli("compare", scenarios[0], "--backend", "ray", "--out", tmp_path / "o", env=env)
+    assert r.returncode == 2 and "collector-sim[ray]" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_an_existing_sweep_needs_resume(sweep_w2):
     plan, out, _ = sweep_w2
     before = sorted(p.stat().st_mtime_ns for p in (out / "episodes").glob("*.json"))

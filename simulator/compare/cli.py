@@ -11,12 +11,13 @@ from typing import List, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 err_console = Console(stderr=True)
 
 
 def _fail(message: str, code: int = 2) -> None:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
@@ -88,9 +89,9 @@ def compare(
     msg = f"{len(result.records)} episodes ({result.ran} run now, {result.reused} from an earlier run), {len(failed)} failed"
     if failed:
         msg += " (see report.md, 'Failed episodes')"
-    err_console.print(msg, highlight=False)
+    err_console.print(escape(msg), highlight=False, soft_wrap=True)
     if not quiet:
-        err_console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
+        err_console.print(escape("wrote " + ", ".join(str(p) for p in written)), highlight=False, soft_wrap=True)
 
 
 def _warn_unavailable(names: list[str]) -> None:
@@ -100,7 +101,7 @@ def _warn_unavailable(names: list[str]) -> None:
     missing = [n for n in names if ":" not in n and n not in known]
     if missing:
         err_console.print(
-            f"[yellow]warning:[/] planner(s) {', '.join(missing)} not available (known: {', '.join(sorted(known))}); "
+            f"[yellow]warning:[/] planner(s) {escape(', '.join(missing))} not available (known: {', '.join(sorted(known))}); "
             "their episodes will be reported as failed.",
             highlight=False, soft_wrap=True,
         )
