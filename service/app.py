@@ -219,7 +219,10 @@ class Service:
         if problem is not None:
             return problem, req.planner, 0
         try:
-            decisions = planner.decide_batch(req.observations)
+            if entry.episodic:  # one planner per observation: no memory leaks from one to the next
+                decisions = [entry.fresh(req.seed).decide(o) for o in req.observations]
+            else:
+                decisions = planner.decide_batch(req.observations)
             if len(decisions) != n:
                 raise PlannerError(f"answered {len(decisions)} decisions for {n} observations")
             out = [

@@ -14,6 +14,7 @@ from service.planner_pool import PlannerPool
 from service.sessions import SessionLimit, SessionNotFound, SessionStore, StepConflict
 from service.testing import ROOT, ServiceProcess, sample_observations
 from simulator.episode import run_episode
+from simulator.observation import Observation
 from simulator.outputs import metrics_json
 from simulator.remote import RemotePlanner
 from simulator.scenario import load_scenario
@@ -108,6 +109,19 @@ def test_sessions_are_independent(svc, observations):
     finally:
         httpx.delete(f"{svc.url}/v1/sessions/{a}")
         httpx.delete(f"{svc.url}/v1/sessions/{b}")
+
+
+def test_stateless_requests_of_a_planner_with_memory_share_nothing(svc, observations):
+    from planners.greedy import GreedyPlanner
+
+    # an observation where greedy does not answer "east", the 7th move of a shared counter
+    obs = next(o for o in observations if GreedyPlanner().decide(Observation.model_validate(o)).move.value != "east")
+    singles = {httpx.post(svc.url + "/v1/next-move", json={"planner": "lap", "observation": obs}).json()["move"]
+               for _ in range(9)}
+    batch = httpx.post(svc.url + "/v1/next-moves", json={"planner": "lap", "observations": [obs] * 9}).json()
+    first = step(svc.url, open_session(svc.url), 0, obs).json()["move"]  # a fresh planner's answer
+    assert singles == {first}
+    assert {d["move"] for d in batch["decisions"]} == {first}  # no 7th move of a shared counter
 
 
 def test_session_errors(svc, observations):
