@@ -5,9 +5,11 @@
 Starts ``uvicorn service.app:app`` (one worker) on 127.0.0.1 and drives it from a second process
 (a minimal keep-alive HTTP/1.1 client on asyncio, so the driver costs the server as little CPU as
 possible) at 32 concurrent connections with real observations recorded from ``diurnal.yaml``:
-single requests for greedy, tsp and dqn (skipped with a note when the service has no dqn), and
-256-observation batches for dqn. Then it starts a bare FastAPI app whose one endpoint echoes the
-body, and drives it with the same bodies: the baseline. Every loop is bounded in time and count.
+single requests for greedy, tsp and dqn (skipped with a note when the service has no dqn; measured
+with untrained weights of the default network while no trained model ships), and 256-observation
+batches for dqn. Then it starts a bare FastAPI app whose one endpoint echoes the body, and drives it
+with the same bodies: the baseline; and the same echo as a framework-less ASGI app, for reference
+(the service's decision endpoints are answered below FastAPI). Every loop is bounded in time and count.
 The last line is one JSON object; floors are reported, never asserted.
 """
 
@@ -42,6 +44,21 @@ try:  # the echo baseline app: `uvicorn service_load:echo_app --app-dir bench`
         return Response(await request.body(), media_type="application/json")
 except ImportError:  # pragma: no cover
     echo_app = None
+
+
+async def raw_echo_app(scope, receive, send):
+    """The same echo without any framework (uvicorn + ASGI only): the transport's own cost. The
+    service's decision endpoints are answered below FastAPI, so this is their fair baseline too."""
+    if scope["type"] != "http":
+        return
+    body, more = b"", True
+    while more:
+        message = await receive()
+        body += message.get("body", b"")
+        more = message.get("more_body", False)
+    await send({"type": "http.response.start", "status": 200,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})
 
 
 # --- observations -------------------------------------------------------------------------------
@@ -222,10 +239,18 @@ def main() -> None:
     with ServiceProcess("service_load:echo_app", app_dir=ROOT / "bench") as echo_srv:
         reqs = [http_request("/echo", single_body("greedy", o)) for o in observations]
         results["echo"] = r = drive(echo_srv.port, reqs, args.connections, args.seconds, tmp, "echo")
-        print(f"{'echo':>8}: {r['rps']:>8.0f} req/s  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms", flush=True)
+        print(f"{'echo':>8}: {r['rps']:>8.0f} req/s  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  (FastAPI)",
+              flush=True)
+    with ServiceProcess("service_load:raw_echo_app", app_dir=ROOT / "bench") as raw_srv:
+        reqs = [http_request("/echo", single_body("greedy", o)) for o in observations]
+        results["raw_echo"] = r = drive(raw_srv.port, reqs, args.connections, args.seconds, tmp, "raw_echo")
+        print(f"{'raw echo':>8}: {r['rps']:>8.0f} req/s  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  "
+              "(bare ASGI, no framework)", flush=True)
 
     echo_rps = results["echo"]["rps"]
     ratios = {f"{n}_vs_echo": round(results[n]["rps"] / echo_rps, 3) for n in ("greedy", "tsp", "dqn") if n in results}
+    raw_ratios = {f"{n}_vs_raw_echo": round(results[n]["rps"] / results["raw_echo"]["rps"], 3)
+                  for n in ("greedy", "tsp", "dqn") if n in results}
     floors = {
         "greedy_rps": results.get("greedy", {}).get("rps", 0) >= FLOORS["greedy_rps"],
         "greedy_p99": (results.get("greedy", {}).get("p99_ms") or 1e9) <= FLOORS["greedy_p99_ms"],
@@ -235,12 +260,16 @@ def main() -> None:
         floors["dqn_batch"] = results["dqn_batch"]["obs_per_s"] >= FLOORS["dqn_batch_obs_per_s"]
     for k, v in ratios.items():
         print(f"{k}: {v:.2f} (floor {FLOORS['single_vs_echo']})")
+    for k, v in raw_ratios.items():
+        print(f"{k}: {v:.2f} (no floor: against uvicorn without any framework)")
     print("floors: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in floors.items()))
     summary = {
         **{n: {k: results[n][k] for k in ("rps", "p50_ms", "p99_ms")} for n in ("greedy", "tsp", "dqn") if n in results},
         "dqn_batch_obs_per_s": results.get("dqn_batch", {}).get("obs_per_s"),
         "echo": {k: results["echo"][k] for k in ("rps", "p50_ms", "p99_ms")},
+        "raw_echo": {k: results["raw_echo"][k] for k in ("rps", "p50_ms", "p99_ms")},
         "ratios": ratios,
+        "ratios_vs_raw_echo": raw_ratios,
         "floors_met": floors,
         "connections": args.connections,
         "notes": notes,

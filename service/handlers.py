@@ -1,0 +1,203 @@
+"""What one worker does with a decision request: parse the body in one pass (pydantic's JSON
+parser, strict), find the planner, decide, check the answer, encode it with orjson. Every path
+returns a response (4xx/503 with a message), never raises; the FastAPI app (service.app) and the
+ASGI fast path (service.guard) both call these handlers.
+"""
+
+from __future__ import annotations
+
+import logging
+from time import perf_counter
+
+from pydantic import ValidationError
+from starlette.responses import Response
+
+from service.errors import error_response, json_response, validation_response
+from service.metrics import ServiceMetrics
+from service.planner_pool import PlannerNotFound, PlannerPool, PlannerUnavailable
+from service.schemas import NextMoveRequest, NextMovesRequest, SessionRequest, SessionStepRequest
+from service.sessions import SessionLimit, SessionNotFound, SessionStore, StepConflict
+from service.settings import ServiceSettings
+
+log = logging.getLogger("collector_sim.service")
+
+
+class PlannerError(Exception):
+    """A planner raised, or answered something unusable, for a valid observation."""
+
+
+def _decision_dict(decision, allowed, where: str) -> dict:
+    move = getattr(decision, "move", None)
+    if move is None:
+        raise PlannerError(f"answered no move ({where})")
+    if move not in allowed:
+        raise PlannerError(f"answered {getattr(move, 'value', move)!r}, not in {where}.allowed_moves")
+    return {"move": move, "target": decision.target, "target_kind": decision.target_kind}
+
+
+def _range_problem(observations, limit: float, where) -> Response | None:
+    for i, obs in enumerate(observations):
+        if obs.range_cells > limit:
+            return error_response(422, [{
+                "loc": ["body", *where(i), "range_cells"],
+                "msg": f"range_cells {obs.range_cells:g} is over this service's limit of {limit:g} cells",
+                "type": "less_than_equal",
+            }])
+    return None
+
+
+class Service:
+    """What one worker holds: settings, the planner pool and the metrics."""
+
+    def __init__(self, settings: ServiceSettings):
+        self.settings = settings
+        self.metrics = ServiceMetrics()
+        self.pool: PlannerPool | None = None
+        self.sessions = SessionStore(settings.max_sessions, settings.session_ttl_s)
+
+    def start(self) -> None:
+        s = self.settings
+        names_with_models = {"dqn", *s.planner_models}
+        paths = {n: s.model_path_for(n) for n in names_with_models if s.model_path_for(n) is not None}
+        self.pool = PlannerPool(paths, s.extra_planners, s.planners).load()
+
+    def endpoint(self, label: str, decide):
+        """``body -> Response`` for one decision endpoint: timed, counted, and never raising."""
+        record = self.metrics.record
+
+        def handle(body: bytes) -> Response:
+            t0 = perf_counter()
+            try:
+                response, planner, count = decide(body)
+            except Exception as e:  # a bug of ours must still not become a 500
+                log.exception("%s failed", label)
+                response, planner, count = error_response(503, f"the service could not answer: {type(e).__name__}: {e}"), "(error)", 0
+            record(label, planner, response.status_code, perf_counter() - t0, count)
+            return response
+
+        return handle
+
+    def label(self, name: str) -> str:
+        return name if name in self.pool.entries else "(unknown)"
+
+    def lookup(self, name: str, seed: int | None):
+        try:
+            return self.pool.get(name, seed), None
+        except PlannerNotFound as e:
+            return None, error_response(404, str(e))
+        except PlannerUnavailable as e:
+            return None, error_response(503, str(e))
+
+    def next_move(self, body: bytes) -> tuple[Response, str, int]:
+        try:
+            req = NextMoveRequest.model_validate_json(body)
+        except ValidationError as e:
+            return validation_response(e), "(invalid)", 0
+        found, problem = self.lookup(req.planner, req.seed)
+        if problem is not None:
+            return problem, self.label(req.planner), 0
+        entry, planner = found
+        obs = req.observation
+        problem = _range_problem((obs,), self.settings.max_range_cells, lambda i: ("observation",))
+        if problem is not None:
+            return problem, req.planner, 0
+        try:
+            out = _decision_dict(planner.decide(obs), obs.allowed_moves, "observation")
+        except Exception as e:  # a planner's failure on one observation is that request's problem
+            return _planner_failure(req.planner, e), req.planner, 1
+        out["planner"] = req.planner
+        out["model_version"] = entry.model_version
+        return json_response(out), req.planner, 1
+
+    def open_session(self, body: bytes) -> tuple[Response, str, int]:
+        try:
+            req = SessionRequest.model_validate_json(body)
+        except ValidationError as e:
+            return validation_response(e), "(invalid)", 0
+        try:
+            session = self.sessions.open(self.pool.entry(req.planner), req.seed)
+        except PlannerNotFound as e:
+            return error_response(404, str(e)), "(unknown)", 0
+        except PlannerUnavailable as e:
+            return error_response(503, str(e)), req.planner, 0
+        except SessionLimit as e:
+            return error_response(429, str(e)), req.planner, 0
+        return json_response({
+            "session": session.id, "planner": req.planner, "model_version": session.entry.model_version,
+            "seed": req.seed, "ttl_s": self.settings.session_ttl_s,
+        }, 201), req.planner, 0
+
+    def session_step(self, session_id: str, body: bytes) -> tuple[Response, str, int]:
+        try:
+            req = SessionStepRequest.model_validate_json(body)
+        except ValidationError as e:
+            return validation_response(e), "(invalid)", 0
+        try:
+            session = self.sessions.get(session_id)
+            repeat = self.sessions.check_step(session, req.step)
+        except SessionNotFound as e:
+            return error_response(404, str(e)), "(unknown)", 0
+        except StepConflict as e:
+            return error_response(409, str(e)), "(conflict)", 0
+        name = session.entry.name
+        if not repeat:
+            obs = req.observation
+            problem = _range_problem((obs,), self.settings.max_range_cells, lambda i: ("observation",))
+            if problem is not None:
+                return problem, name, 0
+            try:
+                out = _decision_dict(session.planner.decide(obs), obs.allowed_moves, "observation")
+            except Exception as e:
+                return _planner_failure(name, e), name, 1
+            out.update(planner=name, model_version=session.entry.model_version, session=session.id, step=req.step)
+            session.last_step, session.last_answer = req.step, out
+        return json_response(session.last_answer), name, 0 if repeat else 1
+
+    def close_session(self, session_id: str) -> Response:
+        try:
+            self.sessions.close(session_id)
+        except SessionNotFound as e:
+            return error_response(404, str(e))
+        return Response(status_code=204)
+
+    def next_moves(self, body: bytes) -> tuple[Response, str, int]:
+        try:
+            req = NextMovesRequest.model_validate_json(body)
+        except ValidationError as e:
+            return validation_response(e), "(invalid)", 0
+        n = len(req.observations)
+        if n > self.settings.max_batch:
+            return error_response(422, [{
+                "loc": ["body", "observations"],
+                "msg": f"{n} observations; at most {self.settings.max_batch} per request",
+                "type": "too_long",
+            }]), self.label(req.planner), 0
+        found, problem = self.lookup(req.planner, req.seed)
+        if problem is not None:
+            return problem, self.label(req.planner), 0
+        entry, planner = found
+        problem = _range_problem(req.observations, self.settings.max_range_cells, lambda i: ("observations", i))
+        if problem is not None:
+            return problem, req.planner, 0
+        try:
+            if entry.episodic:  # one planner per observation: no memory leaks from one to the next
+                decisions = [entry.fresh(req.seed).decide(o) for o in req.observations]
+            else:
+                decisions = planner.decide_batch(req.observations)
+            if len(decisions) != n:
+                raise PlannerError(f"answered {len(decisions)} decisions for {n} observations")
+            out = [
+                _decision_dict(d, o.allowed_moves, f"observations[{i}]")
+                for i, (d, o) in enumerate(zip(decisions, req.observations))
+            ]
+        except Exception as e:
+            return _planner_failure(req.planner, e), req.planner, n
+        payload = {"planner": req.planner, "model_version": entry.model_version, "decisions": out}
+        return json_response(payload), req.planner, n
+
+
+def _planner_failure(name: str, e: Exception) -> Response:
+    if isinstance(e, PlannerError):
+        return error_response(422, f"planner {name!r} {e}")
+    log.warning("planner %s failed: %s: %s", name, type(e).__name__, e)
+    return error_response(422, f"planner {name!r} could not decide for this observation: {type(e).__name__}: {e}")
