@@ -63,7 +63,7 @@ def metric_bars(summary: list[dict], scenarios: list[str], planners: list[str], 
 
 def _legend(ax, planners: list[str], colors: dict[str, str]) -> None:
     handles = [Patch(color=colors[p], label=p) for p in planners]
-    ax.legend(handles=handles, fontsize=8, ncol=min(4, len(planners)))
+    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
 
 
 def buffered_over_time(records: list[dict], scenario: str, planners: list[str]) -> bytes:

@@ -48,7 +48,7 @@ def _planner(name: str):
 
 
 def _error_text(e: BaseException) -> str:
-    text = f"{type(e).__name__}: {e}".strip()
+    text = " ".join(f"{type(e).__name__}: {e}".split())  # one line: it goes into tables
     return text if len(text) <= 500 else text[:497] + "..."
 
 
