@@ -309,6 +309,17 @@ def test_a_sweep_episode_is_reproduced_by_a_single_run(sweep_w2):
         assert row[k] == str(v), k
 
 
+def test_resume_reruns_episodes_of_an_edited_scenario(tmp_path):
+    path = short_copy(tmp_path, "static.yaml", horizon_s=900)
+    plan = plan_for([path], ["greedy"], 2)
+    out = tmp_path / "cmp"
+    assert run_sweep(plan, out, workers=1).ran == 2
+    assert run_sweep(plan, out, workers=1, resume=True).ran == 0
+    path.write_text(path.read_text().replace("buffer_bits: 2_000_000", "buffer_bits: 1_000_000"))
+    edited = plan_for([path], ["greedy"], 2)
+    assert run_sweep(edited, out, workers=1, resume=True).ran == 2
+
+
 def test_planner_list_syntax():
     assert parse_planner_list(" greedy, tsp ,dqn") == ["greedy", "tsp", "dqn"]
     assert parse_planner_list("pkg.mod:MyPlanner") == ["pkg.mod:MyPlanner"]
