@@ -28,7 +28,7 @@ import orjson
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from service.testing import HOST, ServiceProcess, sample_observations  # noqa: E402
+from service.testing import HOST, ServiceProcess, sample_observations, untrained_dqn_model  # noqa: E402
 
 BATCH = 256
 FLOORS = {"greedy_rps": 1500, "greedy_p99_ms": 10.0, "single_vs_echo": 0.5, "dqn_batch_obs_per_s": 20000}
@@ -162,22 +162,6 @@ def drive(port: int, requests: list[bytes], connections: int, seconds: float, tm
     if out.returncode != 0:
         raise RuntimeError(f"driver failed: {out.stderr[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-def untrained_dqn_model(folder: Path) -> Path:
-    """A four-move DQN model with the default architecture and untrained weights: the same cost per
-    forward pass as a trained one, for measuring before a trained model ships."""
-    import torch
-
-    from planners.dqn.checkpoint import KINDS, model_meta, write_model
-    from planners.dqn.network import QNetwork
-
-    torch.manual_seed(0)
-    spec = KINDS["moves"]
-    net = QNetwork(spec["obs_dim"], spec["n_actions"], (256, 256))
-    stem = folder / "untrained"
-    write_model(net, model_meta("moves", {"hidden": [256, 256]}, ["bench/service_load.py"]), stem)
-    return stem
 
 
 # --- servers -------------------------------------------------------------------------------------

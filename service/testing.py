@@ -103,3 +103,20 @@ def sample_observations(scenario_path: str | Path = ROOT / "scenarios/diurnal.ya
     Simulation(scenario, Recorder(), record=False).run()
     step = max(1, len(seen) // count)
     return seen[::step][:count]
+
+
+def untrained_dqn_model(folder: Path) -> Path:
+    """A four-move DQN model with the default architecture and untrained (seeded) weights: the same
+    cost per forward pass as a trained one, for tests and benchmarks before a trained model ships.
+    Returns the model's stem (``folder/untrained``), which the ``dqn`` planner loads with ``model=``."""
+    import torch
+
+    from planners.dqn.checkpoint import KINDS, model_meta, write_model
+    from planners.dqn.network import QNetwork
+
+    torch.manual_seed(0)
+    spec = KINDS["moves"]
+    net = QNetwork(spec["obs_dim"], spec["n_actions"], (256, 256))
+    stem = Path(folder) / "untrained"
+    write_model(net, model_meta("moves", {"hidden": [256, 256]}, ["service.testing.untrained_dqn_model"]), stem)
+    return stem

@@ -109,3 +109,42 @@ def test_cli_service_answering_an_error_mid_run_exits_2(tmp_path):
         r = run_cli(str(path), "-q", "--no-plots", "-o", str(tmp_path / "o"), "--planner-url", tiny.url)
     assert_clean_failure(r, "answered 413")
     assert not (tmp_path / "o" / "metrics.json").exists()
+
+
+@pytest.fixture(scope="module")
+def dqn_svc(tmp_path_factory):
+    """The service with the real dqn planner, on an untrained model of the default network (the
+    decisions are arbitrary but deterministic, which is all parity needs)."""
+    from planners.registry import planner_names
+
+    if "dqn" not in planner_names():
+        pytest.skip("the dqn planner is not registered")
+    from service.testing import untrained_dqn_model
+
+    try:
+        model = untrained_dqn_model(tmp_path_factory.mktemp("dqn"))
+    except Exception as e:  # the DQN package changed its model format: its own tests say how
+        pytest.skip(f"cannot build a dqn model: {type(e).__name__}: {e}")
+    env = {"COLLECTOR_SIM_PLANNERS": '["dqn"]', "COLLECTOR_SIM_DQN_MODEL_PATH": str(model)}
+    with ServiceProcess(env=env) as s:
+        s.model = model
+        yield s
+
+
+def test_dqn_over_http_matches_in_process_and_batches_answer_as_singles(dqn_svc, tmp_path):
+    import httpx
+
+    from service.testing import sample_observations
+
+    local = make_planner("dqn", model=dqn_svc.model)
+    info = {p["name"]: p for p in httpx.get(dqn_svc.url + "/v1/planners").json()["planners"]}["dqn"]
+    assert info["available"] and info["learned"] and info["model_version"] == local.model_version
+    s = load_scenario(short_scenario(tmp_path, "diurnal", 6000, seed=2))
+    _, in_process = run_episode(s, local, record=False)
+    with RemotePlanner.connect(dqn_svc.url, "dqn") as remote:
+        _, over_http = run_episode(s, remote, record=False)
+        observations = sample_observations(count=40, horizon_s=20000)
+        batch = remote.decide_batch(observations)
+        singles = [remote.decide(o) for o in observations]
+    assert metrics_json(over_http) == metrics_json(in_process)
+    assert [d.move for d in batch] == [d.move for d in singles] == [d.move for d in local.decide_batch(observations)]
