@@ -8,6 +8,11 @@ separately. A tiny warm-up sweep starts the fork server first, so neither timed 
 
     .venv/bin/python bench/compare_scaling.py [--seeds 8] [--repeat 1]
 
+Baseline measured in the same run, right before each sweep: the speed-up of a fixed pure-Python
+CPU loop split over 1 and 2 processes (``machine_speedup``), i.e. what the machine offers at that
+moment; ~2 on an idle 2-core machine, less when other jobs share the cores. ``efficiency`` =
+speedup / machine_speedup tells the sweep's own scaling apart from that contention.
+
 Last line: a JSON object with both times and the speed-up (the floor is 1.7 on 2 cores).
 """
 
@@ -28,6 +33,24 @@ from simulator.scenario import load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = [ROOT / "scenarios" / "diurnal.yaml", ROOT / "scenarios" / "static.yaml"]
 PLANNERS = ["greedy", "tsp", "random"]
+
+
+def _burn(n: int) -> int:
+    x = 0
+    for i in range(n):
+        x += i * i
+    return x
+
+
+def burn_time(workers: int, chunks: int = 8, n: int = 2_000_000) -> float:
+    """Wall time of a fixed pure-Python CPU load split over ``workers`` processes."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers) as ex:
+        list(ex.map(_burn, [1000] * workers))  # start the workers first
+        t0 = time.perf_counter()
+        list(ex.map(_burn, [n] * chunks))
+        return time.perf_counter() - t0
 
 
 def timed_sweep(plan, workers: int) -> tuple[float, list[dict], Path]:
@@ -52,9 +75,11 @@ def main() -> None:
         print(f"note: load average {load:.1f} before the runs: other processes compete for the cores, "
               "so the speed-up understates the sweep's", flush=True)
     times = {1: [], 2: []}
+    burn = {1: [], 2: []}
     report_s = None
     for _ in range(args.repeat):
         for w in (1, 2):
+            burn[w].append(burn_time(w))  # the baseline, right before the sweep it calibrates
             t, records, out = timed_sweep(plan, w)
             times[w].append(t)
             wall = sum(r["wall_s"] for r in records)
@@ -66,10 +91,12 @@ def main() -> None:
             print(f"workers={w}: {len(records)} episodes in {t:.2f} s (sum over episodes: {wall:.2f} s wall, "
                   f"{cpu:.2f} s CPU)", flush=True)
     t1, t2 = min(times[1]), min(times[2])
+    machine = min(burn[1]) / min(burn[2])
     print(f"report (serial, once, not in the sweep times): {report_s:.2f} s")
     print(json.dumps({
         "episodes": len(plan.specs), "workers_1_s": round(t1, 3), "workers_2_s": round(t2, 3),
-        "speedup": round(t1 / t2, 3), "report_s": round(report_s, 3), "load_avg_before": round(load, 2),
+        "speedup": round(t1 / t2, 3),
+        "machine_speedup": round(machine, 3), "efficiency": round(t1 / t2 / machine, 3), "report_s": round(report_s, 3), "load_avg_before": round(load, 2),
         "floor": 1.7,
     }))
 
