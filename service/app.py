@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import sys
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
@@ -43,7 +44,7 @@ from service.schemas import (
     SessionStepRequest,
     SessionStepResponse,
 )
-from service.settings import ServiceSettings, get_settings
+from service.settings import BadSetting, ServiceSettings, get_settings
 
 log = logging.getLogger("collector_sim.service")
 
@@ -197,4 +198,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     return app
 
 
-app = create_app()
+try:
+    app = create_app()
+except BadSetting as e:  # uvicorn would print a traceback; one line naming the variable is clearer
+    sys.exit(f"collector-sim service: bad setting: {e}")

@@ -8,8 +8,8 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, ValidationError
+from pydantic_settings import BaseSettings, SettingsConfigDict, SettingsError
 
 
 class ServiceSettings(BaseSettings):
@@ -50,6 +50,18 @@ class ServiceSettings(BaseSettings):
         return self.planner_models.get(planner)
 
 
+class BadSetting(ValueError):
+    """An environment variable the service cannot use; the message names it."""
+
+
 @lru_cache(maxsize=1)
 def get_settings() -> ServiceSettings:
-    return ServiceSettings()
+    try:
+        return ServiceSettings()
+    except ValidationError as e:
+        problems = "; ".join(
+            f"COLLECTOR_SIM_{'_'.join(str(p) for p in err['loc'][:1]).upper()}: {err['msg']}" for err in e.errors()
+        )
+        raise BadSetting(problems) from None
+    except SettingsError as e:
+        raise BadSetting(f"{e} (COLLECTOR_SIM_* variables of dict and list settings are JSON)") from None

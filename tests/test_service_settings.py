@@ -1,0 +1,42 @@
+"""Settings come from COLLECTOR_SIM_* environment variables; a bad one stops the service at start
+with one line naming the variable, not a traceback."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from service.settings import BadSetting, ServiceSettings, get_settings
+from service.testing import ROOT, free_port
+
+
+@pytest.mark.parametrize("var,value,needle", [
+    ("COLLECTOR_SIM_MAX_BODY_BYTES", "lots", "COLLECTOR_SIM_MAX_BODY_BYTES"),
+    ("COLLECTOR_SIM_MAX_BATCH", "0", "COLLECTOR_SIM_MAX_BATCH"),
+    ("COLLECTOR_SIM_PLANNERS", "greedy,tsp", "JSON"),
+])
+def test_a_bad_setting_stops_uvicorn_with_one_clear_line(var, value, needle):
+    env = {**os.environ, var: value, "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "-m", "uvicorn", "service.app:app", "--host", "127.0.0.1",
+                        "--port", str(free_port())], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0
+    assert "bad setting" in r.stderr and needle in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_settings_read_the_environment(monkeypatch):
+    monkeypatch.setenv("COLLECTOR_SIM_API_KEY", "k")
+    monkeypatch.setenv("COLLECTOR_SIM_PLANNER_MODELS", '{"mine": "/models/mine.safetensors"}')
+    monkeypatch.setenv("COLLECTOR_SIM_DQN_MODEL_PATH", "/models/dqn")
+    s = ServiceSettings()
+    assert s.api_key == "k" and s.cors_origins == [] and s.max_body_bytes == 4 * 1024 * 1024
+    assert str(s.model_path_for("dqn")) == "/models/dqn" and str(s.model_path_for("mine")) == "/models/mine.safetensors"
+    assert s.model_path_for("greedy") is None
+    get_settings.cache_clear()
+    monkeypatch.setenv("COLLECTOR_SIM_SESSION_TTL_S", "-3")
+    with pytest.raises(BadSetting, match="COLLECTOR_SIM_SESSION_TTL_S"):
+        get_settings()
+    get_settings.cache_clear()
