@@ -40,3 +40,32 @@ def test_settings_read_the_environment(monkeypatch):
     with pytest.raises(BadSetting, match="COLLECTOR_SIM_SESSION_TTL_S"):
         get_settings()
     get_settings.cache_clear()
+
+
+def test_python_m_service_serves_the_chosen_planners():
+    import time
+
+    import httpx
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "service", "--port", str(port), "--planners", "greedy,tsp",
+                             "--log-level", "warning"], cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                listed = httpx.get(f"http://127.0.0.1:{port}/v1/planners", timeout=1).json()["planners"]
+                break
+            except httpx.HTTPError:
+                assert proc.poll() is None and time.monotonic() < deadline
+                time.sleep(0.1)
+        assert [p["name"] for p in listed] == ["greedy", "tsp"]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_python_m_service_refuses_a_missing_model(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "service", "--dqn-model", str(tmp_path / "nope")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "does not exist" in r.stderr and "Traceback" not in r.stderr
