@@ -181,6 +181,11 @@ def test_report_files_are_present_and_well_formed(sweep_w2):
     for name in ("results.csv", "summary.csv", "summary.json", "report.md", "report.html", "sweep.json"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0
     assert not [p for p in out.rglob(".*")], "no temporary files left behind"
+    umask = os.umask(0)
+    os.umask(umask)
+    for name in ("results.csv", "report.html", "episodes"):  # shareable, as plain open() would make them
+        for p in [out / name] if name != "episodes" else list((out / name).iterdir())[:3]:
+            assert p.stat().st_mode & 0o777 == 0o666 & ~umask, p
     parser = _Html()
     parser.feed((out / "report.html").read_text())
     parser.close()

@@ -10,7 +10,7 @@ import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from simulator import atomic
+from simulator.compare import files
 from simulator.compare import display, figures
 from simulator.compare.stats import best_planners
 from simulator.metrics import HEADLINE
@@ -208,7 +208,7 @@ def to_markdown(blocks: list[Block]) -> str:
 
 CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:.5em 0 1.5em;font-size:.9em}th,td{border:1px solid #ccc;padding:.3em .6em;text-align:right}
-th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}td.best{font-weight:bold;background:#e8f5e9}
+th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}td.best{font-weight:bold;background:#e8f5e9}td.sig{font-weight:bold}
 .imgs{display:flex;flex-wrap:wrap;gap:1em}.imgs img{max-width:100%;height:auto}code{background:#f5f5f5;padding:0 .2em}"""
 
 
@@ -230,7 +230,7 @@ def to_html(blocks: list[Block]) -> str:
             head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
             body = "".join(
                 "<tr>" + "".join(
-                    f'<td class="best">{html.escape(c.text)} {c.mark}</td>' if c.best else f"<td>{html.escape(c.text)}</td>" for c in row
+                    f'<td class="{"best" if c.mark == "★" else "sig"}">{html.escape(c.text)} {c.mark}</td>' if c.best else f"<td>{html.escape(c.text)}</td>" for c in row
                 ) + "</tr>"
                 for row in t.rows
             )
@@ -250,9 +250,9 @@ def write_report(out: Path, records: list[dict], document: dict, trajectories: d
     blocks = build_blocks(records, document, trajectories)
     for blk in blocks:
         for img in blk.images:
-            atomic.write_bytes(out / "figures" / img.name, img.png)
-    atomic.write_text(out / "report.md", to_markdown(blocks))
-    atomic.write_text(out / "report.html", to_html(blocks))
+            files.write_bytes(out / "figures" / img.name, img.png)
+    files.write_text(out / "report.md", to_markdown(blocks))
+    files.write_text(out / "report.html", to_html(blocks))
     return [out / "report.md", out / "report.html"]
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from simulator import atomic
+from simulator.compare import files
 from simulator.compare.plan import EpisodeSpec
 
 
@@ -38,9 +38,9 @@ class EpisodeStore:
         record = dict(record)
         png = record.pop("trajectory_png", None)
         if png is not None:
-            atomic.write_bytes(self.trajectory_path(spec), png)
+            files.write_bytes(self.trajectory_path(spec), png)
             record["trajectory"] = self.trajectory_path(spec).name
-        atomic.write_text(self.path(spec), json.dumps(record, indent=1, sort_keys=True) + "\n")
+        files.write_text(self.path(spec), json.dumps(record, indent=1, sort_keys=True) + "\n")
         return record
 
     def load(self, spec: EpisodeSpec) -> dict | None:

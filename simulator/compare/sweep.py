@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from simulator import atomic
+from simulator.compare import files
 from simulator.compare.backends import default_workers, run_local, run_ray
 from simulator.compare.plan import EpisodeSpec, PlanError, SweepPlan
 from simulator.compare.store import EpisodeStore
@@ -67,7 +67,7 @@ def run_sweep(
     todo, done = pending_specs(plan, store, retry_failed) if resume else (list(plan.specs), {})
     run_id = f"{os.getpid()}-{time.time_ns()}"
     out.mkdir(parents=True, exist_ok=True)
-    atomic.write_text(out / "sweep.json", json.dumps(plan.describe(), indent=2) + "\n")
+    files.write_text(out / "sweep.json", json.dumps(plan.describe(), indent=2) + "\n")
     if on_start:
         on_start(len(done), len(todo))
     by_order = {s.order: s for s in todo}

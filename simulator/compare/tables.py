@@ -8,7 +8,7 @@ import io
 import json
 from pathlib import Path
 
-from simulator import atomic
+from simulator.compare import files
 from simulator.compare.stats import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES
 from simulator.metrics import HEADLINE
 
@@ -74,7 +74,7 @@ def summary_document(plan_info: dict, reference: str, summary: list[dict], paire
 
 def write_tables(out: Path, records: list[dict], document: dict) -> list[Path]:
     out = Path(out)
-    atomic.write_text(out / "results.csv", results_csv(records))
-    atomic.write_text(out / "summary.csv", summary_csv(document["summary"]))
-    atomic.write_text(out / "summary.json", json.dumps(document, indent=2) + "\n")
+    files.write_text(out / "results.csv", results_csv(records))
+    files.write_text(out / "summary.csv", summary_csv(document["summary"]))
+    files.write_text(out / "summary.json", json.dumps(document, indent=2) + "\n")
     return [out / "results.csv", out / "summary.csv", out / "summary.json"]
