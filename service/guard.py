@@ -39,9 +39,11 @@ def _key_from(headers: list[tuple[bytes, bytes]]) -> bytes | None:
 
 
 class Guard:
-    def __init__(self, app, api_key: str | None, max_body_bytes: int, fast: dict | None = None):
+    def __init__(self, app, api_key: str | None, max_body_bytes: int, fast: dict | None = None,
+                 on_reject=None):
         self.app = app
         self.fast = fast or {}
+        self.on_reject = on_reject or (lambda status: None)
         self.api_key = api_key.encode() if api_key else None
         self.max_body_bytes = max_body_bytes
 
@@ -52,6 +54,7 @@ class Guard:
         if self.api_key is not None and scope["path"] not in OPEN_PATHS:
             key = _key_from(headers)
             if key is None or not hmac.compare_digest(key, self.api_key):
+                self.on_reject(401)
                 return await _send_error(
                     send, 401, "missing or wrong API key (header X-API-Key or Authorization: Bearer)",
                     ((b"www-authenticate", b"Bearer"),),
@@ -64,8 +67,10 @@ class Guard:
                 try:
                     announced = int(value)
                 except ValueError:
+                    self.on_reject(400)
                     return await _send_error(send, 400, "invalid Content-Length header")
                 if announced > limit:
+                    self.on_reject(413)
                     return await _send_error(send, 413, f"request body larger than {limit} bytes")
                 break
         chunks, size = [], 0
@@ -76,6 +81,7 @@ class Guard:
             chunk = message.get("body", b"")
             size += len(chunk)
             if size > limit:
+                self.on_reject(413)
                 return await _send_error(send, 413, f"request body larger than {limit} bytes")
             chunks.append(chunk)
             if not message.get("more_body", False):

@@ -36,6 +36,12 @@ class ServiceMetrics:
             buckets=LATENCY_BUCKETS,
             registry=self.registry,
         )
+        self.rejected = Counter(
+            "collector_sim_rejected",
+            "requests refused before reaching a planner endpoint (401 API key, 413 body size, 400)",
+            ("status",),
+            registry=self.registry,
+        )
         self._children: dict[tuple, tuple] = {}
 
     def record(self, endpoint: str, planner: str, status: int, seconds: float, observations: int) -> None:
@@ -55,6 +61,9 @@ class ServiceMetrics:
         lat.observe(seconds)
         if observations:
             obs.inc(observations)
+
+    def reject(self, status: int) -> None:
+        self.rejected.labels(str(status)).inc()
 
     def exposition(self) -> bytes:
         return generate_latest(self.registry)

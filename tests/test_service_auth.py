@@ -43,6 +43,18 @@ def test_with_the_key_it_answers(svc, request_body, headers):
     assert httpx.get(svc.url + "/metrics", headers=headers).status_code == 200
 
 
+def test_refused_requests_are_counted(svc):
+    def refused(text: str) -> float:
+        line = next((ln for ln in text.splitlines() if ln.startswith('collector_sim_rejected_total{status="401"}')), None)
+        return float(line.rsplit(" ", 1)[1]) if line else 0.0
+
+    before = refused(httpx.get(svc.url + "/metrics", headers={"X-API-Key": KEY}).text)
+    for _ in range(3):
+        httpx.get(svc.url + "/v1/planners")
+    after = refused(httpx.get(svc.url + "/metrics", headers={"X-API-Key": KEY}).text)
+    assert after - before == 3
+
+
 @pytest.mark.parametrize("path", ["/healthz", "/readyz", "/openapi.json", "/docs"])
 def test_probes_and_docs_need_no_key(svc, path):
     assert httpx.get(svc.url + path).status_code == 200
