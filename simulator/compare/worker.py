@@ -167,5 +167,10 @@ def init_worker(sweep_pid: int, started=None) -> None:
     up while its workers do.)"""
     global _started
     _started = started
+    # One thread per worker for the numeric libraries a planner may load later (torch, MKL,
+    # OpenBLAS): the pool already uses every core, and oversubscribed spinning threads ruin the
+    # scaling. (Ray does the same for its tasks.)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_exit_with, args=(sweep_pid,), daemon=True).start()
