@@ -14,6 +14,8 @@ BUILTIN = {
     "greedy": "planners.greedy:GreedyPlanner",
     "tsp": "planners.tsp:TSPPlanner",
     "random": "planners.random_walk:RandomPlanner",
+    "dqn": "planners.dqn.planner:DQNPlanner",
+    "dqn-target": "planners.dqn.planner:DQNTargetPlanner",
 }
 
 

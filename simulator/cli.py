@@ -73,6 +73,7 @@ def run(
     planner_url: Optional[str] = typer.Option(
         None, "--planner-url", help="ask the planner service at this URL (http://HOST:PORT) for every move"
     ),
+    model: Optional[Path] = typer.Option(None, "--model", help="model file for a learned planner (default: the shipped one)"),
 ) -> None:
     """Run one episode and write metrics.json, trace.csv, trajectory.png and timeline.png."""
     from planners.registry import UnknownPlannerError, make_planner
@@ -82,7 +83,12 @@ def run(
 
     s = scenario_or_exit(scenario, seed)
     try:
-        agent = RemotePlanner.connect(planner_url, planner) if planner_url else make_planner(planner)
+        options = {"model": model} if model is not None else {}
+        agent = RemotePlanner.connect(planner_url, planner) if planner_url else make_planner(planner, **options)
+    except TypeError:
+        if model is None:
+            raise
+        fail(f"--model: planner {planner!r} does not take a model")
     except RemotePlannerError as e:
         fail(f"--planner-url: {e}")
     except UnknownPlannerError as e:
@@ -151,6 +157,8 @@ def planners() -> None:
 
 
 # --- commands that live in their own modules register here (one import + one line each) ---
+from planners.dqn.cli import train as _train_command  # noqa: E402
+app.command("train")(_train_command)
 from simulator.compare.cli import compare  # noqa: E402
 
 app.command()(compare)

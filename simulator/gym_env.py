@@ -31,6 +31,7 @@ from simulator.scenario import Scenario, load_scenario
 from simulator.traffic import build_traffic
 
 ENV_ID = "collector_sim/CollectorSim-v0"
+TARGET_ENV_ID = "collector_sim/CollectorSimTargets-v0"
 REWARDS = ("paper", "efficiency")
 
 
@@ -76,6 +77,7 @@ class CollectorSimEnv(gym.Env):
         self.obs: Observation | None = None
         self._world: tuple[Scenario, object] | None = None
         self._world_uses = 0
+        self._world_key: int | None = None
 
     # --- subclass hooks (the target env changes these) -----------------------------------------
 
@@ -91,26 +93,34 @@ class CollectorSimEnv(gym.Env):
     # --- world ---------------------------------------------------------------------------------
 
     def _pick_world(self, options: dict) -> tuple[Scenario, object]:
-        chosen = options.get("scenario")
+        """options: "scenario" (path or Scenario) with an optional "world_seed" overriding its seed;
+        or "world" (an int) naming a random training world; else the env's scenario with a seed
+        drawn from the env's generator; else a random world reused for ``world_episodes`` resets."""
+        chosen = options.get("scenario", self.scenario)
         if chosen is not None:
             s = as_scenario(chosen)
-            if "world_seed" in options:
-                s = s.with_seed(int(options["world_seed"]))
+            seed = options.get("world_seed")
+            s = s.with_seed(int(seed) if seed is not None else int(self.np_random.integers(2**31)))
             return s, build_traffic(s)
-        if self.scenario is not None:
-            s = self.scenario.with_seed(int(self.np_random.integers(2**31)))
-            return s, build_traffic(s)
+        if "world" in options:
+            key = int(options["world"])
+            if self._world is None or self._world_key != key:
+                self._world, self._world_key = self._random_world(np.random.default_rng(key)), key
+            return self._world
         if self._world is None or self._world_uses >= self.world_episodes:
-            from planners.dqn.worlds import random_world
-
-            s = random_world(self.np_random, horizon_s=self.world_horizon_s, hover=self.hover)
-            self._world, self._world_uses = (s, build_traffic(s)), 0
+            self._world, self._world_key, self._world_uses = self._random_world(self.np_random), None, 0
         self._world_uses += 1
         return self._world
 
+    def _random_world(self, rng: np.random.Generator) -> tuple[Scenario, object]:
+        from planners.dqn.worlds import random_world
+
+        s = random_world(rng, horizon_s=self.world_horizon_s, hover=self.hover)
+        return s, build_traffic(s)
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if seed is not None:  # a seeded reset draws a fresh world from that seed
+        if seed is not None and self._world_key is None:  # a seeded reset draws a fresh world from that seed
             self._world = None
         options = dict(options or {})
         s, plan = self._pick_world(options)
@@ -180,8 +190,6 @@ class CollectorSimEnv(gym.Env):
 def register() -> None:
     if ENV_ID not in gym.registry:
         gym.register(id=ENV_ID, entry_point="simulator.gym_env:CollectorSimEnv")
-    from planners.dqn.target_env import TARGET_ENV_ID
-
     if TARGET_ENV_ID not in gym.registry:
         gym.register(id=TARGET_ENV_ID, entry_point="planners.dqn.target_env:TargetEnv")
 

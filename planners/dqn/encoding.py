@@ -26,7 +26,7 @@ from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Observation
 
 MOVES_VERSION = "moves-v1"
-TARGETS_VERSION = "targets-v1"
+TARGETS_VERSION = "targets-v2"
 RELAY_SLOTS = 8
 CANDIDATES = 8
 N_MOVES = len(MOVE_ORDER)
@@ -194,7 +194,7 @@ def encode_moves(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
 
 # --- the target-picking encoding -----------------------------------------------------------------
 
-CANDIDATE_FEATURES = 12
+CANDIDATE_FEATURES = 14
 TARGETS_DIM = N_GLOBAL + CANDIDATES * CANDIDATE_FEATURES
 N_TARGET_ACTIONS = 1 + CANDIDATES
 PARK = 0
@@ -252,6 +252,9 @@ def encode_targets(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray
             float(there == 0),
             (rx - x) / m,
             (ry - y) / m,
+            # Slack: hours between arriving and the buffer overflowing (negative: it will drop).
+            np.clip(cols["hours_to_full"][i] - there * slot_h, -1.0, 1.0),
+            np.clip((cols["hours_to_full"][i] - there * slot_h) * 4, -1.0, 1.0),
         )
         o += CANDIDATE_FEATURES
     return out, mask, cand

@@ -12,10 +12,10 @@ import numpy as np
 
 from planners.dqn.encoding import N_TARGET_ACTIONS, PARK, TARGETS_DIM, TARGETS_VERSION, encode_targets
 from planners.dqn.macro import Macro
-from simulator.gym_env import CollectorSimEnv
+from simulator.gym_env import TARGET_ENV_ID, CollectorSimEnv
 from simulator.observation import Observation
 
-TARGET_ENV_ID = "collector_sim/CollectorSimTargets-v0"
+__all__ = ["TARGET_ENV_ID", "TargetEnv", "macro_for"]
 
 
 def macro_for(action: int, candidates: np.ndarray, obs: Observation) -> Macro:

@@ -1,0 +1,1 @@
+"""Learned planners: the paper's DQN (four moves) and a target-picking variant, with training."""

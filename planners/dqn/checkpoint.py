@@ -1,0 +1,180 @@
+"""Model and checkpoint files: weights in safetensors, everything else in JSON beside them.
+
+A model is ``NAME.safetensors`` (the policy network) plus ``NAME.json`` (kind, encoding version,
+network config, training command). A checkpoint folder adds the target network, Adam's state, the
+replay memory and the run state needed to continue exactly. Loading checks everything it can and
+raises ``CheckpointError`` with a message naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.numpy import load_file as load_np
+from safetensors.numpy import save_file as save_np
+from safetensors.torch import load_file, save_file
+
+from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
+from simulator import atomic
+
+KINDS = {
+    "moves": {"version": MOVES_VERSION, "obs_dim": MOVES_DIM, "n_actions": N_MOVES},
+    "targets": {"version": TARGETS_VERSION, "obs_dim": TARGETS_DIM, "n_actions": N_TARGET_ACTIONS},
+}
+FORMAT = "collector-sim-dqn/1"
+
+
+class CheckpointError(ValueError):
+    """A model or checkpoint cannot be used; the message says which file and why."""
+
+
+def save_tensors(tensors: dict[str, torch.Tensor], path: Path) -> None:
+    with atomic.atomic_path(path) as tmp:
+        save_file({k: v.detach().contiguous() for k, v in tensors.items()}, str(tmp))
+
+
+def save_arrays(arrays: dict[str, np.ndarray], path: Path) -> None:
+    with atomic.atomic_path(path) as tmp:
+        save_np({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(tmp))
+
+
+def _read_json(path: Path) -> dict:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: missing")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a collector-sim DQN file (format {data.get('format')!r}, expected {FORMAT!r})"
+                              if isinstance(data, dict) else f"{path}: not a collector-sim DQN file")
+    return data
+
+
+def read_tensors(path: Path) -> dict[str, torch.Tensor]:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: missing")
+    try:
+        return load_file(str(path))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as e:
+        raise CheckpointError(f"{path}: unreadable or truncated safetensors file ({e})") from None
+
+
+def read_arrays(path: Path) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: missing")
+    try:
+        return load_np(str(path))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as e:
+        raise CheckpointError(f"{path}: unreadable or truncated safetensors file ({e})") from None
+
+
+def model_meta(kind: str, config: dict, command: list[str], extra: dict | None = None) -> dict:
+    spec = KINDS[kind]
+    return {
+        "format": FORMAT,
+        "kind": kind,
+        "encoding_version": spec["version"],
+        "obs_dim": spec["obs_dim"],
+        "n_actions": spec["n_actions"],
+        "config": config,
+        "command": command,
+        **(extra or {}),
+    }
+
+
+def check_meta(meta: dict, source: Path) -> None:
+    kind = meta.get("kind")
+    if kind not in KINDS:
+        raise CheckpointError(f"{source}: kind {kind!r} is not one of {sorted(KINDS)}")
+    spec = KINDS[kind]
+    if meta.get("encoding_version") != spec["version"]:
+        raise CheckpointError(
+            f"{source}: encoding_version {meta.get('encoding_version')!r} does not match this code's "
+            f"{spec['version']!r}; retrain the model"
+        )
+    for key in ("obs_dim", "n_actions"):
+        if meta.get(key) != spec[key]:
+            raise CheckpointError(f"{source}: {key} {meta.get(key)!r}, this code expects {spec[key]}")
+
+
+def load_state_dict(module: torch.nn.Module, tensors: dict[str, torch.Tensor], source: Path) -> None:
+    want = module.state_dict()
+    missing = sorted(set(want) - set(tensors))
+    if missing:
+        raise CheckpointError(f"{source}: missing tensor(s) {missing[:4]}")
+    for k, v in want.items():
+        if tensors[k].shape != v.shape:
+            raise CheckpointError(f"{source}: tensor {k} has shape {tuple(tensors[k].shape)}, the network needs {tuple(v.shape)}")
+    module.load_state_dict({k: tensors[k] for k in want})
+
+
+def write_model(module: torch.nn.Module, meta: dict, stem: Path) -> tuple[Path, Path]:
+    """Write ``stem.safetensors`` and ``stem.json``; the JSON goes last so a reader sees a whole model."""
+    weights, info = stem.with_suffix(".safetensors"), stem.with_suffix(".json")
+    save_tensors(module.state_dict(), weights)
+    atomic.write_text(info, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    return weights, info
+
+
+def read_model(path: str | Path) -> tuple[dict, dict[str, torch.Tensor], Path]:
+    """Read a model given its .safetensors or .json path (or the stem); returns meta, tensors, stem."""
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
+    info, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
+    if not weights.is_file() and not info.is_file():
+        raise CheckpointError(f"{p}: no model there (expected {weights.name} and {info.name})")
+    meta = _read_json(info)
+    check_meta(meta, info)
+    return meta, read_tensors(weights), stem
+
+
+# --- checkpoint folders ----------------------------------------------------------------------
+
+
+def write_checkpoint(out: Path, step: int, files: dict[str, dict], meta: dict) -> Path:
+    """Write a complete checkpoint folder, then point ``latest.json`` at it, then drop older ones.
+
+    A kill at any moment leaves ``latest.json`` naming a complete folder (or no checkpoint yet).
+    """
+    final = out / f"checkpoint-{step:09d}"
+    tmp = out / f".checkpoint-{step:09d}.partial"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for name, content in files.items():
+        if content["type"] == "torch":
+            save_tensors(content["data"], tmp / name)
+        else:
+            save_arrays(content["data"], tmp / name)
+    atomic.write_text(tmp / "checkpoint.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    shutil.rmtree(final, ignore_errors=True)
+    tmp.rename(final)
+    atomic.write_text(out / "latest.json", json.dumps({"format": FORMAT, "checkpoint": final.name}) + "\n")
+    for old in out.glob("checkpoint-*"):
+        if old != final:
+            shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(out: Path) -> Path:
+    pointer = out / "latest.json"
+    if not out.is_dir():
+        raise CheckpointError(f"{out}: no such run folder")
+    if not pointer.is_file():
+        raise CheckpointError(f"{out}: no checkpoint to resume from (latest.json is missing)")
+    data = _read_json(pointer)
+    folder = out / str(data.get("checkpoint", ""))
+    if not folder.is_dir() or folder.parent != out:
+        raise CheckpointError(f"{pointer}: names checkpoint {data.get('checkpoint')!r}, which does not exist")
+    return folder
+
+
+def read_checkpoint_meta(folder: Path) -> dict:
+    meta = _read_json(folder / "checkpoint.json")
+    check_meta(meta, folder / "checkpoint.json")
+    return meta

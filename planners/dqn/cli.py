@@ -1,0 +1,127 @@
+"""``collector-sim train``: train the DQN (four moves or target-picking) with progress, evaluation,
+CSV log, learning curve and resumable checkpoints. Heavy imports wait until the command runs."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+KIND_OF = {"dqn": "moves", "dqn-target": "targets"}
+
+
+def _fail(message: str) -> None:
+    from simulator.cli import fail
+
+    fail(message)
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        _fail(f"--eval-seeds: expected comma-separated integers, got {text!r}")
+    if not seeds:
+        _fail("--eval-seeds: give at least one seed")
+    return seeds
+
+
+def train(
+    scenarios: List[Path] = typer.Argument(None, help="scenario files: evaluation worlds (and training worlds without --random-worlds)"),
+    steps: int = typer.Option(100_000, "--steps", "-n", min=1, help="env steps in total (over all envs)"),
+    seed: int = typer.Option(0, "--seed", "-s", min=0, help="seed of the whole run"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="run folder"),
+    resume: Optional[Path] = typer.Option(None, "--resume", help="continue the run in this folder from its last checkpoint"),
+    planner: str = typer.Option("dqn-target", "--planner", "-p", help="dqn (four moves) or dqn-target"),
+    random_worlds: bool = typer.Option(True, "--random-worlds/--scenario-worlds", help="train on random worlds or on the given files"),
+    window_h: float = typer.Option(4.0, "--window-h", min=0.0, help="training episode window in hours (0: whole horizon)"),
+    end_window_p: float = typer.Option(0.3, "--end-window-p", min=0.0, max=1.0, help="share of training windows that end at the horizon"),
+    reward: str = typer.Option("", "--reward", help="paper or efficiency (default: paper for dqn, efficiency for dqn-target)"),
+    energy_price: float = typer.Option(0.01, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
+    envs: int = typer.Option(4, "--envs", min=1, help="envs stepped together"),
+    hidden: str = typer.Option("128,128", "--hidden", help="hidden layer widths"),
+    dueling: bool = typer.Option(False, "--dueling/--no-dueling"),
+    double: bool = typer.Option(True, "--double/--no-double"),
+    n_step: int = typer.Option(3, "--n-step", min=1),
+    batch: int = typer.Option(64, "--batch", min=1, help="minibatch G"),
+    memory: int = typer.Option(100_000, "--memory", min=1, help="replay memory H"),
+    target_every: int = typer.Option(1000, "--target-every", min=1, help="U: copy theta to theta' every U updates"),
+    train_every: int = typer.Option(2, "--train-every", min=1, help="env steps per gradient update"),
+    lr: float = typer.Option(3e-4, "--lr", min=0.0),
+    gamma: float = typer.Option(0.99, "--gamma", min=0.0, max=1.0, help="per-step discount (four-move DQN)"),
+    slot_gamma: float = typer.Option(0.999, "--slot-gamma", min=0.0, max=1.0, help="per-slot discount (target DQN)"),
+    eps_decay: float = typer.Option(0.995, "--eps-decay", min=0.0, max=1.0, help="epsilon factor per episode"),
+    eps_expt: float = typer.Option(0.02, "--eps-expt", min=0.0, max=1.0, help="stop exploring below this epsilon"),
+    learning_starts: int = typer.Option(2000, "--learning-starts", min=0),
+    eval_every: int = typer.Option(20_000, "--eval-every", min=1),
+    eval_seeds: str = typer.Option("101", "--eval-seeds", help="comma-separated evaluation seeds"),
+    checkpoint_every: int = typer.Option(20_000, "--checkpoint-every", min=1),
+) -> None:
+    """Train a DQN planner; writes log.csv, learning_curve.png, checkpoints and model.safetensors/.json."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from planners.dqn.agent import DQNConfig
+    from planners.dqn.checkpoint import CheckpointError
+    from planners.dqn.train import RunSpec, Trainer
+    from simulator.cli import err_console, scenario_or_exit
+
+    command = ["collector-sim", "train", *sys.argv[2:]] if sys.argv[1:2] == ["train"] else sys.argv[:]
+    progress = Progress(
+        TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.fields[sps]:>6.0f} steps/s  return {task.fields[ret]:>8.2f}  eps {task.fields[eps]:.3f}  loss {task.fields[loss]:.4f}"),
+        TimeElapsedColumn(), console=err_console,
+    )
+    task = None
+
+    def tick(d: dict) -> None:
+        progress.update(task, completed=d["step"], sps=d["sps"], ret=d["return"], eps=d["epsilon"], loss=d["loss"])
+
+    try:
+        if resume is not None:
+            trainer = Trainer.resume(resume, on_progress=tick, steps=steps if steps != 100_000 else None)
+        else:
+            if out is None:
+                _fail("--out: give the run folder (or --resume DIR)")
+            if (out / "latest.json").exists():
+                _fail(f"--out {out}: already holds a run; use --resume {out} to continue it")
+            if planner not in KIND_OF:
+                _fail(f"--planner: must be one of {sorted(KIND_OF)}, got {planner!r}")
+            if not scenarios and not random_worlds:
+                _fail("SCENARIO: --scenario-worlds needs at least one scenario file")
+            for p in scenarios or []:
+                scenario_or_exit(p)
+            try:
+                widths = tuple(int(h) for h in hidden.split(","))
+                assert widths and all(w > 0 for w in widths)
+            except (ValueError, AssertionError):
+                _fail(f"--hidden: expected comma-separated positive widths, got {hidden!r}")
+            kind = KIND_OF[planner]
+            chosen_reward = reward or ("paper" if kind == "moves" else "efficiency")
+            if chosen_reward not in ("paper", "efficiency"):
+                _fail(f"--reward: must be paper or efficiency, got {reward!r}")
+            spec = RunSpec(
+                kind=kind, scenarios=[str(p) for p in scenarios or []], random_worlds=random_worlds,
+                window_s=window_h * 3600.0 if window_h > 0 else None, end_window_p=end_window_p, reward=chosen_reward, energy_price=energy_price, slot_gamma=slot_gamma,
+                steps=steps, seed=seed, eval_every=eval_every, eval_scenarios=[str(p) for p in scenarios or []],
+                eval_seeds=_seeds(eval_seeds), checkpoint_every=checkpoint_every,
+            )
+            cfg = DQNConfig(hidden=widths, dueling=dueling, double=double, gamma=gamma, lr=lr, batch=batch,
+                            memory=memory, target_every=target_every, train_every=train_every,
+                            learning_starts=learning_starts, n_step=n_step, eps_decay=eps_decay,
+                            eps_expt=eps_expt, envs=envs)
+            out.mkdir(parents=True, exist_ok=True)
+            trainer = Trainer(spec, cfg, out, command, on_progress=tick)
+    except CheckpointError as e:
+        _fail(f"--resume: {e}")
+    except OSError as e:
+        _fail(f"cannot use the run folder: {e}")
+    with progress:
+        task = progress.add_task("train", total=trainer.spec.steps, completed=trainer.step, sps=0.0,
+                                 ret=float("nan"), eps=1.0, loss=float("nan"))
+        trainer.run()
+    err_console.print(f"wrote {trainer.out / 'model.safetensors'}, {trainer.out / 'model.json'}, "
+                      f"{trainer.out / 'log.csv'}, {trainer.out / 'learning_curve.png'}", highlight=False)
+    err_console.print("command: " + shlex.join(command), highlight=False)

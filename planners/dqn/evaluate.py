@@ -1,0 +1,84 @@
+"""Evaluation table: planners x shipped scenarios x seeds, mean and 95% CI of bits per joule and
+collection ratio, and depletion count. ``python -m planners.dqn.evaluate --help``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from concurrent.futures import ProcessPoolExecutor
+from itertools import product
+
+import numpy as np
+from scipy import stats
+
+SCENARIOS = ["diurnal", "migration", "burst", "static", "paper", "large"]
+
+
+def one(args: tuple[str, str, int, str | None]) -> dict:
+    import torch
+
+    torch.set_num_threads(1)
+    from planners.registry import make_planner
+    from simulator.episode import run_episode
+    from simulator.scenario import load_scenario
+
+    name, planner, seed, model = args
+    s = load_scenario(f"scenarios/{name}.yaml").with_seed(seed)
+    agent = make_planner(planner, **({"model": model} if model else {}))
+    _, m = run_episode(s, agent, record=False)
+    return {"scenario": name, "planner": planner, "seed": seed, "bits_per_joule": m["bits_per_joule"],
+            "collection_ratio": m["collection_ratio"], "depleted": m["depleted"]}
+
+
+def ci95(xs: list[float]) -> tuple[float, float]:
+    a = np.asarray(xs, dtype=float)
+    if len(a) < 2:
+        return float(a.mean()), 0.0
+    half = stats.t.ppf(0.975, len(a) - 1) * a.std(ddof=1) / math.sqrt(len(a))
+    return float(a.mean()), float(half)
+
+
+def table(rows: list[dict], scenarios: list[str], planners: list[str]) -> str:
+    lines = ["| scenario | planner | bits/J (mean ± 95% CI) | collection ratio % (mean ± 95% CI) | depletions | n |",
+             "|---|---|---|---|---|---|"]
+    for sc in scenarios:
+        for pl in planners:
+            sel = [r for r in rows if r["scenario"] == sc and r["planner"] == pl]
+            if not sel:
+                continue
+            b, bh = ci95([r["bits_per_joule"] for r in sel])
+            c, ch = ci95([100 * r["collection_ratio"] for r in sel])
+            lines.append(f"| {sc} | {pl} | {b:.2f} ± {bh:.2f} | {c:.2f} ± {ch:.2f} | "
+                         f"{sum(r['depleted'] for r in sel)} | {len(sel)} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--scenarios", default=",".join(SCENARIOS))
+    ap.add_argument("--planners", default="greedy,tsp,dqn,dqn-target")
+    ap.add_argument("--seeds", default="1-10", help="a range A-B or a comma list")
+    ap.add_argument("--model", default=None, help="model for the learned planner(s) named in --model-for")
+    ap.add_argument("--model-for", default="dqn-target")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", default=None, help="also write the per-episode rows here")
+    a = ap.parse_args()
+    if "-" in a.seeds:
+        lo, hi = (int(v) for v in a.seeds.split("-"))
+        seeds = list(range(lo, hi + 1))
+    else:
+        seeds = [int(v) for v in a.seeds.split(",")]
+    scenarios, planners = a.scenarios.split(","), a.planners.split(",")
+    jobs = [(sc, pl, sd, a.model if pl == a.model_for else None) for sc, pl, sd in product(scenarios, planners, seeds)]
+    with ProcessPoolExecutor(a.workers) as pool:
+        rows = list(pool.map(one, jobs))
+    if a.json:
+        from simulator import atomic
+
+        atomic.write_text(a.json, json.dumps(rows, indent=1) + "\n")
+    print(table(rows, scenarios, planners))
+
+
+if __name__ == "__main__":
+    main()

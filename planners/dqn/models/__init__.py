@@ -1,0 +1,1 @@
+"""Shipped DQN models (safetensors weights + JSON metadata), included as package data."""

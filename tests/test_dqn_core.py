@@ -1,0 +1,119 @@
+"""Replay memory (random placement, CER), target-network copies, epsilon schedule, double DQN."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from planners.dqn.agent import DQNAgent, DQNConfig, epsilon
+from planners.dqn.network import masked_argmax
+from planners.dqn.replay import ReplayMemory
+
+DIM, ACTIONS = 6, 3
+
+
+def filled(capacity: int, n: int, seed: int = 0) -> ReplayMemory:
+    m = ReplayMemory(capacity, DIM, ACTIONS, np.random.default_rng(seed))
+    for i in range(n):
+        m.add(np.full(DIM, i, np.float32), i % ACTIONS, float(i), 0.9, np.full(DIM, i + 1, np.float32),
+              np.ones(ACTIONS, bool))
+    return m
+
+
+def test_newest_transition_is_in_every_minibatch():
+    m = filled(50, 30)
+    for i in range(200):
+        m.add(np.full(DIM, 1000 + i, np.float32), 0, 1000.0 + i, 0.9, np.zeros(DIM, np.float32), np.ones(ACTIONS, bool))
+        idx = m.sample_indices(8)
+        assert m.ret[m.newest] == 1000.0 + i
+        assert m.newest in idx
+    # ... and the rest of the batch is drawn from the whole memory, not just recent entries.
+    seen = set()
+    for _ in range(300):
+        seen.update(m.sample_indices(8).tolist())
+    assert len(seen) > 40
+
+
+def test_appends_until_full_then_overwrites_random_slots():
+    m = filled(20, 20)
+    assert len(m) == 20 and list(m.ret) == list(range(20))
+    slots = []
+    for i in range(200):
+        slots.append(m.add(np.zeros(DIM, np.float32), 0, -1.0 - i, 0.9, np.zeros(DIM, np.float32), np.ones(ACTIONS, bool)))
+    assert len(m) == 20
+    # Random placement: not the FIFO order 0, 1, 2, ... and spread over the whole memory.
+    assert slots[:20] != list(range(20))
+    assert len(set(slots)) == 20
+    # Every overwritten slot holds the transition written there last.
+    last = {s: -1.0 - i for i, s in enumerate(slots)}
+    for s, r in last.items():
+        assert m.ret[s] == r
+
+
+def test_replay_state_round_trip():
+    m = filled(10, 25, seed=3)
+    other = ReplayMemory(10, DIM, ACTIONS, np.random.default_rng(9))
+    other.load_state(m.state())
+    for f in ("obs", "action", "ret", "discount", "next_obs", "next_mask"):
+        assert np.array_equal(getattr(m, f), getattr(other, f))
+    assert (other.size, other.newest, other.added) == (m.size, m.newest, m.added)
+    with pytest.raises(ValueError, match="shape"):
+        ReplayMemory(10, DIM + 1, ACTIONS, np.random.default_rng(0)).load_state(m.state())
+
+
+def test_target_network_is_copied_every_u_updates():
+    cfg = DQNConfig(hidden=(16,), batch=4, target_every=5, lr=1e-2)
+    agent = DQNAgent(cfg, DIM, ACTIONS, seed=1)
+    rng = np.random.default_rng(0)
+    batch = lambda: (rng.normal(size=(4, DIM)).astype(np.float32), rng.integers(ACTIONS, size=4),
+                     rng.normal(size=4).astype(np.float32), np.full(4, 0.9, np.float32),
+                     rng.normal(size=(4, DIM)).astype(np.float32), np.ones((4, ACTIONS), bool))
+    same = lambda: all(torch.equal(a, b) for a, b in zip(agent.policy.state_dict().values(), agent.target.state_dict().values()))
+    assert same()
+    for u in range(1, 16):
+        agent.update(*batch())
+        assert same() == (u % 5 == 0), f"after update {u}"
+
+
+def test_epsilon_decays_per_episode_and_stops_below_eps_expt():
+    cfg = DQNConfig(eps_start=1.0, eps_decay=0.5, eps_expt=0.1)
+    assert [epsilon(cfg, e) for e in range(5)] == [1.0, 0.5, 0.25, 0.125, 0.0]
+    assert all(epsilon(cfg, e) == 0.0 for e in range(4, 50))
+
+
+def test_acting_never_picks_a_masked_action():
+    agent = DQNAgent(DQNConfig(hidden=(8,)), DIM, 5, seed=0)
+    rng = np.random.default_rng(1)
+    obs = rng.normal(size=(64, DIM)).astype(np.float32)
+    for eps in (0.0, 0.5, 1.0):
+        for _ in range(20):
+            mask = rng.uniform(size=(64, 5)) < 0.4
+            mask[np.arange(64), rng.integers(5, size=64)] = True
+            actions = agent.act(obs, mask, eps, rng)
+            assert mask[np.arange(64), actions].all()
+
+
+def test_double_dqn_target_uses_policy_choice_valued_by_target():
+    cfg = DQNConfig(hidden=(4,), batch=2, double=True, lr=0.0, target_every=10**6)
+    agent = DQNAgent(cfg, DIM, ACTIONS, seed=0)
+    with torch.no_grad():
+        for p in agent.target.parameters():
+            p.mul_(-1.0)  # make theta' disagree with theta
+    nxt = np.random.default_rng(0).normal(size=(2, DIM)).astype(np.float32)
+    mask = np.array([[True, False, True], [False, True, True]])
+    with torch.no_grad():
+        qp = agent.policy(torch.from_numpy(nxt))
+        qt = agent.target(torch.from_numpy(nxt))
+    pick = masked_argmax(qp, torch.from_numpy(mask))
+    assert all(mask[i, int(pick[i])] for i in range(2))
+    expected = qt.gather(1, pick[:, None]).squeeze(1)
+    # With lr = 0 the loss is exactly the Huber loss against r + discount * Q'(s', argmax_a Q(s', a)).
+    obs = np.zeros((2, DIM), np.float32)
+    action = np.array([0, 1])
+    ret = np.array([1.0, -1.0], np.float32)
+    disc = np.array([0.5, 0.5], np.float32)
+    with torch.no_grad():
+        chosen = agent.policy(torch.from_numpy(obs)).gather(1, torch.from_numpy(action)[:, None]).squeeze(1)
+    want = torch.nn.functional.huber_loss(chosen, torch.from_numpy(ret) + 0.5 * expected).item()
+    assert agent.update(obs, action, ret, disc, nxt, mask) == pytest.approx(want, rel=1e-5)
