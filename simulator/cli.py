@@ -82,6 +82,8 @@ def run(
     from simulator.remote import RemotePlanner, RemotePlannerError
 
     s = scenario_or_exit(scenario, seed)
+    if model is not None and planner_url:
+        fail("--model: the planner service loads its own model (see `collector-sim serve --dqn-model`); drop --model or --planner-url")
     try:
         options = {"model": model} if model is not None else {}
         agent = RemotePlanner.connect(planner_url, planner) if planner_url else make_planner(planner, **options)
@@ -162,6 +164,9 @@ app.command("train")(_train_command)
 from simulator.compare.cli import compare  # noqa: E402
 
 app.command()(compare)
+from service.cli import serve  # noqa: E402
+
+app.command()(serve)
 
 
 def main() -> None:
