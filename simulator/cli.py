@@ -9,6 +9,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -26,7 +27,7 @@ class UsageProblem(Exception):
 
 
 def fail(message: str, code: int = 2) -> None:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
@@ -50,7 +51,7 @@ def summary_table(m: dict, title: str) -> Table:
         ("collection ratio", f"{m['collection_ratio']:.4f}"),
         ("energy used (kJ)", f"{m['energy_used_j'] / 1e3:.1f}"),
         ("bits per joule", f"{m['bits_per_joule']:.2f}"),
-        ("latency mean / p95 (s)", f"{m['latency_mean_s']:.0f} / {m['latency_p95_s']:.0f}"),
+        ("latency mean / p95 (s)", "n/a" if m["latency_mean_s"] is None else f"{m['latency_mean_s']:.0f} / {m['latency_p95_s']:.0f}"),
         ("recharges", str(m["recharges"])),
         ("distance (km)", f"{m['distance_m'] / 1e3:.1f}"),
         ("slots", str(m["slots"])),

@@ -54,8 +54,9 @@ def episode_metrics(sim: Simulation) -> dict:
         "collection_ratio": _r(col / gen if gen else 0.0),
         "energy_used_j": _r(sim.energy_used_j, 3),
         "bits_per_joule": _r(col / sim.energy_used_j if sim.energy_used_j > 0 else 0.0),
-        "latency_mean_s": _r(lat.mean() if len(lat) else 0.0, 3),
-        "latency_p95_s": _r(np.percentile(lat, 95) if len(lat) else 0.0, 3),
+        # No packet delivered: no latency (null), rather than a flattering 0.
+        "latency_mean_s": _r(lat.mean(), 3) if len(lat) else None,
+        "latency_p95_s": _r(np.percentile(lat, 95), 3) if len(lat) else None,
         "packets_delivered": int(len(lat)),
         "recharges": sim.recharges,
         "recharge_time_s": _r(sim.recharge_time_s, 3),

@@ -10,7 +10,7 @@ import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from simulator.compare import files
+from simulator import atomic as files
 from simulator.compare import display, figures
 from simulator.compare.stats import best_planners
 from simulator.metrics import HEADLINE

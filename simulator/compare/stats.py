@@ -93,8 +93,13 @@ def describe(values) -> dict:
 
 
 def ok_values(records: list[dict], metric: str) -> dict[int, float]:
-    """seed -> value over the successful episodes of one scenario x planner."""
-    return {r["seed"]: float(r["metrics"][metric]) for r in records if r["status"] == "ok"}
+    """seed -> value over the successful episodes of one scenario x planner that have the metric
+    (a latency is null when an episode delivered nothing)."""
+    return {
+        r["seed"]: float(r["metrics"][metric])
+        for r in records
+        if r["status"] == "ok" and r["metrics"].get(metric) is not None
+    }
 
 
 def paired_difference(candidate: dict[int, float], reference: dict[int, float], direction: int) -> dict:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from simulator.compare import files
+from simulator import atomic as files
 from simulator.compare.plan import EpisodeSpec
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from simulator.compare import files
+from simulator import atomic as files
 from simulator.compare.backends import default_workers, run_local, run_ray
 from simulator.compare.plan import EpisodeSpec, PlanError, SweepPlan
 from simulator.compare.store import EpisodeStore

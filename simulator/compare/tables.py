@@ -8,7 +8,7 @@ import io
 import json
 from pathlib import Path
 
-from simulator.compare import files
+from simulator import atomic as files
 from simulator.compare.stats import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES
 from simulator.metrics import HEADLINE
 
