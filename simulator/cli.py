@@ -19,7 +19,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, help="Mobile data 
 console = Console()
 err_console = Console(stderr=True)
 
-DEFAULT_PLANNER = "greedy"
+DEFAULT_PLANNER = "dqn-target"  # meets the issue-3 quality floor; see docs/dqn.md
 
 
 class UsageProblem(Exception):

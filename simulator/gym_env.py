@@ -12,7 +12,7 @@ ends ``truncated`` when the window closes; without it, the whole horizon is run 
 
 Rewards: ``"paper"`` (default) is the scenario's threshold reward, exactly as the model books it.
 ``"efficiency"`` is an alternative for learning: collected data in buffer-fulls, minus a price per
-move-slot of energy, minus dropped data, minus data left in the buffers when the horizon ends,
+move-slot of energy, minus dropped data (times ``drop_penalty``), minus data left in the buffers when the horizon ends,
 plus the scenario's depletion penalty; see docs/dqn.md for why.
 """
 
@@ -55,6 +55,7 @@ class CollectorSimEnv(gym.Env):
         end_window_p: float = 0.3,
         reward: str = "paper",
         energy_price: float = 0.05,
+        drop_penalty: float = 1.0,
         world_episodes: int = 3,
         world_horizon_s: float = 43200.0,
         hover: bool = True,
@@ -68,6 +69,7 @@ class CollectorSimEnv(gym.Env):
         self.end_window_p = end_window_p
         self.reward_mode = reward
         self.energy_price = energy_price
+        self.drop_penalty = drop_penalty
         self.world_episodes = world_episodes
         self.world_horizon_s = world_horizon_s
         self.hover = hover
@@ -158,7 +160,7 @@ class CollectorSimEnv(gym.Env):
         used, dropped = sim.energy_used_j, int(sim.bank.dropped_bits.sum())
         r = sim.last_bits / self._cap_ref
         r -= self.energy_price * (used - self._used) / sim.move_j
-        r -= (dropped - self._dropped) / self._cap_ref
+        r -= self.drop_penalty * (dropped - self._dropped) / self._cap_ref
         self._used, self._dropped = used, dropped
         if sim.depleted:
             r += sim.scenario.reward.r_finish

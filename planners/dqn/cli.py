@@ -41,6 +41,7 @@ def train(
     end_window_p: float = typer.Option(0.3, "--end-window-p", min=0.0, max=1.0, help="share of training windows that end at the horizon"),
     reward: str = typer.Option("", "--reward", help="paper or efficiency (default: paper for dqn, efficiency for dqn-target)"),
     energy_price: float = typer.Option(0.01, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
+    drop_penalty: float = typer.Option(1.0, "--drop-penalty", min=0.0, help="efficiency reward: penalty per buffer-full of dropped data"),
     envs: int = typer.Option(4, "--envs", min=1, help="envs stepped together"),
     hidden: str = typer.Option("128,128", "--hidden", help="hidden layer widths"),
     dueling: bool = typer.Option(False, "--dueling/--no-dueling"),
@@ -104,7 +105,7 @@ def train(
                 _fail(f"--reward: must be paper or efficiency, got {reward!r}")
             spec = RunSpec(
                 kind=kind, scenarios=[str(p) for p in scenarios or []], random_worlds=random_worlds,
-                window_s=window_h * 3600.0 if window_h > 0 else None, end_window_p=end_window_p, reward=chosen_reward, energy_price=energy_price, slot_gamma=slot_gamma,
+                window_s=window_h * 3600.0 if window_h > 0 else None, end_window_p=end_window_p, reward=chosen_reward, energy_price=energy_price, drop_penalty=drop_penalty, slot_gamma=slot_gamma,
                 steps=steps, seed=seed, eval_every=eval_every, eval_scenarios=[str(p) for p in scenarios or []],
                 eval_seeds=_seeds(eval_seeds), checkpoint_every=checkpoint_every,
             )

@@ -44,6 +44,7 @@ class RunSpec:
     end_window_p: float = 0.3  # share of training windows ending at the horizon (where leftovers cost)
     reward: str = "efficiency"
     energy_price: float = 0.01  # per move-slot of energy, in buffer-fulls of data
+    drop_penalty: float = 1.0  # per buffer-full of dropped data
     slot_gamma: float = 0.999  # per-slot discount of the target env
     steps: int = 100_000
     seed: int = 0
@@ -67,7 +68,8 @@ class RunSpec:
 
 def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_episodes=None):
     """An env for this run; ``window_s`` None runs whole horizons (evaluation)."""
-    kwargs = dict(window_s=window_s, reward=spec.reward, energy_price=spec.energy_price, end_window_p=spec.end_window_p)
+    kwargs = dict(window_s=window_s, reward=spec.reward, energy_price=spec.energy_price, end_window_p=spec.end_window_p,
+                  drop_penalty=spec.drop_penalty)
     if spec.kind == "targets":
         from planners.dqn.target_env import TargetEnv
 
