@@ -72,17 +72,19 @@ class DQNAgent:
         self.updates = 0
         self.loss_fn = nn.HuberLoss(delta=cfg.huber_delta)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def greedy(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
         q = self.policy(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)))
         return masked_argmax(q, torch.from_numpy(mask.astype(bool))).numpy()
 
     def act(self, obs: np.ndarray, mask: np.ndarray, eps: float, rng: np.random.Generator) -> np.ndarray:
         """epsilon-greedy over the open actions of each row (a batch of envs, one forward pass)."""
-        actions = self.greedy(obs, mask)
-        explore = rng.uniform(size=len(actions)) < eps
+        explore = rng.uniform(size=len(obs)) < eps
+        # The forward pass is skipped when every env explores (it draws no random numbers).
+        actions = np.zeros(len(obs), dtype=np.int64) if explore.all() else self.greedy(obs, mask)
         for i in np.flatnonzero(explore):
-            actions[i] = rng.choice(np.flatnonzero(mask[i]))
+            open_ = np.flatnonzero(mask[i])
+            actions[i] = open_[rng.integers(len(open_))]
         return actions
 
     def update(self, obs, action, ret, discount, next_obs, next_mask) -> float:
@@ -94,9 +96,8 @@ class DQNAgent:
             # Double DQN: theta picks the next action, theta' values it; both only among open moves.
             chooser = self.policy(next_t) if self.cfg.double else q_next_target
             best = masked_argmax(chooser, mask_t)
+            # (A next state always has an open move; at a terminal the discount is 0 anyway.)
             bootstrap = q_next_target.gather(1, best[:, None]).squeeze(1)
-            # A next state with no open action only occurs at a terminal, whose discount is 0.
-            bootstrap = torch.where(mask_t.any(dim=1), bootstrap, torch.zeros_like(bootstrap))
             target = torch.from_numpy(ret) + torch.from_numpy(discount) * bootstrap
         q = self.policy(obs_t)
         chosen = q.gather(1, torch.from_numpy(action)[:, None]).squeeze(1)
