@@ -21,14 +21,14 @@ import numpy as np
 import torch
 
 
-def ours(steps: int, ratio: int, starts: int) -> tuple[float, float]:
+def ours(steps: int, ratio: int, starts: int, double: bool = True) -> tuple[float, float]:
     from planners.dqn.agent import DQNConfig
     from planners.dqn.train import RunSpec, Trainer
 
     spec = RunSpec(kind="moves", random_worlds=True, window_s=3600.0, reward="paper", steps=steps, seed=0,
                    eval_every=10**12, checkpoint_every=10**12)
     cfg = DQNConfig(hidden=(256, 256), batch=128, memory=100_000, train_every=ratio, learning_starts=starts,
-                    target_every=1000, envs=4, threads=1)
+                    target_every=1000, envs=4, threads=1, double=double)
     with tempfile.TemporaryDirectory() as tmp:
         t = Trainer(spec, cfg, Path(tmp), ["bench"])
         t.export_model = lambda stem: None  # not part of the timing
@@ -70,9 +70,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=12_000)
     ap.add_argument("--ratio", type=int, default=4, help="env steps per gradient update (a multiple of 4)")
     ap.add_argument("--learning-starts", type=int, default=1000)
+    ap.add_argument("--no-double", action="store_true", help="plain DQN targets, as SB3's DQN (ours defaults to double DQN)")
     a = ap.parse_args()
     torch.set_num_threads(1)
-    ours_sps, ms = ours(a.steps, a.ratio, a.learning_starts)
+    ours_sps, ms = ours(a.steps, a.ratio, a.learning_starts, double=not a.no_double)
     print(f"ours: {ours_sps:.0f} env steps/s, {ms:.3f} ms per update", flush=True)
     torch.set_num_threads(1)
     sb3_sps = sb3(a.steps, a.ratio, a.learning_starts)
