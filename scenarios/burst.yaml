@@ -25,4 +25,4 @@ mobile:
   recharge_power_w: 400
 safe_spots: [[10, 10], [1, 18]]
 moves: [north, east, south, west, hover]
-reward: {data_threshold_bits: 50_000, energy_threshold_j: 1000}
+reward: {data_threshold_bits: 50_000, energy_threshold_j: 1300}  # a cruising slot (~1.26 kJ) is frugal, hovering in the air (~1.68 kJ) is not

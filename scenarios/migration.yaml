@@ -26,4 +26,4 @@ mobile:
 safe_spots: [[10, 10], [1, 18]]
 moves: [north, east, south, west, hover]
 migration: {rate_per_node_per_h: 1.0}
-reward: {data_threshold_bits: 50_000, energy_threshold_j: 1000}
+reward: {data_threshold_bits: 50_000, energy_threshold_j: 1300}  # a cruising slot (~1.26 kJ) is frugal, hovering in the air (~1.68 kJ) is not

@@ -25,7 +25,7 @@ safe_spots: [[0, 0]]
 moves: [north, east, south, west]
 reward:
   data_threshold_bits: 10_000
-  energy_threshold_j: 600
+  energy_threshold_j: 750   # a move (700 J) is frugal
   r_ed: 1.0
   r_sd: 0.5
   r_ee: 0.1
