@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 import numpy as np  # noqa: E402
 
 from simulator.atomic import atomic_path  # noqa: E402
@@ -32,7 +33,12 @@ def draw_trajectory(ax, sim: Simulation, title: str | None = None) -> None:
     start = sim.scenario.mobile.start
     xs = np.array([start[0], *t.x], dtype=float)
     ys = np.array([start[1], *t.y], dtype=float)
-    ax.plot(xs, ys, color="tab:blue", alpha=0.35, linewidth=1.0, label="path")
+    if len(xs) > 1:  # the path, coloured from start (dark) to end (light)
+        segments = np.stack([np.column_stack([xs[:-1], ys[:-1]]), np.column_stack([xs[1:], ys[1:]])], axis=1)
+        path = LineCollection(segments, cmap="viridis", linewidth=1.2, alpha=0.6, label="path (colour: time)")
+        path.set_array(np.asarray(t.time_s, dtype=float) / 3600.0)
+        ax.add_collection(path)
+        ax.figure.colorbar(path, ax=ax, label="time (h)", shrink=0.6, pad=0.07, location="bottom", aspect=40)
     collected = sim.bank.collected_bits.astype(float)
     size = 40 + 400 * collected / collected.max() if collected.max() > 0 else np.full(len(collected), 40)
     cells = sim.relay_cells
@@ -43,11 +49,11 @@ def draw_trajectory(ax, sim: Simulation, title: str | None = None) -> None:
     ax.scatter(safe[:, 0], safe[:, 1], marker="s", s=90, color="tab:green", edgecolor="k", zorder=3, label="safe spots")
     ax.scatter([start[0]], [start[1]], marker="*", s=120, color="k", zorder=5, label="start")
     ax.set_title(title or f"{sim.scenario.name}: trajectory")
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, markerscale=0.6, borderaxespad=0.0)
 
 
 def plot_trajectory(sim: Simulation, path: Path, title: str | None = None) -> None:
-    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    fig, ax = plt.subplots(figsize=(8.0, 6.5))
     draw_trajectory(ax, sim, title)
     _save(fig, path)
 
