@@ -13,9 +13,9 @@ import torch
 
 from planners.base import Planner
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
-from planners.dqn.encoding import encode_moves, encode_targets
+from planners.dqn.encoding import encode_moves, encode_moves_batch, encode_targets, encode_targets_batch
 from planners.dqn.macro import Macro
-from planners.dqn.network import QNetwork, masked_argmax
+from planners.dqn.network import QNetwork
 from planners.dqn.target_env import macro_for
 from simulator.moves import MOVE_ORDER
 from simulator.observation import Decision, Observation
@@ -49,10 +49,49 @@ class _Learned(Planner):
         self.net, self.meta = load_network(self.model_path, self.kind)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
 
-    @torch.no_grad()
+    def _layers(self) -> tuple | None:
+        """The network's parameters as ``(bias, weight.T)`` pairs, read once per network. The forward
+        pass below runs the kernel ``nn.Linear`` itself dispatches to for a 2-D input (``addmm``), so
+        the Q-values are the same numbers as ``QNetwork.forward`` (tested bit for bit) without the
+        nn.Module dispatch, which costs more than the arithmetic for one observation."""
+        net = self.net
+        cached = getattr(self, "_cached_layers", None)
+        if cached is not None and cached[0] is net:
+            return cached[1]
+        layers = None
+        if type(net) is QNetwork and len(net.body) % 2 == 0:
+            body = list(net.body)
+            pairs = list(zip(body[0::2], body[1::2]))
+            if all(type(a) is torch.nn.Linear and type(r) is torch.nn.ReLU and a.bias is not None for a, r in pairs):
+                heads = [net.value, net.advantage] if net.dueling else [net.head]
+                if all(h.bias is not None for h in heads):
+                    layers = (
+                        [(a.bias, a.weight.t()) for a, _ in pairs],
+                        net.dueling,
+                        [(h.bias, h.weight.t()) for h in heads],
+                    )
+        self._cached_layers = (net, layers)
+        return layers
+
+    def _q(self, x: torch.Tensor) -> torch.Tensor:
+        layers = self._layers()
+        if layers is None:  # an unusual network: its own forward
+            return self.net(x)
+        linear, dueling, heads = layers
+        z = x
+        for b, wt in linear:
+            z = torch.addmm(b, z, wt).relu_()
+        if dueling:
+            a = torch.addmm(heads[1][0], z, heads[1][1])
+            return torch.addmm(heads[0][0], z, heads[0][1]) + a - a.mean(dim=1, keepdim=True)
+        return torch.addmm(heads[0][0], z, heads[0][1])
+
     def _best(self, features: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        q = self.net(torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32)))
-        return masked_argmax(q, torch.from_numpy(mask)).numpy()
+        """Masked argmax of the Q-values (first best on ties, as ``network.masked_argmax``)."""
+        with torch.inference_mode():
+            q = self._q(torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))).numpy()
+        q = np.where(mask, q, -np.inf)
+        return q.argmax(axis=1)
 
 
 class DQNPlanner(_Learned):
@@ -67,8 +106,12 @@ class DQNPlanner(_Learned):
     def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
         if not observations:
             return []
-        encoded = [encode_moves(o) for o in observations]
-        best = self._best(np.stack([f for f, _ in encoded]), np.stack([m for _, m in encoded]))
+        if len(observations) == 1:
+            features, mask = encode_moves(observations[0])
+            best = self._best(features[None], mask[None])
+        else:  # one vectorised encoding of the whole batch, one forward pass
+            features, mask = encode_moves_batch(observations)
+            best = self._best(features, mask)
         return [Decision(move=MOVE_ORDER[int(a)]) for a in best]
 
 
@@ -100,7 +143,28 @@ class DQNTargetPlanner(_Learned):
             if mv is None:
                 self.macro = Macro("park")
                 mv = self.macro.next_move(obs)
-        m = self.macro
+        return self._decision(obs, self.macro, mv)
+
+    def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
+        """Each observation decided as by a fresh planner (the first decision of an episode: no
+        macro carried over, as the service answers a batch), with one vectorised encoding and one
+        forward pass; this planner's own macro is left as it was."""
+        if not observations:
+            return []
+        features, mask, cands = encode_targets_batch(observations)
+        actions = self._best(features, mask)
+        out = []
+        for obs, action, cand in zip(observations, actions, cands):
+            macro = macro_for(int(action), cand, obs)
+            mv = macro.next_move(obs)
+            if mv is None:
+                macro = Macro("park")
+                mv = macro.next_move(obs)
+            out.append(self._decision(obs, macro, mv))
+        return out
+
+    @staticmethod
+    def _decision(obs: Observation, m: Macro, mv) -> Decision:
         if m.kind == "relay" and not m.homing and m.relay_id in obs.relays.id:
             i = obs.relays.id.index(m.relay_id)
             return Decision(move=mv, target=[obs.relays.x[i], obs.relays.y[i]], target_kind="relay")
