@@ -2,11 +2,18 @@
 
 Both learn on the four-move Gymnasium env (``collector_sim/CollectorSim-v0``, random worlds,
 1-hour windows, hover enabled so SB3's unmasked actions are all legal) with a 2x256 MLP, batch
-128, replay 100k, one gradient update per ``--ratio`` env steps, 1 torch thread, 4 envs stepped
-together (SB3: DummyVecEnv of 4). Wall time covers everything both do per step: acting, env,
-storing, updating. ``ms_per_update`` is our update alone, timed over fresh minibatches.
+128, replay 100k, one gradient update per ``--ratio`` env steps, the target network copied every
+1000 gradient updates, 1 torch thread, 4 envs stepped together (SB3: DummyVecEnv of 4). Wall time
+covers everything both do per step: acting, env, storing, updating.
 
-The last line printed is a JSON object: ours_sps, sb3_sps, ratio, ms_per_update.
+Ours runs twice, with double-DQN targets (our default; one more forward pass per update than
+plain DQN) and with plain DQN targets (what SB3's DQN computes); SB3 runs once in between.
+``ms_per_update`` is our update alone (gathering the minibatch from the memory included), timed
+one by one over fresh minibatches after the run; the median is reported (robust to the other
+jobs of a shared machine preempting us), the mean next to it.
+
+The last line printed is a JSON object: ours_sps, sb3_sps, ratio, ms_per_update (double DQN), the
+same for plain DQN (``*_plain``) and the mean update times.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import numpy as np
 import torch
 
 
-def ours(steps: int, ratio: int, starts: int, double: bool = True) -> tuple[float, float]:
+def ours(steps: int, ratio: int, starts: int, double: bool = True) -> tuple[float, float, float]:
     from planners.dqn.agent import DQNConfig
     from planners.dqn.train import RunSpec, Trainer
 
@@ -38,16 +45,14 @@ def ours(steps: int, ratio: int, starts: int, double: bool = True) -> tuple[floa
         sps = steps / (time.perf_counter() - t0)
         m = t.memory
         for _ in range(20):  # warm-up
+            t.agent.update_from(m, m.sample_indices(128))
+        times = []
+        for _ in range(500):
             i = m.sample_indices(128)
-            t.agent.update(m.obs[i], m.action[i], m.ret[i], m.discount[i], m.next_obs[i], m.next_mask[i])
-        n, spent = 300, 0.0
-        for _ in range(n):
-            i = m.sample_indices(128)
-            batch = (m.obs[i], m.action[i], m.ret[i], m.discount[i], m.next_obs[i], m.next_mask[i])
             t1 = time.perf_counter()
-            t.agent.update(*batch)
-            spent += time.perf_counter() - t1
-    return sps, spent / n * 1000
+            t.agent.update_from(m, i)  # as in training: gathering the minibatch is included
+            times.append(time.perf_counter() - t1)
+    return sps, float(np.median(times)) * 1000, float(np.mean(times)) * 1000
 
 
 def sb3(steps: int, ratio: int, starts: int) -> float:
@@ -58,11 +63,14 @@ def sb3(steps: int, ratio: int, starts: int) -> float:
 
     venv = make_vec_env(lambda: CollectorSimEnv(window_s=3600.0, reward="paper"), n_envs=4, seed=0)
     model = DQN("MlpPolicy", venv, policy_kwargs={"net_arch": [256, 256]}, batch_size=128, buffer_size=100_000,
-                learning_starts=starts, train_freq=max(1, ratio // 4), gradient_steps=1, target_update_interval=1000,
+                learning_starts=starts, train_freq=max(1, ratio // 4), gradient_steps=1,
+                target_update_interval=1000 * ratio,  # env steps: every 1000 gradient updates, as ours
                 device="cpu", seed=0, verbose=0)
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
-    return steps / (time.perf_counter() - t0)
+    sps = steps / (time.perf_counter() - t0)
+    assert torch.get_num_threads() == 1, torch.get_num_threads()
+    return sps
 
 
 def main() -> None:
@@ -70,16 +78,25 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=12_000)
     ap.add_argument("--ratio", type=int, default=4, help="env steps per gradient update (a multiple of 4)")
     ap.add_argument("--learning-starts", type=int, default=1000)
-    ap.add_argument("--no-double", action="store_true", help="plain DQN targets, as SB3's DQN (ours defaults to double DQN)")
+    ap.add_argument("--no-double", action="store_true", help="ignored: double and plain DQN are both always run")
     a = ap.parse_args()
     torch.set_num_threads(1)
-    ours_sps, ms = ours(a.steps, a.ratio, a.learning_starts, double=not a.no_double)
-    print(f"ours: {ours_sps:.0f} env steps/s, {ms:.3f} ms per update", flush=True)
-    torch.set_num_threads(1)
-    sb3_sps = sb3(a.steps, a.ratio, a.learning_starts)
-    print(f"sb3:  {sb3_sps:.0f} env steps/s", flush=True)
-    print(json.dumps({"ours_sps": round(ours_sps, 1), "sb3_sps": round(sb3_sps, 1),
-                      "ratio": round(ours_sps / sb3_sps, 3), "ms_per_update": round(ms, 3)}))
+    res = {}
+    for name, double in (("double", True), ("sb3", None), ("plain", False)):
+        if double is None:
+            torch.set_num_threads(1)
+            res["sb3"] = sb3(a.steps, a.ratio, a.learning_starts)
+            print(f"sb3 (plain DQN): {res['sb3']:.0f} env steps/s, {torch.get_num_threads()} thread", flush=True)
+            continue
+        res[name] = ours(a.steps, a.ratio, a.learning_starts, double=double)
+        sps, med, mean = res[name]
+        print(f"ours ({name} DQN): {sps:.0f} env steps/s, {med:.3f} ms per update (median; mean {mean:.3f}), "
+              f"{torch.get_num_threads()} thread", flush=True)
+    (d_sps, d_med, d_mean), (p_sps, p_med, p_mean), s_sps = res["double"], res["plain"], res["sb3"]
+    print(json.dumps({"ours_sps": round(d_sps, 1), "sb3_sps": round(s_sps, 1), "ratio": round(d_sps / s_sps, 3),
+                      "ms_per_update": round(d_med, 3), "ours_plain_sps": round(p_sps, 1),
+                      "ratio_plain": round(p_sps / s_sps, 3), "ms_per_update_plain": round(p_med, 3),
+                      "ms_per_update_mean": round(d_mean, 3), "ms_per_update_plain_mean": round(p_mean, 3)}))
 
 
 if __name__ == "__main__":

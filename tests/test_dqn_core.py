@@ -117,3 +117,85 @@ def test_double_dqn_target_uses_policy_choice_valued_by_target():
         chosen = agent.policy(torch.from_numpy(obs)).gather(1, torch.from_numpy(action)[:, None]).squeeze(1)
     want = torch.nn.functional.huber_loss(chosen, torch.from_numpy(ret) + 0.5 * expected).item()
     assert agent.update(obs, action, ret, disc, nxt, mask) == pytest.approx(want, rel=1e-5)
+
+
+def _random_batch(rng, g, dim=DIM, actions=5):
+    mask = rng.uniform(size=(g, actions)) < 0.5
+    mask[np.arange(g), rng.integers(actions, size=g)] = True
+    return (rng.normal(size=(g, dim)).astype(np.float32), rng.integers(actions, size=g),
+            (3 * rng.normal(size=g)).astype(np.float32), np.where(rng.uniform(size=g) < 0.2, 0.0, 0.9).astype(np.float32),
+            rng.normal(size=(g, dim)).astype(np.float32), mask)
+
+
+@pytest.mark.parametrize("double", [True, False])
+@pytest.mark.parametrize("clip", [0.05, 100.0])  # the clip active on every update / never
+def test_hand_written_update_matches_autograd(double, clip):
+    """The plain-MLP update (no autograd) gives autograd's loss and parameters, with or without clipping."""
+    cfg = DQNConfig(hidden=(32, 16), batch=16, double=double, grad_clip=clip, lr=1e-2, target_every=7)
+    fast, ref = DQNAgent(cfg, DIM, 5, seed=4), DQNAgent(cfg, DIM, 5, seed=4)
+    assert fast._manual
+    rng = np.random.default_rng(2)
+    for u in range(25):
+        batch = _random_batch(rng, 16 if u % 5 else 9)  # a minibatch of another size reallocates the buffers
+        lf, lr_ = fast.update(*batch), ref._autograd_update(*batch)
+        assert lf == pytest.approx(lr_, rel=1e-5, abs=1e-6), f"update {u}"
+    for a, b in zip(list(fast.policy.parameters()) + list(fast.target.parameters()),
+                    list(ref.policy.parameters()) + list(ref.target.parameters())):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    assert fast.updates == ref.updates == 25
+
+
+def test_adam_step_is_the_optimizers_step_bit_for_bit():
+    cfg = DQNConfig(hidden=(16, 8), batch=8)
+    a, b = DQNAgent(cfg, DIM, 5, seed=0), DQNAgent(cfg, DIM, 5, seed=0)
+    b._adam_step = b.optimizer.step  # the stock torch.optim.Adam(fused=True) step
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        batch = _random_batch(rng, 8)
+        assert a.update(*batch) == b.update(*batch)
+    assert all(torch.equal(p, q) for p, q in zip(a.policy.parameters(), b.policy.parameters()))
+    sa, sb = a.optimizer.state_dict()["state"], b.optimizer.state_dict()["state"]
+    assert all(torch.equal(sa[i][k], sb[i][k]) for i in sa for k in ("step", "exp_avg", "exp_avg_sq"))
+    assert float(sa[0]["step"]) == 10
+
+
+def test_update_from_memory_equals_update_on_gathered_arrays():
+    cfg = DQNConfig(hidden=(16,), batch=8, lr=1e-2)
+    a, b = DQNAgent(cfg, DIM, ACTIONS, seed=3), DQNAgent(cfg, DIM, ACTIONS, seed=3)
+    m = filled(40, 40)
+    m.next_mask[::3, 1] = False
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        i = rng.integers(40, size=8)
+        assert a.update_from(m, i) == b.update(m.obs[i], m.action[i], m.ret[i], m.discount[i], m.next_obs[i], m.next_mask[i])
+    assert all(torch.equal(p, q) for p, q in zip(a.policy.parameters(), b.policy.parameters()))
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+def test_greedy_is_the_masked_argmax_of_the_policy_network(dueling):
+    agent = DQNAgent(DQNConfig(hidden=(16, 8), dueling=dueling), DIM, 5, seed=1)
+    assert agent._manual is not dueling
+    obs, _, _, _, _, mask = _random_batch(np.random.default_rng(3), 32)
+    with torch.no_grad():
+        want = masked_argmax(agent.policy(torch.from_numpy(obs)), torch.from_numpy(mask)).numpy()
+    assert (agent.greedy(obs, mask) == want).all()
+    if dueling:  # the autograd path still learns
+        agent = DQNAgent(DQNConfig(hidden=(16, 8), dueling=True, batch=8), DIM, ACTIONS, seed=1)
+        before = [p.clone() for p in agent.policy.parameters()]
+        agent.update_from(filled(20, 20), np.arange(8))
+        assert any(not torch.equal(p, q) for p, q in zip(before, agent.policy.parameters()))
+
+
+def test_autograd_update_on_a_hand_written_agent_keeps_its_gradient_buffer():
+    cfg = DQNConfig(hidden=(16,), batch=8, lr=1e-2, grad_clip=0.01)
+    a, b = DQNAgent(cfg, DIM, 5, seed=2), DQNAgent(cfg, DIM, 5, seed=2)
+    rng = np.random.default_rng(7)
+    batches = [_random_batch(rng, 8) for _ in range(3)]
+    a._autograd_update(*batches[0])
+    b._autograd_update(*batches[0])
+    flat = a._grad_flat
+    assert all(p.grad.data_ptr() >= flat.data_ptr() and p.grad._base is flat for p in a.policy.parameters())
+    for batch in batches[1:]:
+        assert a.update(*batch) == pytest.approx(b._autograd_update(*batch), rel=1e-5)
+    for p, q in zip(a.policy.parameters(), b.policy.parameters()):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)

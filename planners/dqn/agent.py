@@ -1,5 +1,11 @@
 """The DQN learner: policy network theta, target network theta' (copied every U updates), Adam,
 Huber loss, gradient-norm clipping, double-DQN targets (default) and masked action selection.
+
+For the plain MLP (not dueling) the update is written out by hand, with no autograd graph: one
+forward of theta over [s; s'] and one of theta' over s' into preallocated float32 buffers, the
+backward as matmuls into one flat gradient buffer, clipping on that buffer and the fused Adam
+kernel called directly on the optimizer's own state (bit-identical to ``optimizer.step()``, so the
+checkpoint format is unchanged). tests/test_dqn_core.py checks it against the autograd update.
 """
 
 from __future__ import annotations
@@ -71,10 +77,156 @@ class DQNAgent:
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr, fused=True)
         self.updates = 0
         self.loss_fn = nn.HuberLoss(delta=cfg.huber_delta)
+        # Plain MLPs take the hand-written update below (no autograd); dueling heads use autograd.
+        self._manual = not cfg.dueling
+        if self._manual:
+            self._setup_manual()
+
+    # --- the hand-written update (plain MLP) ---------------------------------------------------
+
+    def _setup_manual(self) -> None:
+        """Preallocated batch buffers and one flat gradient buffer the parameters' .grad views into.
+
+        The update then needs no autograd graph: one forward of theta over [s; s'] (the s' half
+        only chooses the double-DQN action, the s half is backpropagated), one forward of theta'
+        over s', and the backward written out with matmuls into the gradient buffer.
+        """
+        self._grad_flat = torch.zeros(sum(p.numel() for p in self.policy.parameters()))
+        self._point_grads()
+        self._policy_layers = _linear_layers(self.policy)
+        self._target_layers = _linear_layers(self.target)
+        self._buffers(self.cfg.batch)
+
+    def _point_grads(self) -> None:
+        """Make every parameter's .grad a view into the flat buffer (keeping its current values)."""
+        off = 0
+        for p in self.policy.parameters():
+            view = self._grad_flat[off:off + p.numel()].view_as(p)
+            if p.grad is not view:
+                view.copy_(p.grad if p.grad is not None else torch.zeros_like(p))
+                p.grad = view
+            off += p.numel()
+
+    def _buffers(self, g: int) -> None:
+        """(Re)allocate the batch buffers for minibatches of ``g`` (all float32 but indices and masks)."""
+        if getattr(self, "_g", None) == g:
+            return
+        self._g = g
+        widths = [w.shape[0] for w, _ in self._policy_layers]  # hidden..., n_actions
+        self._x = torch.zeros(2 * g, self.obs_dim)  # [s; s']
+        self._x_np = self._x.numpy()
+        self._action = torch.zeros(g, 1, dtype=torch.int64)
+        self._ret = torch.zeros(g)
+        self._discount = torch.zeros(g)
+        self._closed = torch.zeros(g, self.n_actions, dtype=torch.bool)  # ~next_mask
+        self._hp = [torch.zeros(2 * g, n) for n in widths]  # theta over [s; s'], per layer
+        self._ht = [torch.zeros(g, n) for n in widths]  # theta' over s'
+        self._dh = [torch.zeros(g, n) for n in widths]  # gradients w.r.t. each layer's output (s half)
+        self._best = torch.zeros(g, 1, dtype=torch.int64)
+        self._boot = torch.zeros(g, 1)
+        self._chosen = torch.zeros(g, 1)
+
+    def _adam_step(self) -> None:
+        """``self.optimizer.step()`` without its Python wrapper: the same fused kernel on the same state.
+
+        Only for the plain setting this agent builds (one param group, no amsgrad, weight decay,
+        maximize or grad scaling); the first step (state creation) goes through the optimizer.
+        """
+        opt = self.optimizer
+        group = opt.param_groups[0]
+        params = group["params"]
+        states = [opt.state.get(p) for p in params]
+        if any(not st for st in states):
+            opt.step()
+            return
+        steps = [st["step"] for st in states]
+        torch._foreach_add_(steps, 1)
+        beta1, beta2 = group["betas"]
+        torch._fused_adam_(params, [p.grad for p in params], [st["exp_avg"] for st in states],
+                           [st["exp_avg_sq"] for st in states], [], steps, amsgrad=False, lr=group["lr"],
+                           beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
+                           maximize=False, grad_scale=None, found_inf=None)
+
+    def update_from(self, memory, idx: np.ndarray) -> float:
+        """One update on the memory's transitions ``idx``, gathered straight into the batch buffers."""
+        if not self._manual:
+            return self.update(memory.obs[idx], memory.action[idx], memory.ret[idx], memory.discount[idx],
+                               memory.next_obs[idx], memory.next_mask[idx])
+        g = len(idx)
+        self._buffers(g)
+        x = self._x_np
+        np.take(memory.obs, idx, axis=0, out=x[:g])
+        np.take(memory.next_obs, idx, axis=0, out=x[g:])
+        np.take(memory.action, idx, out=self._action.numpy()[:, 0])
+        np.take(memory.ret, idx, out=self._ret.numpy())
+        np.take(memory.discount, idx, out=self._discount.numpy())
+        closed = self._closed.numpy()
+        np.take(memory.next_mask, idx, axis=0, out=closed)
+        np.logical_not(closed, out=closed)
+        return self._manual_update()
+
+    def _manual_update(self) -> float:
+        g, cfg = self._g, self.cfg
+        pl, tl = self._policy_layers, self._target_layers
+        hp, ht, dh = self._hp, self._ht, self._dh
+        last = len(pl) - 1
+        with torch.no_grad():
+            # theta' over s' (no gradient)
+            h = self._x[g:]
+            for i, (w, b) in enumerate(tl):
+                h = torch.addmm(b, h, w.t(), out=ht[i])
+                if i < last:
+                    h.relu_()
+            # theta over [s; s']: the s half is backpropagated, the s' half picks the double-DQN action
+            h = self._x
+            for i, (w, b) in enumerate(pl):
+                h = torch.addmm(b, h, w.t(), out=hp[i])
+                if i < last:
+                    h.relu_()
+            q, q_next_target = hp[last], ht[last]
+            # Double DQN: theta picks the next action, theta' values it; both only among open moves.
+            # (The closed entries are overwritten in place; only the open argmax is read afterwards.)
+            chooser = q[g:] if cfg.double else q_next_target
+            chooser.masked_fill_(self._closed, float("-inf"))
+            torch.argmax(chooser, dim=1, keepdim=True, out=self._best)
+            bootstrap = torch.gather(q_next_target, 1, self._best, out=self._boot).squeeze(1)
+            # (A next state always has an open move; at a terminal the discount is 0 anyway.)
+            target = torch.addcmul(self._ret, self._discount, bootstrap)
+            chosen = torch.gather(q[:g], 1, self._action, out=self._chosen).squeeze(1)
+            loss = torch.nn.functional.huber_loss(chosen, target, delta=cfg.huber_delta)
+            # d(mean Huber)/d(chosen) = clamp(chosen - target, -delta, delta) / G, on the taken action only
+            d_chosen = chosen.sub_(target).clamp_(-cfg.huber_delta, cfg.huber_delta).div_(g)
+            d = dh[last].zero_().scatter_(1, self._action, d_chosen[:, None])
+            # backward through the layers, s half only (rows [:g])
+            for i in range(last, -1, -1):
+                w, b = pl[i]
+                torch.mm(d.t(), hp[i - 1][:g] if i else self._x[:g], out=w.grad)
+                torch.sum(d, 0, out=b.grad)
+                if i:
+                    torch.mm(d, w, out=dh[i - 1])
+                    d = torch.ops.aten.threshold_backward(dh[i - 1], hp[i - 1][:g], 0.0)  # ReLU'
+            # gradient-norm clipping as clip_grad_norm_ (coefficient max_norm / (norm + 1e-6), at most 1),
+            # the coefficient computed in double precision on the CPU
+            coef = cfg.grad_clip / (float(torch.linalg.vector_norm(self._grad_flat)) + 1e-6)
+            if coef < 1.0:
+                self._grad_flat.mul_(coef)
+            self._adam_step()
+        self.updates += 1
+        if self.updates % cfg.target_every == 0:
+            self.sync_target()
+        return loss.item()
 
     @torch.inference_mode()
     def greedy(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        q = self.policy(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)))
+        x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+        if self._manual:  # the same layers without the nn.Module call overhead
+            q = x
+            for w, b in self._policy_layers[:-1]:
+                q = torch.addmm(b, q, w.t()).relu_()
+            w, b = self._policy_layers[-1]
+            q = torch.addmm(b, q, w.t())
+        else:
+            q = self.policy(x)
         return masked_argmax(q, torch.from_numpy(mask.astype(bool))).numpy()
 
     def act(self, obs: np.ndarray, mask: np.ndarray, eps: float, rng: np.random.Generator) -> np.ndarray:
@@ -88,6 +240,20 @@ class DQNAgent:
         return actions
 
     def update(self, obs, action, ret, discount, next_obs, next_mask) -> float:
+        """One gradient update on a minibatch (numpy arrays); returns the Huber loss."""
+        if self._manual:
+            g = len(obs)
+            self._buffers(g)
+            self._x_np[:g] = obs
+            self._x_np[g:] = next_obs
+            self._action.numpy()[:, 0] = action
+            self._ret.numpy()[:] = ret
+            self._discount.numpy()[:] = discount
+            np.logical_not(next_mask, out=self._closed.numpy())
+            return self._manual_update()
+        return self._autograd_update(obs, action, ret, discount, next_obs, next_mask)
+
+    def _autograd_update(self, obs, action, ret, discount, next_obs, next_mask) -> float:
         obs_t = torch.from_numpy(obs)
         next_t = torch.from_numpy(next_obs)
         mask_t = torch.from_numpy(next_mask)
@@ -106,6 +272,8 @@ class DQNAgent:
         loss.backward()
         nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.grad_clip, foreach=True)
         self.optimizer.step()
+        if self._manual:  # zero_grad dropped the flat-buffer views the hand-written update writes into
+            self._point_grads()
         self.updates += 1
         if self.updates % self.cfg.target_every == 0:
             self.sync_target()
@@ -113,3 +281,9 @@ class DQNAgent:
 
     def sync_target(self) -> None:
         self.target.load_state_dict(self.policy.state_dict())
+
+
+def _linear_layers(net: QNetwork) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """(weight, bias) of a plain MLP's Linear layers, input to output."""
+    lins = [m for m in net.body if isinstance(m, nn.Linear)] + [net.head]
+    return [(m.weight, m.bias) for m in lins]

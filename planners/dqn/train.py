@@ -186,8 +186,7 @@ class Trainer:
             return
         m = self.memory
         idx = m.sample_indices(cfg.batch)
-        self.last_loss = self.agent.update(m.obs[idx], m.action[idx], m.ret[idx], m.discount[idx],
-                                           m.next_obs[idx], m.next_mask[idx])
+        self.last_loss = self.agent.update_from(m, idx)
 
     def run(self) -> None:
         spec, cfg = self.spec, self.cfg
