@@ -138,3 +138,32 @@ def test_empty_batch_and_versions():
     assert f.shape == (0, fast.TARGETS_DIM) and c == []
     assert (fast.MOVES_VERSION, fast.TARGETS_VERSION) == (ref.MOVES_VERSION, ref.TARGETS_VERSION)
     assert (fast.MOVES_DIM, fast.TARGETS_DIM) == (ref.MOVES_DIM, ref.TARGETS_DIM)
+
+
+def test_layouts_too_big_to_tabulate_are_encoded_directly(observations, monkeypatch):
+    """A layout over TABLE_LIMIT (a foreign observation may claim any grid) takes the original
+    per-observation code, alone or mixed into a batch with tabulated ones: same numbers."""
+    obs = observations[::4]
+    sizes = [o.grid_size ** 2 * (len(o.relays.id) + 1) for o in obs]
+    limit = int(np.median(sizes))
+    monkeypatch.setattr(fast, "TABLE_LIMIT", limit)
+    assert any(s > limit for s in sizes) and any(s <= limit for s in sizes)
+    f, m = fast.encode_moves_batch(obs)
+    tf, tm, tc = fast.encode_targets_batch(obs)
+    for i, o in enumerate(obs):
+        _same_moves((f[i], m[i]), ref.encode_moves(o))
+        _same_moves(fast.encode_moves(o), ref.encode_moves(o))
+        np.testing.assert_array_equal(fast.move_mask(o), ref.move_mask(o))
+        fb, mb, cb = ref.encode_targets(o)
+        np.testing.assert_allclose(tf[i], fb, rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(tm[i], mb)
+        np.testing.assert_array_equal(tc[i], cb)
+
+
+def test_a_huge_grid_is_not_tabulated(observations):
+    o = observations[3]
+    huge = o.model_copy(update={"grid_size": 10**7})
+    _same_moves(fast.encode_moves(huge), ref.encode_moves(huge))
+    f, m = fast.encode_moves_batch([huge, o])
+    _same_moves((f[0], m[0]), ref.encode_moves(huge))
+    _same_moves((f[1], m[1]), ref.encode_moves(o))

@@ -203,8 +203,18 @@ class _Layout:
         return self._lists
 
 
+# Tables hold about grid_size**2 * (relays + 1) * 6 integers; a layout bigger than this (a foreign
+# observation may claim any grid) is encoded directly, observation by observation, with the original
+# code (the same numbers, slower).
+TABLE_LIMIT = 1_000_000
+
+
+def _tabulable(obs: Observation) -> bool:
+    return obs.grid_size * obs.grid_size * (len(obs.relays.id) + 1) <= TABLE_LIMIT
+
+
 _LAYOUTS: dict[tuple, _Layout] = {}
-_last_layout: list = [None, None, None, None, None, None]  # x list, y list, spots, m, radius, layout
+_last_layout: list = [(None, None, None, None, None, None)]  # [(x list, y list, spots, m, radius, layout)]
 _ALLOWED: dict[tuple, tuple[np.ndarray, bool, list[bool]]] = {}
 
 
@@ -216,17 +226,17 @@ def _reduction_table(radius: float):
 
 def _layout_of(obs: Observation) -> _Layout:
     rel = obs.relays
-    last = _last_layout
+    last = _last_layout[0]  # one tuple, read once: safe if another thread replaces it meanwhile
     if (rel.x is last[0] and rel.y is last[1] and obs.safe_spots is last[2] and obs.grid_size == last[3]
             and obs.range_cells == last[4]):
         return last[5]
     key = (obs.grid_size, obs.range_cells, tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)))
     found = _LAYOUTS.get(key)
     if found is None:
-        if len(_LAYOUTS) >= 256:
+        if len(_LAYOUTS) >= 64:
             _LAYOUTS.clear()
         found = _LAYOUTS[key] = _Layout(key[0], key[2], key[3], key[4], key[1])
-    last[:] = [rel.x, rel.y, obs.safe_spots, obs.grid_size, obs.range_cells, found]
+    _last_layout[0] = (rel.x, rel.y, obs.safe_spots, obs.grid_size, obs.range_cells, found)
     return found
 
 
@@ -407,11 +417,33 @@ def _encode_targets_group(g: _Group) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return out, mask, cand
 
 
+def _split(observations, batch, direct, dims):
+    """A batch holding layouts too big to tabulate: those directly, the others as one batch."""
+    n = len(observations)
+    out = np.zeros((n, dims[0]), dtype=np.float32)
+    mask = np.zeros((n, dims[1]), dtype=bool)
+    extra: list = [None] * n
+    small = [i for i, o in enumerate(observations) if _tabulable(o)]
+    if small:
+        res = batch([observations[i] for i in small])
+        out[small], mask[small] = res[0], res[1]
+        for j, i in enumerate(small):
+            extra[i] = res[2][j] if len(res) > 2 else None
+    for i, o in enumerate(observations):
+        if not _tabulable(o):
+            res = direct(o)
+            out[i], mask[i] = res[0], res[1]
+            extra[i] = res[2] if len(res) > 2 else None
+    return (out, mask) if batch is encode_moves_batch else (out, mask, extra)
+
+
 def encode_moves_batch(observations: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray]:
     """``encode_moves`` of every observation at once: features (n, MOVES_DIM) and masks (n, N_MOVES)."""
     n = len(observations)
     if n == 0:
         return np.zeros((0, MOVES_DIM), dtype=np.float32), np.zeros((0, N_MOVES), dtype=bool)
+    if not all(_tabulable(o) for o in observations):
+        return _split(observations, encode_moves_batch, _direct_encode_moves, (MOVES_DIM, N_MOVES))
     groups = _groups(observations)
     if groups[0][0] is None:
         return _encode_moves_group(groups[0][1], observations)
@@ -427,6 +459,8 @@ def encode_targets_batch(observations: Sequence[Observation]) -> tuple[np.ndarra
     n = len(observations)
     if n == 0:
         return np.zeros((0, TARGETS_DIM), dtype=np.float32), np.zeros((0, N_TARGET_ACTIONS), dtype=bool), []
+    if not all(_tabulable(o) for o in observations):
+        return _split(observations, encode_targets_batch, _direct_encode_targets, (TARGETS_DIM, N_TARGET_ACTIONS))
     groups = _groups(observations)
     if groups[0][0] is None:
         out, mask, cand = _encode_targets_group(groups[0][1])
@@ -520,6 +554,8 @@ def _single_mask_list(obs: Observation, lay: _Layout, c: int, per_slot: float) -
 
 
 def encode_moves(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+    if not _tabulable(obs):
+        return _direct_encode_moves(obs)
     lay, c, vals, fill, inflow, per_slot = _single(obs)
     mask = _single_mask_list(obs, lay, c, per_slot)
     lists = lay.lists()
@@ -545,6 +581,8 @@ def encode_moves(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
 
 def encode_targets(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Features, action mask (park + one per candidate) and the candidates' relay column indices."""
+    if not _tabulable(obs):
+        return _direct_encode_targets(obs)
     lay, c, vals, fill, inflow, per_slot = _single(obs)
     lists = lay.lists()
     k = len(fill)
@@ -596,6 +634,133 @@ def move_mask(obs: Observation) -> np.ndarray:
     (cannot happen from a reachable state, but a foreign observation may be anything), the move
     towards the nearest safe spot is left open so the planner always has an answer.
     """
+    if not _tabulable(obs):
+        return _direct_move_mask(obs)
     x, y = obs.position
     lay = _layout_of(obs)
     return np.array(_single_mask_list(obs, lay, x * lay.m + y, slot_energy(obs)))
+
+
+# --- direct per-observation encoders (the original code), for layouts too big to tabulate ---------
+
+
+def _direct_move_mask(obs: Observation) -> np.ndarray:
+    """Moves that stay on the grid, are allowed, and leave a safe spot reachable with the energy left.
+
+    A move into a safe spot, and parking (hover on a safe spot), are always safe. If nothing passes
+    (cannot happen from a reachable state, but a foreign observation may be anything), the move
+    towards the nearest safe spot is left open so the planner always has an answer.
+    """
+    m = obs.grid_size
+    x, y = obs.position
+    spots = np.asarray(obs.safe_spots, dtype=np.int64)
+    per_slot = slot_energy(obs)
+    here_safe = [x, y] in obs.safe_spots
+    mask = np.zeros(N_MOVES, dtype=bool)
+    for i, mv in enumerate(MOVE_ORDER):
+        if mv not in obs.allowed_moves:
+            continue
+        dx, dy = mv.delta
+        nx, ny = x + dx, y + dy
+        if not (0 <= nx < m and 0 <= ny < m):
+            continue
+        if mv is Move.hover and here_safe:
+            mask[i] = True
+            continue
+        back = _safe_steps(nx, ny, spots)
+        if back == 0 and obs.energy_j > per_slot * (1 + 1e-6):
+            mask[i] = True
+            continue
+        mask[i] = obs.energy_j - (1 + back) * per_slot > 1e-6 * obs.battery_j
+    if not mask.any():
+        from planners.navigation import move_toward
+
+        near = spots[int(np.argmin(np.abs(spots - (x, y)).sum(axis=1)))]
+        mask[MOVE_ORDER.index(move_toward(obs, int(near[0]), int(near[1]), 0.0))] = True
+    return mask
+
+
+def _direct_encode_moves(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+    cols = relay_columns(obs)
+    m = obs.grid_size
+    x, y = obs.position
+    r = obs.range_cells
+    spots = np.asarray(obs.safe_spots, dtype=np.int64)
+    mask = _direct_move_mask(obs)
+    out = np.zeros(MOVES_DIM, dtype=np.float32)
+    out[:N_GLOBAL] = global_features(obs, cols)
+    here_safe = [x, y] in obs.safe_spots
+    o = N_GLOBAL
+    for i, mv in enumerate(MOVE_ORDER):
+        dx, dy = mv.delta
+        nx, ny = min(max(x + dx, 0), m - 1), min(max(y + dy, 0), m - 1)
+        out[o : o + 4] = (
+            mask[i],
+            [nx, ny] in obs.safe_spots,
+            mv is Move.hover and here_safe,
+            _safe_steps(nx, ny, spots) / m,
+        )
+        o += MOVE_FEATURES
+    k = len(cols["fill"])
+    if k:
+        steps = np.array([steps_into_range(x, y, int(a), int(b), r) for a, b in zip(cols["x"], cols["y"])])
+        order = np.lexsort((-cols["fill"], steps))[:RELAY_SLOTS]
+        for j, i in enumerate(order):
+            rx, ry = int(cols["x"][i]), int(cols["y"][i])
+            # How each move changes the number of steps into this relay's range: direction, not map.
+            delta = [
+                steps_into_range(min(max(x + d[0], 0), m - 1), min(max(y + d[1], 0), m - 1), rx, ry, r) - steps[i]
+                for d in (mv.delta for mv in MOVE_ORDER[:4])
+            ]
+            out[o : o + RELAY_FEATURES] = (
+                1.0,
+                cols["fill"][i],
+                min(1.0, cols["rate_fills_per_h"][i] / 2),
+                min(1.0, cols["hours_to_full"][i] / 4),
+                steps[i] / m,
+                float(steps[i] == 0),
+                *delta,
+            )
+            o += RELAY_FEATURES
+    return out, mask
+
+
+def _direct_encode_targets(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Features, action mask (park + one per candidate) and the candidates' relay column indices."""
+    cols = relay_columns(obs)
+    m = obs.grid_size
+    x, y = obs.position
+    per_slot = slot_energy(obs)
+    cand = candidates(obs, cols)
+    out = np.zeros(TARGETS_DIM, dtype=np.float32)
+    out[:N_GLOBAL] = global_features(obs, cols)
+    mask = np.zeros(N_TARGET_ACTIONS, dtype=bool)
+    mask[PARK] = True
+    o = N_GLOBAL
+    slot_h = obs.slot_s / 3600.0
+    for j, i in enumerate(cand):
+        rx, ry = int(cols["x"][i]), int(cols["y"][i])
+        there, back = trip_cost_slots(obs, rx, ry)
+        # Two extra slots: one to collect, one of slack for receive energy.
+        ok = cols["buf"][i] > 0 and obs.energy_j - (there + back + 2) * per_slot > 1e-6 * obs.battery_j
+        mask[1 + j] = ok
+        arrive_fill = cols["fill"][i] + cols["rate_fills_per_h"][i] * there * slot_h
+        out[o : o + CANDIDATE_FEATURES] = (
+            1.0,
+            float(ok),
+            cols["fill"][i],
+            min(1.5, arrive_fill),
+            min(1.0, cols["rate_fills_per_h"][i] / 2),
+            min(1.0, cols["hours_to_full"][i] / 4),
+            min(1.0, there * obs.move_energy_j / obs.battery_j * 4),
+            min(1.0, there * slot_h * 2),
+            min(1.0, back * obs.move_energy_j / obs.battery_j * 4),
+            float(there == 0),
+            (rx - x) / m,
+            (ry - y) / m,
+            # Slack: hours between arriving and the buffer overflowing (negative: it will drop).
+            np.clip(cols["hours_to_full"][i] - there * slot_h, -1.0, 1.0),
+            np.clip((cols["hours_to_full"][i] - there * slot_h) * 4, -1.0, 1.0),
+        )
+        o += CANDIDATE_FEATURES
+    return out, mask, cand
