@@ -2,9 +2,9 @@
 Huber loss, gradient-norm clipping, double-DQN targets (default) and masked action selection.
 
 For the plain MLP (not dueling) the update is written out by hand, with no autograd graph: one
-forward of theta over [s; s'] and one of theta' over s' into preallocated float32 buffers, the
-backward as matmuls into one flat gradient buffer, clipping on that buffer and the fused Adam
-kernel called directly on the optimizer's own state (bit-identical to ``optimizer.step()``, so the
+forward of theta over [s; s'] (over s alone with plain DQN targets) and one of theta' over s' into
+preallocated float32 buffers, the backward as matmuls into one flat gradient buffer, clipping on
+that buffer and the fused Adam kernel called directly on the optimizer's own state (bit-identical to ``optimizer.step()``, so the
 checkpoint format is unchanged). tests/test_dqn_core.py checks it against the autograd update.
 """
 
@@ -88,8 +88,8 @@ class DQNAgent:
         """Preallocated batch buffers and one flat gradient buffer the parameters' .grad views into.
 
         The update then needs no autograd graph: one forward of theta over [s; s'] (the s' half
-        only chooses the double-DQN action, the s half is backpropagated), one forward of theta'
-        over s', and the backward written out with matmuls into the gradient buffer.
+        only chooses the double-DQN action, the s half is backpropagated; plain DQN: s only), one
+        forward of theta' over s', and the backward written out with matmuls into the gradient buffer.
         """
         self._grad_flat = torch.zeros(sum(p.numel() for p in self.policy.parameters()))
         self._point_grads()
@@ -119,7 +119,8 @@ class DQNAgent:
         self._ret = torch.zeros(g)
         self._discount = torch.zeros(g)
         self._closed = torch.zeros(g, self.n_actions, dtype=torch.bool)  # ~next_mask
-        self._hp = [torch.zeros(2 * g, n) for n in widths]  # theta over [s; s'], per layer
+        rows = 2 * g if self.cfg.double else g
+        self._hp = [torch.zeros(rows, n) for n in widths]  # theta over [s; s'] (plain DQN: s), per layer
         self._ht = [torch.zeros(g, n) for n in widths]  # theta' over s'
         self._dh = [torch.zeros(g, n) for n in widths]  # gradients w.r.t. each layer's output (s half)
         self._best = torch.zeros(g, 1, dtype=torch.int64)
@@ -178,7 +179,8 @@ class DQNAgent:
                 if i < last:
                     h.relu_()
             # theta over [s; s']: the s half is backpropagated, the s' half picks the double-DQN action
-            h = self._x
+            # (plain DQN: theta over s only)
+            h = self._x if cfg.double else self._x[:g]
             for i, (w, b) in enumerate(pl):
                 h = torch.addmm(b, h, w.t(), out=hp[i])
                 if i < last:
