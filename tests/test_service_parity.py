@@ -106,7 +106,7 @@ def test_cli_service_answering_an_error_mid_run_exits_2(tmp_path):
     path = short_scenario(tmp_path, "static", 600, seed=1)
     env = {"COLLECTOR_SIM_MAX_BODY_BYTES": "300", "COLLECTOR_SIM_PLANNERS": '["greedy"]'}
     with ServiceProcess(env=env) as tiny:  # every observation is too big
-        r = run_cli(str(path), "-q", "--no-plots", "-o", str(tmp_path / "o"), "--planner-url", tiny.url)
+        r = run_cli(str(path), "-q", "--no-plots", "-o", str(tmp_path / "o"), "-p", "greedy", "--planner-url", tiny.url)
     assert_clean_failure(r, "answered 413")
     assert not (tmp_path / "o" / "metrics.json").exists()
 
