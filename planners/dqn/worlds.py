@@ -5,13 +5,23 @@ diurnal with random phase, bursty, piecewise), cluster sizes, migration and some
 that appears later, around the shipped scenarios' ranges (UAV, 2 Mbit buffers, 250 kbit/s link)
 and a little beyond them. A world is a validated Scenario, so the model sees nothing the
 simulator would not accept from a user.
+
+Reward thresholds follow the shipped scenarios' rule rather than fixed numbers: the energy
+threshold is ``ENERGY_MARGIN`` times that world's cruising move energy (``move_energy_j``), so a
+cruising slot is frugal and hovering in the air is not, and the data threshold is
+``DATA_SHARE`` of the link budget of one slot (50 kbit of 2.5 Mbit for a 10 s UAV slot at
+250 kbit/s, as in the shipped UAV files).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from simulator.energy import move_energy_j
 from simulator.scenario import Scenario, parse_scenario
+
+ENERGY_MARGIN = 1.03  # energy_threshold_j = 1.03 x a cruising slot (1,300 J for the shipped UAV's ~1,260 J)
+DATA_SHARE = 0.02  # data_threshold_bits = 2% of the bits the link can carry in one slot
 
 
 def _traffic(rng: np.random.Generator, nodes: int) -> dict:
@@ -64,6 +74,15 @@ def random_world(rng: np.random.Generator, horizon_s: float = 43200.0, hover: bo
         "safe_spots": spots,
         "moves": ["north", "east", "south", "west"] + (["hover"] if hover else []),
         "migration": {"rate_per_node_per_h": float(rng.choice([0.0, 0.05, 0.3, 1.0]))},
-        "reward": {"data_threshold_bits": 50_000.0, "energy_threshold_j": 1000.0},
+        # placeholders; replaced below once the slot length and move energy are known
+        "reward": {"data_threshold_bits": 0.0, "energy_threshold_j": 0.0},
     }
+    draft = parse_scenario(data, "random-world")
+    data["reward"] = reward_thresholds(draft)
     return parse_scenario(data, "random-world")
+
+
+def reward_thresholds(s: Scenario) -> dict:
+    """The paper reward's thresholds for a world, by the shipped scenarios' rule (no randomness)."""
+    return {"data_threshold_bits": round(DATA_SHARE * s.link.rate_bps * s.slot_s, 3),
+            "energy_threshold_j": round(ENERGY_MARGIN * move_energy_j(s), 3)}
