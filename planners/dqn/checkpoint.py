@@ -56,22 +56,21 @@ def _read_json(path: Path) -> dict:
     return data
 
 
-def read_tensors(path: Path) -> dict[str, torch.Tensor]:
+def _read_safetensors(path: Path, loader):
     if not path.is_file():
         raise CheckpointError(f"{path}: missing")
     try:
-        return load_file(str(path))
+        return loader(str(path))
     except (SafetensorError, OSError, ValueError, RuntimeError) as e:
         raise CheckpointError(f"{path}: unreadable or truncated safetensors file ({e})") from None
+
+
+def read_tensors(path: Path) -> dict[str, torch.Tensor]:
+    return _read_safetensors(path, load_file)
 
 
 def read_arrays(path: Path) -> dict[str, np.ndarray]:
-    if not path.is_file():
-        raise CheckpointError(f"{path}: missing")
-    try:
-        return load_np(str(path))
-    except (SafetensorError, OSError, ValueError, RuntimeError) as e:
-        raise CheckpointError(f"{path}: unreadable or truncated safetensors file ({e})") from None
+    return _read_safetensors(path, load_np)
 
 
 def model_meta(kind: str, config: dict, command: list[str], extra: dict | None = None) -> dict:
