@@ -40,10 +40,6 @@ class DQNConfig:
     eps_expt: float = 0.02  # below this the policy stops exploring (epsilon becomes 0)
     envs: int = 4
     threads: int = 1
-    # Flush denormal floats to zero during training: tiny activations and gradients otherwise hit
-    # the CPU's slow path (measured: ~12% off an update). Models trained before the flag existed
-    # were trained without it, so a config without the key means False (see from_json).
-    flush_denormal: bool = True
     extra: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
@@ -58,7 +54,6 @@ class DQNConfig:
         if unknown:
             raise ValueError(f"config: unknown field(s) {sorted(unknown)}")
         d = dict(d)
-        d.setdefault("flush_denormal", False)
         if "hidden" in d:
             d["hidden"] = tuple(int(h) for h in d["hidden"])
         return cls(**d)
@@ -73,7 +68,6 @@ def epsilon(cfg: DQNConfig, episodes: int) -> float:
 class DQNAgent:
     def __init__(self, cfg: DQNConfig, obs_dim: int, n_actions: int, seed: int = 0):
         torch.set_num_threads(cfg.threads)
-        torch.set_flush_denormal(cfg.flush_denormal)
         torch.manual_seed(seed)
         self.cfg = cfg
         self.obs_dim, self.n_actions = obs_dim, n_actions

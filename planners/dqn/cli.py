@@ -60,10 +60,6 @@ def train(
     eval_every: int = typer.Option(20_000, "--eval-every", min=1),
     eval_seeds: str = typer.Option("101", "--eval-seeds", help="comma-separated evaluation seeds"),
     checkpoint_every: int = typer.Option(20_000, "--checkpoint-every", min=1),
-    flush_denormal: bool = typer.Option(
-        True, "--flush-denormal/--keep-denormal",
-        help="flush denormal floats to zero (faster); the shipped models were trained with --keep-denormal",
-    ),
 ) -> None:
     """Train a DQN planner; writes log.csv, learning_curve.png, checkpoints and model.safetensors/.json."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -116,7 +112,7 @@ def train(
             cfg = DQNConfig(hidden=widths, dueling=dueling, double=double, gamma=gamma, lr=lr, batch=batch,
                             memory=memory, target_every=target_every, train_every=train_every,
                             learning_starts=learning_starts, n_step=n_step, eps_decay=eps_decay,
-                            eps_expt=eps_expt, envs=envs, flush_denormal=flush_denormal)
+                            eps_expt=eps_expt, envs=envs)
             out.mkdir(parents=True, exist_ok=True)
             trainer = Trainer(spec, cfg, out, command, on_progress=tick)
     except CheckpointError as e:
