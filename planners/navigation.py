@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
+from simulator.grid import disk_offsets
 from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Decision, Observation, trusted
 
@@ -45,29 +46,21 @@ def nearest_safe_steps(x: int, y: int, obs: Observation) -> tuple[int, list[int]
     return best, cell
 
 
-def r2_of(radius: float) -> float:
-    return radius * radius + EPS
-
-
 class Layout:
     """What the static planners derive from a relay layout, safe spots and range."""
 
     def __init__(self, obs: Observation):
         rel = obs.relays
-        self.radius = obs.range_cells
-        self.big = int(math.floor(obs.range_cells + EPS))
         # Slots from anywhere in a relay's range to a safe spot are at most the relay's own
         # distance plus the largest Manhattan offset inside the disk (2 for a radius of 1.5).
-        reach = max(a + b for a in range(self.big + 1) for b in range(self.big + 1) if a * a + b * b <= r2_of(obs.range_cells))
+        disk = disk_offsets(obs.range_cells)
+        reach = max(abs(dx) + abs(dy) for dx, dy in disk)
         self.back = [nearest_safe_steps(x, y, obs)[0] + reach for x, y in zip(rel.x, rel.y)]
         self.heading: dict[tuple, Decision] = {}  # (x, y, tx, ty, radius, kind) -> Decision
-        r2 = r2_of(obs.range_cells)
         self.in_range: dict[tuple[int, int], list[int]] = {}
         for i, (x, y) in enumerate(zip(rel.x, rel.y)):
-            for dx in range(-self.big, self.big + 1):
-                for dy in range(-self.big, self.big + 1):
-                    if dx * dx + dy * dy <= r2:
-                        self.in_range.setdefault((x + dx, y + dy), []).append(i)
+            for dx, dy in disk:
+                self.in_range.setdefault((x + dx, y + dy), []).append(i)
 
 
 _layouts: dict[tuple, Layout] = {}

@@ -22,10 +22,6 @@ err_console = Console(stderr=True)
 DEFAULT_PLANNER = "dqn-target"  # meets the issue-3 quality floor; see docs/dqn.md
 
 
-class UsageProblem(Exception):
-    """Bad input from the user: reported as one paragraph, exit code 2."""
-
-
 def fail(message: str, code: int = 2) -> None:
     err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)

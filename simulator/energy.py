@@ -27,9 +27,9 @@ def park_energy_j(s: Scenario) -> float:
     return (p.park_w if isinstance(p, UAV) else p.idle_w) * s.slot_s
 
 
-def tx_energy_j(radio: Radio, bits: float, distance_m: float) -> float:
-    """First-order radio model: E_tx(k, d) = E_elec k + eps_amp k d^2."""
-    return bits * (radio.e_elec_j_per_bit + radio.eps_amp_j_per_bit_m2 * distance_m * distance_m)
+def tx_energy_j(radio: Radio, bits, distance2_m2):
+    """First-order radio model: E_tx(k, d) = E_elec k + eps_amp k d^2 (takes d^2; works on arrays)."""
+    return bits * (radio.e_elec_j_per_bit + radio.eps_amp_j_per_bit_m2 * distance2_m2)
 
 
 def rx_energy_j(radio: Radio, bits: float) -> float:

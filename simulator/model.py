@@ -26,7 +26,8 @@ from typing import Callable, Protocol
 import numpy as np
 import simpy
 
-from simulator.energy import hover_energy_j, move_energy_j, park_energy_j
+from simulator.energy import hover_energy_j, move_energy_j, park_energy_j, tx_energy_j
+from simulator.grid import disk_offsets
 from simulator.moves import Move
 from simulator.observation import Observation, RelayTable, trusted
 from simulator.relays import RelayBank
@@ -66,16 +67,6 @@ class Trace:
         raise AttributeError(name)
 
 
-def disk_offsets(radius_cells: float) -> list[tuple[int, int]]:
-    r = int(math.floor(radius_cells + EPS))
-    return [
-        (dx, dy)
-        for dx in range(-r, r + 1)
-        for dy in range(-r, r + 1)
-        if dx * dx + dy * dy <= radius_cells * radius_cells + EPS
-    ]
-
-
 class Simulation:
     def __init__(
         self,
@@ -109,8 +100,6 @@ class Simulation:
         self.allowed = frozenset(s.moves)
         self._cell_m = float(s.grid.cell_m)
         self._altitude2 = float(s.mobile.platform.altitude_m) ** 2
-        self._e_elec = s.radio.e_elec_j_per_bit  # relay -> mobile transmission, first-order radio model
-        self._eps_amp = s.radio.eps_amp_j_per_bit_m2
         self.safe = {tuple(c) for c in s.safe_spots}
         self.reward_cfg = s.reward
         self._recharge_level = s.mobile.recharge_below * s.mobile.battery_j - EPS
@@ -123,8 +112,7 @@ class Simulation:
         k = self.bank.count
         self.relay_cells = np.array([r.cell for r in self.plan.relays], dtype=np.int64).reshape(k, 2)
         self.active_from = np.array([r.active_from_s for r in self.plan.relays])
-        self._in_range = self._range_table(s.link.range_cells)
-        self._in_range_sets = {c: frozenset(v.tolist()) for c, v in self._in_range.items()}
+        self._in_range_sets = self._range_table(s.link.range_cells)
         self._active_idx = np.flatnonzero(self.active_from <= 0.0)
         self._some_inactive = len(self._active_idx) < k
         self._next_activation = self._upcoming_activation(0.0)
@@ -178,15 +166,16 @@ class Simulation:
 
     # --- geometry ----------------------------------------------------------------------------
 
-    def _range_table(self, radius: float) -> dict[tuple[int, int], np.ndarray]:
-        table: dict[tuple[int, int], list[int]] = {}
+    def _range_table(self, radius: float) -> dict[tuple[int, int], frozenset[int]]:
+        """cell -> the relays in collection range of it."""
+        table: dict[tuple[int, int], set[int]] = {}
         m = self.grid
         for k, (rx, ry) in enumerate(self.relay_cells.tolist()):
             for dx, dy in disk_offsets(radius):
                 cx, cy = rx + dx, ry + dy
                 if 0 <= cx < m and 0 <= cy < m:
-                    table.setdefault((cx, cy), []).append(k)
-        return {c: np.array(v, dtype=np.int64) for c, v in table.items()}
+                    table.setdefault((cx, cy), set()).add(k)
+        return {c: frozenset(v) for c, v in table.items()}
 
     def _upcoming_activation(self, t: float) -> float:
         later = self.active_from[self.active_from > t]
@@ -349,7 +338,7 @@ class Simulation:
         self.energy_j = max(0.0, self.energy_j - rx_j)
         self.energy_used_j += rx_j
         self.mobile_rx_j += rx_j
-        self.relay_tx_j += bits * (self._e_elec + self._eps_amp * self._relay_distance2_m2(k))
+        self.relay_tx_j += tx_energy_j(self.scenario.radio, bits, self._relay_distance2_m2(k))
         self.collections[k] += 1
         self.last_collected[k] = float(now)
         self._snapshots = None

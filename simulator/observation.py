@@ -13,7 +13,7 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from simulator.moves import Move, MoveName
+from simulator.moves import MoveName
 
 Cell = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=2, max_length=2)]
 NonNeg = Annotated[float, Field(ge=0)]

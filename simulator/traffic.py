@@ -18,6 +18,7 @@ from typing import Callable
 
 import numpy as np
 
+from simulator.energy import tx_energy_j
 from simulator.scenario import (
     BurstyTraffic,
     ConstantTraffic,
@@ -235,8 +236,7 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
 
     bits = np.array([r.packet_bits for r in relays], dtype=float)[a_relay]
     d2 = ((seq_pos_a[a_member] - centres[a_relay]) ** 2).sum(axis=1)
-    radio = scenario.radio
-    energy = bits * (radio.e_elec_j_per_bit + radio.eps_amp_j_per_bit_m2 * d2)
+    energy = tx_energy_j(scenario.radio, bits, d2)
 
     return TrafficPlan(
         relays=relays,

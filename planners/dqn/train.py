@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import time
 from collections import deque
 from dataclasses import dataclass, field
