@@ -108,6 +108,10 @@ def body(planner: str, obs, **extra) -> dict:
     return {"planner": planner, "observation": obs.model_dump(mode="json"), **extra}
 
 
+def one_obs_batch(planner: str, obs) -> dict:
+    return {"planner": planner, "observations": [obs.model_dump(mode="json")]}
+
+
 def issue_locs(response) -> list[list]:
     assert response.status_code == 422, response.text
     return [issue["loc"] for issue in response.json()["detail"]]
@@ -205,7 +209,7 @@ def test_unknown_planner_is_404(client, observations):
     r = client.post("/v1/next-move", json=body("nope", observations[0]))
     assert r.status_code == 404
     assert "nope" in r.json()["detail"] and "greedy" in r.json()["detail"]
-    r = client.post("/v1/next-moves", json={"planner": "nope", "observations": [observations[0].model_dump(mode="json")]})
+    r = client.post("/v1/next-moves", json=one_obs_batch("nope", observations[0]))
     assert r.status_code == 404
 
 
@@ -214,8 +218,7 @@ def test_planner_that_failed_to_load_is_503_and_the_others_keep_working(client, 
     r = client.post("/v1/next-move", json=body(name, observations[0]))
     assert r.status_code == 503
     assert name in r.json()["detail"]
-    batch = {"planner": name, "observations": [observations[0].model_dump(mode="json")]}
-    assert client.post("/v1/next-moves", json=batch).status_code == 503
+    assert client.post("/v1/next-moves", json=one_obs_batch(name, observations[0])).status_code == 503
     assert client.post("/v1/next-move", json=body("greedy", observations[0])).status_code == 200
 
 
@@ -231,7 +234,7 @@ def test_planner_raising_is_a_4xx_with_its_message(client, observations):
     r = client.post("/v1/next-move", json=body("faulty", observations[0]))
     assert r.status_code == 422
     assert "faulty" in r.json()["detail"] and "boom" in r.json()["detail"]
-    r = client.post("/v1/next-moves", json={"planner": "faulty", "observations": [observations[0].model_dump(mode="json")]})
+    r = client.post("/v1/next-moves", json=one_obs_batch("faulty", observations[0]))
     assert r.status_code == 422
 
 
