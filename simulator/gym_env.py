@@ -140,7 +140,7 @@ class CollectorSimEnv(gym.Env):
         self.obs = self.sim.begin()
         self._cap_ref = float(self.sim.bank.capacity_bits.mean())
         self._used = self.sim.energy_used_j
-        self._dropped = int(self.sim.bank.dropped_bits.sum())
+        self._dropped = self.sim.bank.dropped_total_bits
         if self.obs is None:
             raise ValueError(f"scenario {s.name}: the window [{start}, {stop}) holds no decision slot")
         features, mask = self.encode(self.obs)
@@ -157,7 +157,7 @@ class CollectorSimEnv(gym.Env):
         self.obs = sim.step(move)
         if self.reward_mode == "paper":
             return float(sim.last_reward)
-        used, dropped = sim.energy_used_j, int(sim.bank.dropped_bits.sum())
+        used, dropped = sim.energy_used_j, sim.bank.dropped_total_bits
         r = sim.last_bits / self._cap_ref
         r -= self.energy_price * (used - self._used) / sim.move_j
         r -= self.drop_penalty * (dropped - self._dropped) / self._cap_ref
@@ -165,7 +165,7 @@ class CollectorSimEnv(gym.Env):
         if sim.depleted:
             r += sim.scenario.reward.r_finish
         elif sim.done and self._at_horizon():
-            r -= float(sim.bank.buffered_bits.sum()) / self._cap_ref
+            r -= float(sim.bank.buffered_total_bits) / self._cap_ref
         return r
 
     def _at_horizon(self) -> bool:

@@ -27,7 +27,7 @@ def episode_metrics(sim: Simulation) -> dict:
     bank = sim.bank
     generated = bank.generated_bits()
     gen, col = int(generated.sum()), int(bank.collected_bits.sum())
-    drop, buf = int(bank.dropped_bits.sum()), int(bank.buffered_bits.sum())
+    drop, buf = bank.dropped_total_bits, bank.buffered_total_bits
     lat = np.concatenate(bank.latencies) if bank.latencies else np.zeros(0)
     packets = bank.received_packets()
     relay_rx = rx_energy_j(sim.scenario.radio, float((packets * bank.packet_bits).sum()))

@@ -44,6 +44,7 @@ class RelayBank:
         self.buffered = [0] * k  # bits
         self.collected = [0] * k
         self.dropped_count = [0] * k  # packets
+        self.dropped_total_bits = 0
         self.room = [c // p for c, p in zip(self._cap, self._pkt)]  # whole packets that still fit
         self.next_idx = self.seg_start.tolist()  # first arrival of each relay not yet taken in
         self.head_idx = self.seg_start.tolist()  # oldest packet possibly still buffered
@@ -60,6 +61,10 @@ class RelayBank:
     @property
     def collected_bits(self) -> np.ndarray:
         return np.array(self.collected, dtype=np.int64)
+
+    @property
+    def buffered_total_bits(self) -> int:
+        return sum(self.buffered)
 
     @property
     def dropped_bits(self) -> np.ndarray:
@@ -85,6 +90,7 @@ class RelayBank:
             else:
                 self.dropped[nxt[r]] = True
                 self.dropped_count[r] += 1
+                self.dropped_total_bits += pkt[r]
                 self._maybe_dropped[r] = True
             nxt[r] += 1
         self._cursor = end

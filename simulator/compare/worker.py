@@ -62,10 +62,10 @@ class BufferSampler:
     def __call__(self, sim) -> None:
         now = sim.env.now
         while len(self.values) < len(self.times) and now >= self.times[len(self.values)] - 1e-9:
-            self.values.append(int(sim.bank.buffered_bits.sum()))
+            self.values.append(sim.bank.buffered_total_bits)
 
     def finish(self, sim) -> list[int]:
-        final = int(sim.bank.buffered_bits.sum())
+        final = sim.bank.buffered_total_bits
         return self.values + [final] * (len(self.times) - len(self.values))
 
 
