@@ -20,6 +20,8 @@ import numpy as np
 
 from simulator.traffic import TrafficPlan
 
+BULK_SYNC = 256  # arrivals in one sync above which relays are brought up to date relay by relay
+
 
 class RelayBank:
     def __init__(self, plan: TrafficPlan):
@@ -81,6 +83,9 @@ class RelayBank:
         end = bisect_right(self._arrival_time, t, start)
         if end == start:
             return
+        if end - start > BULK_SYNC:
+            self._sync_bulk(t, end)
+            return
         relay_of, room, buffered, nxt, pkt = self._arrival_relay, self.room, self.buffered, self.next_idx, self._pkt
         for a in range(start, end):
             r = relay_of[a]
@@ -93,6 +98,31 @@ class RelayBank:
                 self.dropped_total_bits += pkt[r]
                 self._maybe_dropped[r] = True
             nxt[r] += 1
+        self._cursor = end
+
+    def _sync_bulk(self, t: float, end: int) -> None:
+        """``sync`` for a long gap (a window that starts late in the day): relay by relay at once.
+
+        Nothing leaves a buffer during a sync and a relay's packets are all the same size, so of a
+        relay's n new packets the first ``room`` are taken in and the rest dropped, exactly as the
+        packet loop would.
+        """
+        room, nxt, pkt = self.room, self.next_idx, self._pkt
+        seg_end = self.seg_start[1:].tolist() + [len(self.times)]
+        for r in range(self.count):
+            lo = nxt[r]
+            n = int(np.searchsorted(self.times[lo:seg_end[r]], t, side="right"))
+            if n == 0:
+                continue
+            taken = min(room[r], n)
+            room[r] -= taken
+            self.buffered[r] += taken * pkt[r]
+            if n > taken:
+                self.dropped[lo + taken:lo + n] = True
+                self.dropped_count[r] += n - taken
+                self.dropped_total_bits += (n - taken) * pkt[r]
+                self._maybe_dropped[r] = True
+            nxt[r] = lo + n
         self._cursor = end
 
     def collect(self, k: int, budget_bits: int, t: float) -> int:

@@ -188,48 +188,67 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
         sel = home == k
         start_pos[sel] = _disk_points(node_rng, int(sel.sum()), centres[k], r.radius_m)
 
-    # Migration: per node, Poisson switch times and a uniformly chosen other active cluster.
+    # Migration: per node, Poisson switch times and a uniformly chosen other active cluster. The
+    # draws are scalar (a few per migration); the new positions are computed together afterwards.
     mig_rate = scenario.migration.rate_per_node_per_h / 3600.0
-    seq_cluster, seq_pos, seq_start, switch_time, switch_start = [], [], [0], [], [0]
+    seq_cluster, seq_start, switch_time, switch_start = [], [0], [], [0]
+    moved_r, moved_a = [], []  # polar draws of each migration's new position, in membership order
     alive = np.maximum(horizon - birth, 0.0)  # a cluster may appear after the horizon: never born
     counts = mig_rng.poisson(mig_rate * alive) if mig_rate > 0 else np.zeros(n, int)
-    for i in range(n):
-        cur = int(home[i])
+    active_list, radius = active_from.tolist(), [r.radius_m for r in relays]
+    for i, (cur, c) in enumerate(zip(home.tolist(), counts.tolist())):
         seq_cluster.append(cur)
-        seq_pos.append(start_pos[i])
-        times = np.sort(mig_rng.uniform(birth[i], horizon, size=counts[i])) if counts[i] else ()
-        for t in times:
-            options = np.flatnonzero((active_from <= t) & (np.arange(len(relays)) != cur))
-            if len(options) == 0:
+        for t in np.sort(mig_rng.uniform(birth[i], horizon, size=c)).tolist() if c else ():
+            options = [k for k, a in enumerate(active_list) if a <= t and k != cur]
+            if not options:
                 continue
-            cur = int(options[mig_rng.integers(len(options))])
+            cur = options[int(mig_rng.integers(len(options)))]
             seq_cluster.append(cur)
-            seq_pos.append(_disk_points(mig_rng, 1, centres[cur], relays[cur].radius_m)[0])
+            moved_r.append(radius[cur] * np.sqrt(mig_rng.uniform()))
+            moved_a.append(mig_rng.uniform(0, 2 * np.pi))
             switch_time.append(t)
         seq_start.append(len(seq_cluster))
         switch_start.append(len(switch_time))
+    first = np.zeros(len(seq_cluster), dtype=bool)
+    first[seq_start[:-1]] = True  # each node's first membership: its start position
+    seq_pos = np.empty((len(seq_cluster), 2))
+    seq_pos[first] = start_pos
+    if moved_r:
+        r_, a_ = np.asarray(moved_r), np.asarray(moved_a)
+        seq_pos[~first] = centres[np.asarray(seq_cluster)[~first]] + np.column_stack([r_ * np.cos(a_), r_ * np.sin(a_)])
     seq_cluster_a = np.asarray(seq_cluster, dtype=np.int64)
-    seq_pos_a = np.asarray(seq_pos, dtype=float).reshape(-1, 2)
+    seq_pos_a = seq_pos
     seq_start_a = np.asarray(seq_start, dtype=np.int64)
     switch_time_a = np.asarray(switch_time, dtype=float)
     switch_start_a = np.asarray(switch_start, dtype=np.int64)
 
-    # Thinning: candidates at the largest rate any cluster ever has.
+    # Thinning: candidates at the largest rate any cluster ever has, each kept with probability
+    # rate(t) / lam_max. Most candidates of a low-rate cluster fail already against the bound of
+    # the clusters their node ever belongs to (rate <= its cluster's max_rate), so the exact
+    # membership and rate are only computed for the rest; the kept set is the same.
     lam_max = max((r.max_rate for r in relays), default=0.0)
     cand = pkt_rng.poisson(lam_max * alive) if lam_max > 0 else np.zeros(n, int)
-    c_node = np.repeat(np.arange(n), cand)
-    c_time = birth[c_node] + pkt_rng.uniform(size=len(c_node)) * (horizon - birth[c_node])
+    total = int(cand.sum())
+    c_phase = pkt_rng.uniform(size=total)  # where in the node's life each candidate falls
+    u = pkt_rng.uniform(size=total) * lam_max
+    relay_max = np.array([r.max_rate for r in relays])
+    node_max = np.maximum.reduceat(relay_max[seq_cluster_a], seq_start_a[:-1]) if n else np.zeros(0)
+    maybe = np.flatnonzero(u < np.repeat(node_max, cand))
+    c_node = np.repeat(np.arange(n), cand)[maybe]
+    c_time = birth[c_node] + c_phase[maybe] * (horizon - birth[c_node])
+    u = u[maybe]
     # Which membership each candidate falls in (number of the node's switches before it).
-    big = 2.0 * horizon + 1.0
-    n_before = np.searchsorted(switch_time_a + big * np.repeat(np.arange(n), np.diff(switch_start_a)),
-                               c_time + big * c_node, side="right") - switch_start_a[c_node]
-    member = seq_start_a[c_node] + n_before
+    member = seq_start_a[c_node]
+    if len(switch_time_a):
+        big = 2.0 * horizon + 1.0
+        member = member + np.searchsorted(switch_time_a + big * np.repeat(np.arange(n), np.diff(switch_start_a)),
+                                          c_time + big * c_node, side="right") - switch_start_a[c_node]
     c_relay = seq_cluster_a[member]
-    rate = np.empty(len(c_node))
+    keep = np.zeros(len(c_node), dtype=bool)
     for k, r in enumerate(relays):
-        sel = c_relay == k
-        rate[sel] = r.rate(c_time[sel])
-    keep = pkt_rng.uniform(size=len(c_node)) * lam_max < rate
+        sel = np.flatnonzero(c_relay == k)
+        sel = sel[u[sel] < r.max_rate]
+        keep[sel] = u[sel] < r.rate(c_time[sel])
     a_time, a_relay, a_node, a_member = c_time[keep], c_relay[keep], c_node[keep], member[keep]
     order = np.lexsort((a_time, a_relay))
     a_time, a_relay, a_node, a_member = a_time[order], a_relay[order], a_node[order], a_member[order]
