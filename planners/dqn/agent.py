@@ -113,7 +113,7 @@ class DQNAgent:
         if getattr(self, "_g", None) == g:
             return
         self._g = g
-        widths = [w.shape[0] for w, _ in self._policy_layers]  # hidden..., n_actions
+        widths = [w.shape[0] for w, _, _ in self._policy_layers]  # hidden..., n_actions
         self._x = torch.zeros(2 * g, self.obs_dim)  # [s; s']
         self._x_np = self._x.numpy()
         self._action = torch.zeros(g, 1, dtype=torch.int64)
@@ -121,31 +121,55 @@ class DQNAgent:
         self._discount = torch.zeros(g)
         self._closed = torch.zeros(g, self.n_actions, dtype=torch.bool)  # ~next_mask
         rows = 2 * g if self.cfg.double else g
-        self._hp = [torch.zeros(rows, n) for n in widths]  # theta over [s; s'] (plain DQN: s), per layer
-        self._ht = [torch.zeros(g, n) for n in widths]  # theta' over s'
-        self._dh = [torch.zeros(g, n) for n in widths]  # gradients w.r.t. each layer's output (s half)
-        self._best = torch.zeros(g, 1, dtype=torch.int64)
-        self._boot = torch.zeros(g, 1)
-        self._chosen = torch.zeros(g, 1)
+        hp = [torch.zeros(rows, n) for n in widths]  # theta over [s; s'] (plain DQN: s), per layer
+        ht = [torch.zeros(g, n) for n in widths]  # theta' over s'
+        dh = [torch.zeros(g, n) for n in widths]  # gradients w.r.t. each layer's output (s half)
+        s, s_next = self._x[:g], self._x[g:]
+        last = len(widths) - 1
+        # The layer calls with every view made once: (bias, input, weight^T, output, relu after).
+        self._forward = [
+            [(b, inputs[i], wt, outs[i], i < last) for i, (_, wt, b) in enumerate(layers)]
+            for layers, outs, inputs in (
+                (self._target_layers, ht, [s_next] + ht[:-1]),
+                (self._policy_layers, hp, [self._x if self.cfg.double else s] + hp[:-1]),
+            )
+        ]
+        # Backward, output layer first: (d, d^T, layer input, weight, weight grad, bias grad,
+        # d below and the activation below, both None at the first layer).
+        acts = [s] + [h[:g] for h in hp[:-1]]
+        self._backward = [
+            (dh[i], dh[i].t(), acts[i], w, w.grad, b.grad, dh[i - 1] if i else None, acts[i] if i else None)
+            for i, (w, _, b) in reversed(list(enumerate(self._policy_layers)))
+        ]
+        self._np = {"s": s.numpy(), "s_next": s_next.numpy(), "q": hp[-1][:g].numpy(),
+                    "q_next": hp[-1][g:].numpy() if self.cfg.double else None, "q_next_target": ht[-1].numpy(),
+                    "d_out": dh[-1].numpy(), "closed": self._closed.numpy(), "action": self._action.numpy()[:, 0],
+                    "ret": self._ret.numpy(), "discount": self._discount.numpy(), "rows": np.arange(g)}
 
     def _adam_step(self) -> None:
         """``self.optimizer.step()`` without its Python wrapper: the same fused kernel on the same state.
 
         Only for the plain setting this agent builds (one param group, no amsgrad, weight decay,
-        maximize or grad scaling); the first step (state creation) goes through the optimizer.
+        maximize or grad scaling); the first step (state creation) goes through the optimizer. The
+        kernel's tensor lists are rebuilt only when the optimizer's state object is replaced
+        (``load_state_dict`` on resume).
         """
         opt = self.optimizer
-        group = opt.param_groups[0]
-        params = group["params"]
-        states = [opt.state.get(p) for p in params]
-        if any(not st for st in states):
-            opt.step()
-            return
-        steps = [st["step"] for st in states]
+        cached = getattr(self, "_adam_lists", None)
+        if cached is None or cached[0] is not opt.state:
+            group = opt.param_groups[0]
+            params = group["params"]
+            states = [opt.state.get(p) for p in params]
+            if any(not st for st in states):
+                opt.step()
+                return
+            cached = self._adam_lists = (opt.state, group, params, [p.grad for p in params],
+                                         [st["exp_avg"] for st in states], [st["exp_avg_sq"] for st in states],
+                                         [st["step"] for st in states])
+        _, group, params, grads, exp_avg, exp_avg_sq, steps = cached
         torch._foreach_add_(steps, 1)
         beta1, beta2 = group["betas"]
-        torch._fused_adam_(params, [p.grad for p in params], [st["exp_avg"] for st in states],
-                           [st["exp_avg_sq"] for st in states], [], steps, amsgrad=False, lr=group["lr"],
+        torch._fused_adam_(params, grads, exp_avg, exp_avg_sq, [], steps, amsgrad=False, lr=group["lr"],
                            beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
                            maximize=False, grad_scale=None, found_inf=None)
 
@@ -156,78 +180,87 @@ class DQNAgent:
                                memory.next_obs[idx], memory.next_mask[idx])
         g = len(idx)
         self._buffers(g)
-        x = self._x_np
-        np.take(memory.obs, idx, axis=0, out=x[:g])
-        np.take(memory.next_obs, idx, axis=0, out=x[g:])
-        np.take(memory.action, idx, out=self._action.numpy()[:, 0])
-        np.take(memory.ret, idx, out=self._ret.numpy())
-        np.take(memory.discount, idx, out=self._discount.numpy())
-        closed = self._closed.numpy()
+        v = self._np
+        np.take(memory.obs, idx, axis=0, out=v["s"])
+        np.take(memory.next_obs, idx, axis=0, out=v["s_next"])
+        np.take(memory.action, idx, out=v["action"])
+        np.take(memory.ret, idx, out=v["ret"])
+        np.take(memory.discount, idx, out=v["discount"])
+        closed = v["closed"]
         np.take(memory.next_mask, idx, axis=0, out=closed)
         np.logical_not(closed, out=closed)
         return self._manual_update()
 
     def _manual_update(self) -> float:
-        g, cfg = self._g, self.cfg
-        pl, tl = self._policy_layers, self._target_layers
-        hp, ht, dh = self._hp, self._ht, self._dh
-        last = len(pl) - 1
         with torch.no_grad():
-            # theta' over s' (no gradient)
-            h = self._x[g:]
-            for i, (w, b) in enumerate(tl):
-                h = torch.addmm(b, h, w.t(), out=ht[i])
-                if i < last:
-                    h.relu_()
-            # theta over [s; s']: the s half is backpropagated, the s' half picks the double-DQN action
-            # (plain DQN: theta over s only)
-            h = self._x if cfg.double else self._x[:g]
-            for i, (w, b) in enumerate(pl):
-                h = torch.addmm(b, h, w.t(), out=hp[i])
-                if i < last:
-                    h.relu_()
-            q, q_next_target = hp[last], ht[last]
-            # Double DQN: theta picks the next action, theta' values it; both only among open moves.
-            # (The closed entries are overwritten in place; only the open argmax is read afterwards.)
-            chooser = q[g:] if cfg.double else q_next_target
-            chooser.masked_fill_(self._closed, float("-inf"))
-            torch.argmax(chooser, dim=1, keepdim=True, out=self._best)
-            bootstrap = torch.gather(q_next_target, 1, self._best, out=self._boot).squeeze(1)
-            # (A next state always has an open move; at a terminal the discount is 0 anyway.)
-            target = torch.addcmul(self._ret, self._discount, bootstrap)
-            chosen = torch.gather(q[:g], 1, self._action, out=self._chosen).squeeze(1)
-            loss = torch.nn.functional.huber_loss(chosen, target, delta=cfg.huber_delta)
-            # d(mean Huber)/d(chosen) = clamp(chosen - target, -delta, delta) / G, on the taken action only
-            d_chosen = chosen.sub_(target).clamp_(-cfg.huber_delta, cfg.huber_delta).div_(g)
-            d = dh[last].zero_().scatter_(1, self._action, d_chosen[:, None])
-            # backward through the layers, s half only (rows [:g])
-            for i in range(last, -1, -1):
-                w, b = pl[i]
-                torch.mm(d.t(), hp[i - 1][:g] if i else self._x[:g], out=w.grad)
-                torch.sum(d, 0, out=b.grad)
-                if i:
-                    torch.mm(d, w, out=dh[i - 1])
-                    d = torch.ops.aten.threshold_backward(dh[i - 1], hp[i - 1][:g], 0.0)  # ReLU'
+            # theta' over s' (no gradient); theta over [s; s'] (plain DQN: s): the s half is
+            # backpropagated, the s' half picks the double-DQN action
+            for layers in self._forward:
+                for b, h, wt, out, relu in layers:
+                    torch.addmm(b, h, wt, out=out)
+                    if relu:
+                        out.relu_()
+            loss = self._td_gradient()
+            # backward through the layers, s half only; the output gradient is d_out (set above)
+            for d, d_t, h, w, w_grad, b_grad, d_below, h_below in self._backward:
+                torch.mm(d_t, h, out=w_grad)
+                torch.sum(d, 0, out=b_grad)
+                if d_below is not None:
+                    torch.mm(d, w, out=d_below)
+                    torch.ops.aten.threshold_backward.grad_input(d_below, h_below, 0.0, grad_input=d_below)  # ReLU'
             # gradient-norm clipping as clip_grad_norm_ (coefficient max_norm / (norm + 1e-6), at most 1),
             # the coefficient computed in double precision on the CPU
-            coef = cfg.grad_clip / (float(torch.linalg.vector_norm(self._grad_flat)) + 1e-6)
+            coef = self.cfg.grad_clip / (float(torch.linalg.vector_norm(self._grad_flat)) + 1e-6)
             if coef < 1.0:
                 self._grad_flat.mul_(coef)
-            self._adam_step()
+            # Adam's first moments decay by beta1 each update, so many of them sink into float32
+            # denormals, which made the Adam kernel ~1.8x slower (220 vs 125 us, measured). Flushing
+            # them to zero inside this one kernel changes values below 1.2e-38 only; the flag is
+            # per thread and is set back to torch's default (off) right after.
+            torch.set_flush_denormal(True)
+            try:
+                self._adam_step()
+            finally:
+                torch.set_flush_denormal(False)
         self.updates += 1
-        if self.updates % cfg.target_every == 0:
+        if self.updates % self.cfg.target_every == 0:
             self.sync_target()
-        return loss.item()
+        return loss
+
+    def _td_gradient(self) -> float:
+        """The TD target, the Huber loss and its gradient w.r.t. the Q outputs (into ``d_out``).
+
+        On 128 x 5 arrays these are a dozen tiny operations; in NumPy each costs a few us, in torch
+        10-25 us right after the large matrix products (measured), so they run on NumPy views of
+        the same buffers. Every step is an elementwise IEEE float32 operation, as in autograd.
+        """
+        cfg, v = self.cfg, self._np
+        q_next_target, rows, action = v["q_next_target"], v["rows"], v["action"]
+        # Double DQN: theta picks the next action, theta' values it; both only among open moves.
+        chooser = v["q_next"] if cfg.double else q_next_target
+        best = np.where(v["closed"], np.float32(-np.inf), chooser).argmax(axis=1)
+        # (A next state always has an open move; at a terminal the discount is 0 anyway.)
+        target = v["ret"] + v["discount"] * q_next_target[rows, best]
+        diff = v["q"][rows, action] - target
+        # Huber: with m = min(|diff|, delta), loss = m (|diff| - m / 2) and d loss / d diff = sign(diff) m
+        a = np.abs(diff)
+        m = np.minimum(a, np.float32(cfg.huber_delta))
+        loss = float((m * (a - np.float32(0.5) * m)).mean())
+        d_out = v["d_out"]
+        d_out.fill(0.0)
+        # d(mean Huber)/d(chosen) = clamp(chosen - target, -delta, delta) / G, on the taken action only
+        d_out[rows, action] = np.copysign(m, diff) / np.float32(len(rows))
+        return loss
 
     @torch.inference_mode()
     def greedy(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
         if self._manual:  # the same layers without the nn.Module call overhead
             q = x
-            for w, b in self._policy_layers[:-1]:
-                q = torch.addmm(b, q, w.t()).relu_()
-            w, b = self._policy_layers[-1]
-            q = torch.addmm(b, q, w.t())
+            for _, wt, b in self._policy_layers[:-1]:
+                q = torch.addmm(b, q, wt).relu_()
+            _, wt, b = self._policy_layers[-1]
+            q = torch.addmm(b, q, wt)
         else:
             q = self.policy(x)
         return masked_argmax(q, torch.from_numpy(mask.astype(bool))).numpy()
@@ -286,7 +319,7 @@ class DQNAgent:
         self.target.load_state_dict(self.policy.state_dict())
 
 
-def _linear_layers(net: QNetwork) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """(weight, bias) of a plain MLP's Linear layers, input to output."""
+def _linear_layers(net: QNetwork) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """(weight, its transposed view, bias) of a plain MLP's Linear layers, input to output."""
     lins = [m for m in net.body if isinstance(m, nn.Linear)] + [net.head]
-    return [(m.weight, m.bias) for m in lins]
+    return [(m.weight, m.weight.t(), m.bias) for m in lins]
