@@ -12,6 +12,9 @@ plain DQN) and with plain DQN targets (what SB3's DQN computes); SB3 runs once i
 one by one over fresh minibatches after the run; the median is reported (robust to the other
 jobs of a shared machine preempting us), the mean next to it.
 
+Both see the same worlds: the n-th env reset first gets the n-th world sequence (a new random world
+every 3 episodes, as in training), so neither draws cheaper worlds to build or simulate by chance.
+
 The last line printed is a JSON object: ours_sps, sb3_sps, ratio, ms_per_update (double DQN), the
 same for plain DQN (``*_plain``) and the mean update times.
 """
@@ -28,6 +31,35 @@ import numpy as np
 import torch
 
 
+class SameWorlds:
+    """Make every env draw its worlds from a fixed sequence keyed by the order envs are first reset."""
+
+    def __init__(self):
+        from simulator.gym_env import CollectorSimEnv
+
+        self.cls, self.original = CollectorSimEnv, CollectorSimEnv._pick_world
+        self.envs = 0
+
+    def __enter__(self):
+        bench = self
+
+        def pick(env, options):
+            if not hasattr(env, "_bench_index"):
+                env._bench_index, env._bench_resets = bench.envs, 0
+                bench.envs += 1
+            key = 10_000 * env._bench_index + env._bench_resets // env.world_episodes
+            env._bench_resets += 1
+            if env._world_key != key:
+                env._world, env._world_key = env._random_world(np.random.default_rng(key)), key
+            return env._world
+
+        self.cls._pick_world = pick
+        return self
+
+    def __exit__(self, *exc):
+        self.cls._pick_world = self.original
+
+
 def ours(steps: int, ratio: int, starts: int, double: bool = True) -> tuple[float, float, float]:
     from planners.dqn.agent import DQNConfig
     from planners.dqn.train import RunSpec, Trainer
@@ -41,7 +73,8 @@ def ours(steps: int, ratio: int, starts: int, double: bool = True) -> tuple[floa
         t.export_model = lambda stem: None  # not part of the timing
         t._write_log = lambda plot=True: None
         t0 = time.perf_counter()
-        t.run()
+        with SameWorlds():
+            t.run()
         sps = steps / (time.perf_counter() - t0)
         m = t.memory
         for _ in range(20):  # warm-up
@@ -67,7 +100,8 @@ def sb3(steps: int, ratio: int, starts: int) -> float:
                 target_update_interval=1000 * ratio,  # env steps: every 1000 gradient updates, as ours
                 device="cpu", seed=0, verbose=0)
     t0 = time.perf_counter()
-    model.learn(total_timesteps=steps)
+    with SameWorlds():
+        model.learn(total_timesteps=steps)
     sps = steps / (time.perf_counter() - t0)
     assert torch.get_num_threads() == 1, torch.get_num_threads()
     return sps

@@ -1,8 +1,9 @@
 """IoT traffic and node migration, generated for a whole episode at once (vectorised).
 
 Each IoT node generates packets as a non-homogeneous Poisson process whose rate is the profile of
-the cluster it belongs to at that instant; it is sampled by thinning (Lewis and Shedler 1979):
-candidates at the maximum rate, each kept with probability rate(t) / max rate. Nodes migrate
+the cluster it belongs to at that instant; it is sampled by thinning (Lewis and Shedler 1979),
+membership by membership (a stretch of time in one cluster): candidates at that cluster's maximum
+rate, each kept with probability rate(t) / max rate. Nodes migrate
 between clusters at Poisson times (per-node rate); a migrating node moves to a uniformly chosen
 other active cluster and to a new position inside that cluster's disk, so both the receiving relay
 and the node's radio distance change.
@@ -192,12 +193,14 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
     # draws are scalar (a few per migration); the new positions are computed together afterwards.
     mig_rate = scenario.migration.rate_per_node_per_h / 3600.0
     seq_cluster, seq_start, switch_time, switch_start = [], [0], [], [0]
+    seg_t0, seg_t1 = [], []  # each membership's time span
     moved_r, moved_a = [], []  # polar draws of each migration's new position, in membership order
     alive = np.maximum(horizon - birth, 0.0)  # a cluster may appear after the horizon: never born
     counts = mig_rng.poisson(mig_rate * alive) if mig_rate > 0 else np.zeros(n, int)
     active_list, radius = active_from.tolist(), [r.radius_m for r in relays]
-    for i, (cur, c) in enumerate(zip(home.tolist(), counts.tolist())):
+    for i, (cur, c, born) in enumerate(zip(home.tolist(), counts.tolist(), birth.tolist())):
         seq_cluster.append(cur)
+        seg_t0.append(born)
         for t in np.sort(mig_rng.uniform(birth[i], horizon, size=c)).tolist() if c else ():
             options = [k for k, a in enumerate(active_list) if a <= t and k != cur]
             if not options:
@@ -207,6 +210,9 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
             moved_r.append(radius[cur] * np.sqrt(mig_rng.uniform()))
             moved_a.append(mig_rng.uniform(0, 2 * np.pi))
             switch_time.append(t)
+            seg_t1.append(t)
+            seg_t0.append(t)
+        seg_t1.append(horizon)
         seq_start.append(len(seq_cluster))
         switch_start.append(len(switch_time))
     first = np.zeros(len(seq_cluster), dtype=bool)
@@ -217,56 +223,47 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
         r_, a_ = np.asarray(moved_r), np.asarray(moved_a)
         seq_pos[~first] = centres[np.asarray(seq_cluster)[~first]] + np.column_stack([r_ * np.cos(a_), r_ * np.sin(a_)])
     seq_cluster_a = np.asarray(seq_cluster, dtype=np.int64)
-    seq_pos_a = seq_pos
     seq_start_a = np.asarray(seq_start, dtype=np.int64)
     switch_time_a = np.asarray(switch_time, dtype=float)
     switch_start_a = np.asarray(switch_start, dtype=np.int64)
 
-    # Thinning: candidates at the largest rate any cluster ever has, each kept with probability
-    # rate(t) / lam_max. Most candidates of a low-rate cluster fail already against the bound of
-    # the clusters their node ever belongs to (rate <= its cluster's max_rate), so the exact
-    # membership and rate are only computed for the rest; the kept set is the same.
-    lam_max = max((r.max_rate for r in relays), default=0.0)
-    cand = pkt_rng.poisson(lam_max * alive) if lam_max > 0 else np.zeros(n, int)
-    total = int(cand.sum())
-    c_phase = pkt_rng.uniform(size=total)  # where in the node's life each candidate falls
-    u = pkt_rng.uniform(size=total) * lam_max
-    relay_max = np.array([r.max_rate for r in relays])
-    node_max = np.maximum.reduceat(relay_max[seq_cluster_a], seq_start_a[:-1]) if n else np.zeros(0)
-    maybe = np.flatnonzero(u < np.repeat(node_max, cand))
-    c_node = np.repeat(np.arange(n), cand)[maybe]
-    c_time = birth[c_node] + c_phase[maybe] * (horizon - birth[c_node])
-    u = u[maybe]
-    # Which membership each candidate falls in (number of the node's switches before it).
-    member = seq_start_a[c_node]
-    if len(switch_time_a):
-        big = 2.0 * horizon + 1.0
-        member = member + np.searchsorted(switch_time_a + big * np.repeat(np.arange(n), np.diff(switch_start_a)),
-                                          c_time + big * c_node, side="right") - switch_start_a[c_node]
-    c_relay = seq_cluster_a[member]
-    keep = np.zeros(len(c_node), dtype=bool)
+    # Packets: thinning (Lewis and Shedler 1979) per membership, i.e. per stretch of time a node
+    # spends in one cluster: candidates at that cluster's largest rate, each kept with probability
+    # rate(t) / max rate.
+    seg = np.arange(len(seq_cluster_a))
+    seg_node = np.repeat(np.arange(n), np.diff(seq_start_a))
+    t0 = np.asarray(seg_t0, dtype=float)
+    span = np.maximum(np.asarray(seg_t1, dtype=float) - t0, 0.0)  # a cluster may appear after the horizon
+    seg_max = np.array([r.max_rate for r in relays] or [0.0])[seq_cluster_a]
+    cand = pkt_rng.poisson(seg_max * span)
+    c_member = np.repeat(seg, cand)
+    c_time = t0[c_member] + pkt_rng.uniform(size=len(c_member)) * span[c_member]
+    u = pkt_rng.uniform(size=len(c_member)) * seg_max[c_member]
+    c_relay = seq_cluster_a[c_member]
+    # Kept arrivals, relay by relay, each relay's in time order.
+    parts = []
     for k, r in enumerate(relays):
         sel = np.flatnonzero(c_relay == k)
-        sel = sel[u[sel] < r.max_rate]
-        keep[sel] = u[sel] < r.rate(c_time[sel])
-    a_time, a_relay, a_node, a_member = c_time[keep], c_relay[keep], c_node[keep], member[keep]
-    order = np.lexsort((a_time, a_relay))
-    a_time, a_relay, a_node, a_member = a_time[order], a_relay[order], a_node[order], a_member[order]
+        sel = sel[u[sel] < r.rate(c_time[sel])]
+        parts.append(sel[np.argsort(c_time[sel], kind="stable")])
+    kept = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+    a_time, a_relay, a_member = c_time[kept], c_relay[kept], c_member[kept]
 
-    bits = np.array([r.packet_bits for r in relays], dtype=float)[a_relay]
-    d2 = ((seq_pos_a[a_member] - centres[a_relay]) ** 2).sum(axis=1)
-    energy = tx_energy_j(scenario.radio, bits, d2)
+    # A node's radio energy per packet is fixed within a membership (one position, one relay).
+    bits = np.array([r.packet_bits for r in relays] or [0], dtype=float)[seq_cluster_a]
+    d2 = ((seq_pos - centres.reshape(-1, 2)[seq_cluster_a]) ** 2).sum(axis=1)
+    energy = tx_energy_j(scenario.radio, bits, d2)[a_member]
 
     return TrafficPlan(
         relays=relays,
         horizon_s=float(horizon),
         arrival_time=a_time,
         arrival_relay=a_relay.astype(np.int64),
-        arrival_node=a_node.astype(np.int64),
+        arrival_node=seg_node[a_member].astype(np.int64),
         arrival_node_energy_j=energy,
         seq_start=seq_start_a,
         seq_cluster=seq_cluster_a,
-        seq_position_m=seq_pos_a,
+        seq_position_m=seq_pos,
         switch_time=switch_time_a,
         switch_start=switch_start_a,
         node_birth_s=birth,
