@@ -199,3 +199,14 @@ def test_autograd_update_on_a_hand_written_agent_keeps_its_gradient_buffer():
         assert a.update(*batch) == pytest.approx(b._autograd_update(*batch), rel=1e-5)
     for p, q in zip(a.policy.parameters(), b.policy.parameters()):
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+
+
+def test_an_update_leaves_denormal_arithmetic_on():
+    """The Adam kernel runs with denormals flushed; the rest of the process must not."""
+    agent = DQNAgent(DQNConfig(hidden=(16,), batch=8), DIM, ACTIONS, seed=0)
+    m = filled(20, 20)
+    for _ in range(3):
+        agent.update_from(m, np.arange(8))
+    tiny = torch.tensor([1e-40], dtype=torch.float32)
+    assert (tiny * 1.0).item() != 0.0
+    assert np.float32(1e-40) * np.float32(1.0) != 0.0

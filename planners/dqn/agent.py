@@ -5,8 +5,9 @@ For the plain MLP (not dueling) the update is written out by hand, with no autog
 forward of theta over [s; s'] (over s alone with plain DQN targets) and one of theta' over s' into
 preallocated float32 buffers, the backward as matmuls into one flat gradient buffer, clipping on
 that buffer and the fused Adam kernel called directly on the optimizer's own state (bit-identical
-to ``optimizer.step()``, so the checkpoint format is unchanged). tests/test_dqn_core.py checks
-it against the autograd update.
+to ``optimizer.step()`` under the same floating-point mode, so the checkpoint format is unchanged;
+the kernel runs with float32 denormals flushed to zero, see ``_manual_update``).
+tests/test_dqn_core.py checks it against the autograd update.
 """
 
 from __future__ import annotations
