@@ -94,6 +94,20 @@ def test_acting_never_picks_a_masked_action():
             assert mask[np.arange(64), actions].all()
 
 
+def test_exploration_draws_the_open_actions_uniformly():
+    from scipy import stats
+
+    agent = DQNAgent(DQNConfig(hidden=(8,)), DIM, 5, seed=0)
+    mask = np.zeros((6000, 5), dtype=bool)
+    mask[:, [0, 2, 3]] = True
+    mask[3000:, [1, 4]] = True  # the second half has all five open
+    actions = agent.act(np.zeros((6000, DIM), dtype=np.float32), mask, 1.0, np.random.default_rng(4))
+    first = np.bincount(actions[:3000], minlength=5)
+    assert first[[1, 4]].sum() == 0
+    assert stats.chisquare(first[[0, 2, 3]]).pvalue > 1e-4
+    assert stats.chisquare(np.bincount(actions[3000:], minlength=5)).pvalue > 1e-4
+
+
 def test_double_dqn_target_uses_policy_choice_valued_by_target():
     cfg = DQNConfig(hidden=(4,), batch=2, double=True, lr=0.0, target_every=10**6)
     agent = DQNAgent(cfg, DIM, ACTIONS, seed=0)

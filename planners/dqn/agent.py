@@ -153,7 +153,8 @@ class DQNAgent:
         Only for the plain setting this agent builds (one param group, no amsgrad, weight decay,
         maximize or grad scaling); the first step (state creation) goes through the optimizer. The
         kernel's tensor lists are rebuilt only when the optimizer's state object is replaced
-        (``load_state_dict`` on resume).
+        (``load_state_dict`` on resume); the per-parameter step counters then become views of one
+        tensor, so counting a step is one addition.
         """
         opt = self.optimizer
         cached = getattr(self, "_adam_lists", None)
@@ -164,11 +165,14 @@ class DQNAgent:
             if any(not st for st in states):
                 opt.step()
                 return
+            counter = torch.stack([st["step"] for st in states])
+            for i, st in enumerate(states):
+                st["step"] = counter[i]
             cached = self._adam_lists = (opt.state, group, params, [p.grad for p in params],
                                          [st["exp_avg"] for st in states], [st["exp_avg_sq"] for st in states],
-                                         [st["step"] for st in states])
-        _, group, params, grads, exp_avg, exp_avg_sq, steps = cached
-        torch._foreach_add_(steps, 1)
+                                         [st["step"] for st in states], counter)
+        _, group, params, grads, exp_avg, exp_avg_sq, steps, counter = cached
+        counter.add_(1)
         beta1, beta2 = group["betas"]
         torch._fused_adam_(params, grads, exp_avg, exp_avg_sq, [], steps, amsgrad=False, lr=group["lr"],
                            beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
@@ -253,7 +257,7 @@ class DQNAgent:
         d_out[rows, action] = np.copysign(m, diff) / np.float32(len(rows))
         return loss
 
-    @torch.inference_mode()
+    @torch.no_grad()
     def greedy(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
         x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
         if self._manual:  # the same layers without the nn.Module call overhead
@@ -264,16 +268,18 @@ class DQNAgent:
             q = torch.addmm(b, q, wt)
         else:
             q = self.policy(x)
-        return masked_argmax(q, torch.from_numpy(mask.astype(bool))).numpy()
+        return np.where(mask, q.numpy(), -np.inf).argmax(axis=1)
 
     def act(self, obs: np.ndarray, mask: np.ndarray, eps: float, rng: np.random.Generator) -> np.ndarray:
         """epsilon-greedy over the open actions of each row (a batch of envs, one forward pass)."""
         explore = rng.uniform(size=len(obs)) < eps
-        # The forward pass is skipped when every env explores (it draws no random numbers).
+        # The forward pass is skipped when every env explores.
         actions = np.zeros(len(obs), dtype=np.int64) if explore.all() else self.greedy(obs, mask)
-        for i in np.flatnonzero(explore):
-            open_ = np.flatnonzero(mask[i])
-            actions[i] = open_[rng.integers(len(open_))]
+        if explore.any():  # a uniformly drawn open action: the k-th open one, k uniform below their count
+            open_count = mask.sum(axis=1)
+            k = np.minimum((rng.uniform(size=len(obs)) * open_count).astype(np.int64), open_count - 1)
+            drawn = (mask & (np.cumsum(mask, axis=1) == k[:, None] + 1)).argmax(axis=1)
+            actions = np.where(explore, drawn, actions)
         return actions
 
     def update(self, obs, action, ret, discount, next_obs, next_mask) -> float:

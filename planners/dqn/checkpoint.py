@@ -35,7 +35,8 @@ class CheckpointError(ValueError):
 
 def save_tensors(tensors: dict[str, torch.Tensor], path: Path) -> None:
     with atomic.atomic_path(path) as tmp:
-        save_file({k: v.detach().contiguous() for k, v in tensors.items()}, str(tmp))
+        # clone(): a tensor may be a view sharing memory with others (Adam's step counters)
+        save_file({k: v.detach().clone() for k, v in tensors.items()}, str(tmp))
 
 
 def save_arrays(arrays: dict[str, np.ndarray], path: Path) -> None:
