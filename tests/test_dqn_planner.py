@@ -19,6 +19,7 @@ from planners.registry import make_planner
 from simulator.episode import run_episode
 from simulator.gym_env import CollectorSimEnv
 from simulator.metrics import episode_metrics
+from simulator.moves import MOVE_ORDER
 from simulator.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,7 +48,7 @@ def greedy_env_episode(env, net, seed: int):
 def test_planner_plays_exactly_the_env_episode(tmp_path, kind):
     s = load_scenario("scenarios/burst.yaml").model_copy(update={"horizon_s": 2 * 3600.0}).with_seed(3)
     path, net = random_model(tmp_path, kind, seed=2)
-    planner = DQNPlanner(model=path) if kind == "moves" else DQNTargetPlanner(model=path)
+    planner = DQNPlanner(model=path, epsilon=0.0) if kind == "moves" else DQNTargetPlanner(model=path)
     _, served = run_episode(s, planner, record=False)
     env = CollectorSimEnv(s) if kind == "moves" else TargetEnv(s)
     trained = greedy_env_episode(env, net, seed=3)
@@ -55,17 +56,44 @@ def test_planner_plays_exactly_the_env_episode(tmp_path, kind):
         assert served[key] == trained[key], key
 
 
+def walk_observations(count: int, seed: int = 1) -> list:
+    """Observations along a random masked walk through diurnal.yaml, with their action masks."""
+    env = CollectorSimEnv("scenarios/diurnal.yaml", window_s=None)
+    out = []
+    _, info = env.reset(seed=seed)
+    rng = np.random.default_rng(0)
+    for _ in range(count):
+        out.append((env.obs, info["action_mask"].astype(bool)))
+        _, _, term, trunc, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+    return out
+
+
 def test_batch_decisions_match_single_decisions(tmp_path):
     path, _ = random_model(tmp_path, "moves", seed=1)
     planner = DQNPlanner(model=path)
-    env = CollectorSimEnv("scenarios/diurnal.yaml", window_s=3600.0)
-    observations = []
-    _, info = env.reset(seed=1)
-    rng = np.random.default_rng(0)
-    for _ in range(40):
-        observations.append(env.obs)
-        _, _, term, trunc, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+    observations = [o for o, _ in walk_observations(40)]
     assert planner.decide_batch(observations) == [planner.decide(o) for o in observations]
+
+
+def test_four_move_planner_explores_its_share_reproducibly_and_only_open_moves(tmp_path):
+    path, _ = random_model(tmp_path, "moves", seed=1)
+    walk = walk_observations(1500)
+    observations = [o for o, _ in walk]
+    greedy = DQNPlanner(model=path, epsilon=0.0).decide_batch(observations)
+    planner = DQNPlanner(model=path, epsilon=0.3)
+    planner.reset(seed=7)
+    chosen = planner.decide_batch(observations)
+    assert chosen == planner.decide_batch(observations)  # the same observation, the same move
+    order = list(MOVE_ORDER)
+    assert all(mask[order.index(d.move)] for d, (_, mask) in zip(chosen, walk))
+    # An exploring decision differs from the greedy one with chance 1 - 1/open moves.
+    expected = sum(0.3 * (1 - 1 / mask.sum()) for _, mask in walk)
+    differ = sum(a != b for a, b in zip(chosen, greedy))
+    assert abs(differ - expected) < 4.5 * np.sqrt(expected), (differ, expected)
+    planner.reset(seed=8)
+    assert planner.decide_batch(observations) != chosen  # another episode seed, other draws
+    with pytest.raises(ValueError, match="epsilon"):
+        DQNPlanner(model=path, epsilon=1.5)
 
 
 def test_registry_and_shipped_models_load():

@@ -23,7 +23,7 @@ CLI = [sys.executable, "-c", "from simulator.cli import main; main()"]
 
 @pytest.fixture(scope="module")
 def svc():
-    with ServiceProcess(env={"COLLECTOR_SIM_PLANNERS": '["greedy", "tsp", "random"]'}) as s:
+    with ServiceProcess(env={"COLLECTOR_SIM_PLANNERS": '["greedy", "tsp", "random", "dqn"]'}) as s:
         yield s
 
 
@@ -58,7 +58,7 @@ HORIZONS = {"diurnal": 12000, "migration": 24000, "burst": 12000}
 
 
 @pytest.mark.parametrize("scenario", sorted(HORIZONS))
-@pytest.mark.parametrize("planner", ["greedy", "tsp", "random"])
+@pytest.mark.parametrize("planner", ["greedy", "tsp", "random", "dqn"])
 def test_remote_planner_episode_is_identical_to_in_process(svc, tmp_path, scenario, planner):
     s = load_scenario(short_scenario(tmp_path, scenario, HORIZONS[scenario], seed=5))
     _, local = run_episode(s, make_planner(planner), record=False)

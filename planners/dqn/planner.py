@@ -5,6 +5,7 @@ a path follower flies there). Both load a model shipped in ``planners/dqn/models
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Sequence
 
@@ -22,6 +23,7 @@ from simulator.moves import MOVE_ORDER
 from simulator.observation import Decision, Observation
 
 MODELS = Path(__file__).parent / "models"
+DEFAULT_EPSILON = 0.2  # the four-move planner's exploring share when deciding (see DQNPlanner)
 # One read-only Decision per move: the four-move planner has no target to report.
 _MOVE_DECISIONS = [decision(mv) for mv in MOVE_ORDER]
 
@@ -124,10 +126,30 @@ class _Learned(Planner):
 
 
 class DQNPlanner(_Learned):
+    """The four-move DQN, acting epsilon-greedily (``epsilon``; 0 is purely greedy).
+
+    Acting purely greedily the shipped model falls into short cycles (north, south, north, ...)
+    that a little randomness breaks, as DQN is evaluated with epsilon = 0.05 in Mnih et al. (2015);
+    0.2 was chosen on validation seeds (docs/dqn.md). The draw is a hash of the episode seed, the
+    time and the position, as in ``random``: the same observation always gets the same move,
+    in-process or over HTTP, and an exploring move is a uniformly drawn open (safe) one.
+    """
+
     name = "dqn"
-    description = "the paper's DQN over north/east/south/west(/hover), safety-masked"
+    description = "the paper's DQN over north/east/south/west(/hover), safety-masked, epsilon-greedy (0.2)"
     kind = "moves"
     default_model = "default"
+
+    def __init__(self, model: str | Path | None = None, threads: int = 1, epsilon: float = DEFAULT_EPSILON,
+                 seed: int = 0):
+        if not 0.0 <= epsilon <= 1.0:
+            raise ValueError(f"epsilon: must be between 0 and 1, got {epsilon}")
+        super().__init__(model, threads)
+        self.epsilon, self.seed = float(epsilon), seed
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.seed = seed
 
     def decide(self, obs: Observation) -> Decision:
         return self.decide_batch([obs])[0]
@@ -137,11 +159,24 @@ class DQNPlanner(_Learned):
             return []
         if len(observations) == 1:
             features, mask = encode_moves(observations[0])
-            best = self._best(features[None], mask[None])
+            features, mask = features[None], mask[None]
         else:  # one vectorised encoding of the whole batch, one forward pass
             features, mask = encode_moves_batch(observations)
-            best = self._best(features, mask)
+        best = self._best(features, mask)
+        if self.epsilon > 0:
+            for i, obs in enumerate(observations):
+                explore, pick = _draws(self.seed, obs)
+                if explore < self.epsilon:
+                    open_ = np.flatnonzero(mask[i])
+                    best[i] = open_[int(pick * len(open_))]
         return [_MOVE_DECISIONS[int(a)] for a in best]
+
+
+def _draws(seed: int, obs: Observation) -> tuple[float, float]:
+    """Two uniforms in [0, 1) fixed by (seed, time, position)."""
+    x, y = obs.position
+    h = hashlib.blake2b(b"%d,%d,%d,%d" % (seed, round(obs.time_s * 1000), x, y), digest_size=16).digest()
+    return int.from_bytes(h[:8], "little") / 2**64, int.from_bytes(h[8:], "little") / 2**64
 
 
 class DQNTargetPlanner(_Learned):
