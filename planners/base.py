@@ -19,6 +19,9 @@ class Planner(ABC):
     name: ClassVar[str]
     description: ClassVar[str]
     learned: ClassVar[bool] = False
+    # True when ``decide_batch`` answers every observation as a freshly reset planner (same seed)
+    # would, so the service may batch an episodic planner's stateless requests.
+    fresh_batches: ClassVar[bool] = False
     model_version: str | None = None
 
     def reset(self, seed: int | None = None) -> None:

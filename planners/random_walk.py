@@ -19,6 +19,7 @@ from simulator.observation import Decision, Observation
 class RandomPlanner(Planner):
     name = "random"
     description = "uniform random legal move, with the energy guard"
+    fresh_batches = True
 
     def __init__(self, seed: int = 0):
         self.seed = seed

@@ -180,7 +180,7 @@ class Service:
         if problem is not None:
             return problem, req.planner, 0
         try:
-            if entry.episodic:  # one planner per observation: no memory leaks from one to the next
+            if entry.episodic and not planner.fresh_batches:  # one planner per observation: no memory leaks
                 decisions = [entry.fresh(req.seed).decide(o) for o in req.observations]
             else:
                 decisions = planner.decide_batch(req.observations)

@@ -42,7 +42,7 @@ def _module_best(net, features: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def test_dqn_planner_matches_reference_path(observations):
-    p = DQNPlanner()  # the shipped model
+    p = DQNPlanner(epsilon=0.0)  # the shipped model, purely greedy
     ref_f = np.stack([ref.encode_moves(o)[0] for o in observations])
     ref_m = np.stack([ref.encode_moves(o)[1] for o in observations])
     want_batch = [MOVE_ORDER[int(a)] for a in _module_best(p.net, ref_f, ref_m)]

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import httpx
 import pytest
 import yaml
 
@@ -66,6 +67,21 @@ def test_remote_planner_episode_is_identical_to_in_process(svc, tmp_path, scenar
         _, over_http = run_episode(s, remote, record=False)
         assert remote.requests == local["slots"]
     assert metrics_json(over_http) == metrics_json(local)
+
+
+def test_exploring_dqn_batch_answers_as_in_process_with_the_seed(svc):
+    from service.testing import sample_observations
+
+    observations = sample_observations(count=30, horizon_s=20000)
+    local = make_planner("dqn")
+    local.reset(seed=9)
+    want = [d.move.value for d in local.decide_batch(observations)]
+    body = {"planner": "dqn", "seed": 9, "observations": [o.model_dump(mode="json") for o in observations]}
+    got = httpx.post(svc.url + "/v1/next-moves", json=body, timeout=30).json()["decisions"]
+    assert [d["move"] for d in got] == want
+    singles = [httpx.post(svc.url + "/v1/next-move", json={"planner": "dqn", "seed": 9, "observation": b},
+                          timeout=30).json()["move"] for b in body["observations"]]
+    assert singles == want
 
 
 def test_remote_batch_answers_as_in_process(svc):

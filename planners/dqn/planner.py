@@ -53,6 +53,7 @@ class _Learned(Planner):
         self.model_path = Path(model) if model is not None else MODELS / self.default_model
         self.net, self.meta = load_network(self.model_path, self.kind)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
+        self._numpy_layers()  # read the layers now, so the copies the service makes per episode share them
 
     def _layers(self) -> tuple | None:
         """The network's parameters as ``(bias, weight.T)`` pairs, read once per network. The forward
@@ -137,6 +138,7 @@ class DQNPlanner(_Learned):
 
     name = "dqn"
     description = "the paper's DQN over north/east/south/west(/hover), safety-masked, epsilon-greedy (0.2)"
+    fresh_batches = True
     kind = "moves"
     default_model = "default"
 
@@ -184,6 +186,7 @@ class DQNTargetPlanner(_Learned):
 
     name = "dqn-target"
     description = "DQN choosing the next target (a relay, or parking at a safe spot); a path follower flies"
+    fresh_batches = True
     kind = "targets"
     default_model = "target"
 
