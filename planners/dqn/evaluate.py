@@ -1,5 +1,7 @@
 """Evaluation table: planners x shipped scenarios x seeds, mean and 95% CI of bits per joule and
-collection ratio, and depletion count. ``python -m planners.dqn.evaluate --help``."""
+collection ratio, and depletion count; ``--floor MODEL...`` checks candidate ``dqn-target`` models
+against issue 3's quality floor instead (the model-selection protocol of docs/dqn.md).
+``python -m planners.dqn.evaluate --help``."""
 
 from __future__ import annotations
 
@@ -54,6 +56,35 @@ def table(rows: list[dict], scenarios: list[str], planners: list[str]) -> str:
     return "\n".join(lines)
 
 
+FLOOR_SCENARIOS = ["diurnal", "migration", "burst"]
+FLOOR_GAP_POINTS = 2.0  # mean collection ratio at most this far below the best static planner
+
+
+def floor_report(rows: list[dict], models: list[str], scenarios: list[str]) -> list[str]:
+    """Per model: on every seed more bits/J than greedy and tsp, and a mean collection ratio within
+    FLOOR_GAP_POINTS of the better of them, on each scenario."""
+    def one_run(planner, sc, seed, model=None):
+        return next(r for r in rows if (r["planner"], r["scenario"], r["seed"], r.get("model")) == (planner, sc, seed, model))
+
+    seeds = sorted({r["seed"] for r in rows})
+    lines = []
+    for m in models:
+        passed, parts = True, []
+        for sc in scenarios:
+            mine = [one_run("dqn-target", sc, s, m) for s in seeds]
+            static = {p: [one_run(p, sc, s) for s in seeds] for p in ("greedy", "tsp")}
+            beats = all(r["bits_per_joule"] > max(static[p][i]["bits_per_joule"] for p in static)
+                        for i, r in enumerate(mine))
+            best = max(np.mean([r["collection_ratio"] for r in static[p]]) for p in static)
+            gap = 100 * (best - np.mean([r["collection_ratio"] for r in mine]))
+            passed &= beats and gap <= FLOOR_GAP_POINTS
+            parts.append(f"{sc}: {np.mean([r['bits_per_joule'] for r in mine]):.1f} bits/J, "
+                         f"{'beats both on every seed' if beats else 'NOT above both on every seed'}, "
+                         f"collection {gap:+.2f} points below the best static")
+        lines.append(f"{'PASS' if passed else 'fail'} {m}: " + "; ".join(parts))
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
@@ -63,6 +94,8 @@ def main() -> None:
     ap.add_argument("--model-for", default="dqn-target")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None, help="also write the per-episode rows here")
+    ap.add_argument("--floor", nargs="+", default=None, metavar="MODEL",
+                    help="check these dqn-target models against the quality floor (on diurnal, migration, burst)")
     a = ap.parse_args()
     if "-" in a.seeds:
         lo, hi = (int(v) for v in a.seeds.split("-"))
@@ -70,13 +103,23 @@ def main() -> None:
     else:
         seeds = [int(v) for v in a.seeds.split(",")]
     scenarios, planners = a.scenarios.split(","), a.planners.split(",")
-    jobs = [(sc, pl, sd, a.model if pl == a.model_for else None) for sc, pl, sd in product(scenarios, planners, seeds)]
+    if a.floor:
+        scenarios = FLOOR_SCENARIOS
+        jobs = [(sc, pl, sd, None) for sc, pl, sd in product(scenarios, ["greedy", "tsp"], seeds)]
+        jobs += [(sc, "dqn-target", sd, m) for m in a.floor for sc, sd in product(scenarios, seeds)]
+    else:
+        jobs = [(sc, pl, sd, a.model if pl == a.model_for else None) for sc, pl, sd in product(scenarios, planners, seeds)]
     with ProcessPoolExecutor(a.workers) as pool:
         rows = list(pool.map(one, jobs))
+    for row, job in zip(rows, jobs):
+        row["model"] = job[3]
     if a.json:
         from simulator import atomic
 
         atomic.write_text(a.json, json.dumps(rows, indent=1) + "\n")
+    if a.floor:
+        print("\n".join(floor_report(rows, a.floor, scenarios)))
+        return
     print(table(rows, scenarios, planners))
 
 
