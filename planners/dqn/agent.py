@@ -122,14 +122,18 @@ class DQNAgent:
         self._discount = torch.zeros(g)
         self._closed = torch.zeros(g, self.n_actions, dtype=torch.bool)  # ~next_mask
         rows = 2 * g if self.cfg.double else g
-        hp = [torch.zeros(rows, n) for n in widths]  # theta over [s; s'] (plain DQN: s), per layer
-        ht = [torch.zeros(g, n) for n in widths]  # theta' over s'
+        # The Q outputs are computed transposed, (n_actions, rows) = W h^T: with only 5 columns MKL's
+        # product is 2.5x faster that way round (8.6 vs 22 us for 256 rows, measured).
+        hp = [torch.zeros(rows, n) for n in widths[:-1]] + [torch.zeros(widths[-1], rows).t()]
+        ht = [torch.zeros(g, n) for n in widths[:-1]] + [torch.zeros(widths[-1], g).t()]
         dh = [torch.zeros(g, n) for n in widths]  # gradients w.r.t. each layer's output (s half)
         s, s_next = self._x[:g], self._x[g:]
         last = len(widths) - 1
-        # The layer calls with every view made once: (bias, input, weight^T, output, relu after).
+        # The layer calls with every view made once: (bias, input, weight or weight^T, output, kind):
+        # hidden layers out = relu(b + h W^T), the output layer out^T = W h^T + b.
         self._forward = [
-            [(b, inputs[i], wt, outs[i], i < last) for i, (_, wt, b) in enumerate(layers)]
+            [(b, inputs[i], wt, outs[i], "hidden") if i < last else (b[:, None], inputs[i].t(), w, outs[i].t(), "head")
+             for i, (w, wt, b) in enumerate(layers)]
             for layers, outs, inputs in (
                 (self._target_layers, ht, [s_next] + ht[:-1]),
                 (self._policy_layers, hp, [self._x if self.cfg.double else s] + hp[:-1]),
@@ -201,10 +205,11 @@ class DQNAgent:
             # theta' over s' (no gradient); theta over [s; s'] (plain DQN: s): the s half is
             # backpropagated, the s' half picks the double-DQN action
             for layers in self._forward:
-                for b, h, wt, out, relu in layers:
-                    torch.addmm(b, h, wt, out=out)
-                    if relu:
-                        out.relu_()
+                for b, h, w, out, kind in layers:
+                    if kind == "hidden":
+                        torch.addmm(b, h, w, out=out).relu_()
+                    else:
+                        torch.mm(w, h, out=out).add_(b)
             loss = self._td_gradient()
             # backward through the layers, s half only; the output gradient is d_out (set above)
             for d, d_t, h, w, w_grad, b_grad, d_below, h_below in self._backward:
