@@ -17,7 +17,8 @@ from scipy import stats
 SCENARIOS = ["diurnal", "migration", "burst", "static", "paper", "large"]
 
 
-def one(args: tuple[str, str, int, str | None]) -> dict:
+def one(args: tuple) -> dict:
+    """One episode: (scenario name, planner, seed, model or None[, dqn epsilon or None])."""
     import torch
 
     torch.set_num_threads(1)
@@ -25,9 +26,13 @@ def one(args: tuple[str, str, int, str | None]) -> dict:
     from simulator.episode import run_episode
     from simulator.scenario import load_scenario
 
-    name, planner, seed, model = args
+    name, planner, seed, model, *rest = args
+    epsilon = rest[0] if rest else None
     s = load_scenario(f"scenarios/{name}.yaml").with_seed(seed)
-    agent = make_planner(planner, **({"model": model} if model else {}))
+    kwargs = {"model": model} if model else {}
+    if planner == "dqn" and epsilon is not None:
+        kwargs["epsilon"] = epsilon
+    agent = make_planner(planner, **kwargs)
     _, m = run_episode(s, agent, record=False)
     return {"scenario": name, "planner": planner, "seed": seed, "bits_per_joule": m["bits_per_joule"],
             "collection_ratio": m["collection_ratio"], "depleted": m["depleted"]}
@@ -94,6 +99,8 @@ def main() -> None:
     ap.add_argument("--model-for", default="dqn-target")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None, help="also write the per-episode rows here")
+    ap.add_argument("--dqn-epsilon", type=float, default=None,
+                    help="the four-move dqn planner's epsilon (default: the planner's own, 0.2)")
     ap.add_argument("--floor", nargs="+", default=None, metavar="MODEL",
                     help="check these dqn-target models against the quality floor (on diurnal, migration, burst)")
     a = ap.parse_args()
@@ -108,7 +115,8 @@ def main() -> None:
         jobs = [(sc, pl, sd, None) for sc, pl, sd in product(scenarios, ["greedy", "tsp"], seeds)]
         jobs += [(sc, "dqn-target", sd, m) for m in a.floor for sc, sd in product(scenarios, seeds)]
     else:
-        jobs = [(sc, pl, sd, a.model if pl == a.model_for else None) for sc, pl, sd in product(scenarios, planners, seeds)]
+        jobs = [(sc, pl, sd, a.model if pl == a.model_for else None, a.dqn_epsilon)
+                for sc, pl, sd in product(scenarios, planners, seeds)]
     with ProcessPoolExecutor(a.workers) as pool:
         rows = list(pool.map(one, jobs))
     for row, job in zip(rows, jobs):
