@@ -30,6 +30,7 @@ class RelayBank:
         # Relay-major arrival times (each relay's packets contiguous, in time order), for latency.
         counts = np.bincount(plan.arrival_relay, minlength=k)
         self.seg_start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self._seg_end = (self.seg_start + counts).tolist()
         self.times = plan.arrival_time
         self.node_energy = plan.arrival_node_energy_j
         self.dropped = np.zeros(len(self.times), dtype=bool)
@@ -108,10 +109,9 @@ class RelayBank:
         packet loop would.
         """
         room, nxt, pkt = self.room, self.next_idx, self._pkt
-        seg_end = self.seg_start[1:].tolist() + [len(self.times)]
         for r in range(self.count):
             lo = nxt[r]
-            n = int(np.searchsorted(self.times[lo:seg_end[r]], t, side="right"))
+            n = int(np.searchsorted(self.times[lo:self._seg_end[r]], t, side="right"))
             if n == 0:
                 continue
             taken = min(room[r], n)

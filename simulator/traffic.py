@@ -198,10 +198,10 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
     alive = np.maximum(horizon - birth, 0.0)  # a cluster may appear after the horizon: never born
     counts = mig_rng.poisson(mig_rate * alive) if mig_rate > 0 else np.zeros(n, int)
     active_list, radius = active_from.tolist(), [r.radius_m for r in relays]
-    for i, (cur, c, born) in enumerate(zip(home.tolist(), counts.tolist(), birth.tolist())):
+    for cur, c, born in zip(home.tolist(), counts.tolist(), birth.tolist()):
         seq_cluster.append(cur)
         seg_t0.append(born)
-        for t in np.sort(mig_rng.uniform(birth[i], horizon, size=c)).tolist() if c else ():
+        for t in np.sort(mig_rng.uniform(born, horizon, size=c)).tolist() if c else ():
             options = [k for k, a in enumerate(active_list) if a <= t and k != cur]
             if not options:
                 continue
@@ -233,8 +233,8 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
     seg = np.arange(len(seq_cluster_a))
     seg_node = np.repeat(np.arange(n), np.diff(seq_start_a))
     t0 = np.asarray(seg_t0, dtype=float)
-    span = np.maximum(np.asarray(seg_t1, dtype=float) - t0, 0.0)  # a cluster may appear after the horizon
-    seg_max = np.array([r.max_rate for r in relays] or [0.0])[seq_cluster_a]
+    span = np.maximum(np.asarray(seg_t1, dtype=float) - t0, 0.0)  # never born: an empty span
+    seg_max = np.array([r.max_rate for r in relays])[seq_cluster_a]
     cand = pkt_rng.poisson(seg_max * span)
     c_member = np.repeat(seg, cand)
     c_time = t0[c_member] + pkt_rng.uniform(size=len(c_member)) * span[c_member]
@@ -246,12 +246,12 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
         sel = np.flatnonzero(c_relay == k)
         sel = sel[u[sel] < r.rate(c_time[sel])]
         parts.append(sel[np.argsort(c_time[sel], kind="stable")])
-    kept = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+    kept = np.concatenate(parts)
     a_time, a_relay, a_member = c_time[kept], c_relay[kept], c_member[kept]
 
     # A node's radio energy per packet is fixed within a membership (one position, one relay).
-    bits = np.array([r.packet_bits for r in relays] or [0], dtype=float)[seq_cluster_a]
-    d2 = ((seq_pos - centres.reshape(-1, 2)[seq_cluster_a]) ** 2).sum(axis=1)
+    bits = np.array([r.packet_bits for r in relays], dtype=float)[seq_cluster_a]
+    d2 = ((seq_pos - centres[seq_cluster_a]) ** 2).sum(axis=1)
     energy = tx_energy_j(scenario.radio, bits, d2)[a_member]
 
     return TrafficPlan(
