@@ -43,15 +43,13 @@ class SameWorlds:
     def __enter__(self):
         bench = self
 
-        def pick(env, options):
+        def pick(env, options):  # the env's own named-world path, with the bench's key
             if not hasattr(env, "_bench_index"):
                 env._bench_index, env._bench_resets = bench.envs, 0
                 bench.envs += 1
             key = 10_000 * env._bench_index + env._bench_resets // env.world_episodes
             env._bench_resets += 1
-            if env._world_key != key:
-                env._world, env._world_key = env._random_world(np.random.default_rng(key)), key
-            return env._world
+            return bench.original(env, {"world": key})
 
         self.cls._pick_world = pick
         return self
