@@ -116,7 +116,6 @@ class DQNAgent:
         self._g = g
         widths = [w.shape[0] for w, _, _ in self._policy_layers]  # hidden..., n_actions
         self._x = torch.zeros(2 * g, self.obs_dim)  # [s; s']
-        self._x_np = self._x.numpy()
         self._action = torch.zeros(g, 1, dtype=torch.int64)
         self._ret = torch.zeros(g)
         self._discount = torch.zeros(g)
@@ -290,14 +289,10 @@ class DQNAgent:
     def update(self, obs, action, ret, discount, next_obs, next_mask) -> float:
         """One gradient update on a minibatch (numpy arrays); returns the Huber loss."""
         if self._manual:
-            g = len(obs)
-            self._buffers(g)
-            self._x_np[:g] = obs
-            self._x_np[g:] = next_obs
-            self._action.numpy()[:, 0] = action
-            self._ret.numpy()[:] = ret
-            self._discount.numpy()[:] = discount
-            np.logical_not(next_mask, out=self._closed.numpy())
+            self._buffers(len(obs))
+            v = self._np
+            v["s"][:], v["s_next"][:], v["action"][:], v["ret"][:], v["discount"][:] = obs, next_obs, action, ret, discount
+            np.logical_not(next_mask, out=v["closed"])
             return self._manual_update()
         return self._autograd_update(obs, action, ret, discount, next_obs, next_mask)
 

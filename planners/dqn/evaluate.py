@@ -18,7 +18,7 @@ SCENARIOS = ["diurnal", "migration", "burst", "static", "paper", "large"]
 
 
 def one(args: tuple) -> dict:
-    """One episode: (scenario name, planner, seed, model or None[, dqn epsilon or None])."""
+    """One episode: (scenario name, planner, seed, model or None, dqn epsilon or None)."""
     import torch
 
     torch.set_num_threads(1)
@@ -26,8 +26,7 @@ def one(args: tuple) -> dict:
     from simulator.episode import run_episode
     from simulator.scenario import load_scenario
 
-    name, planner, seed, model, *rest = args
-    epsilon = rest[0] if rest else None
+    name, planner, seed, model, epsilon = args
     s = load_scenario(f"scenarios/{name}.yaml").with_seed(seed)
     kwargs = {"model": model} if model else {}
     if planner == "dqn" and epsilon is not None:
@@ -112,8 +111,8 @@ def main() -> None:
     scenarios, planners = a.scenarios.split(","), a.planners.split(",")
     if a.floor:
         scenarios = FLOOR_SCENARIOS
-        jobs = [(sc, pl, sd, None) for sc, pl, sd in product(scenarios, ["greedy", "tsp"], seeds)]
-        jobs += [(sc, "dqn-target", sd, m) for m in a.floor for sc, sd in product(scenarios, seeds)]
+        jobs = [(sc, pl, sd, None, None) for sc, pl, sd in product(scenarios, ["greedy", "tsp"], seeds)]
+        jobs += [(sc, "dqn-target", sd, m, None) for m in a.floor for sc, sd in product(scenarios, seeds)]
     else:
         jobs = [(sc, pl, sd, a.model if pl == a.model_for else None, a.dqn_epsilon)
                 for sc, pl, sd in product(scenarios, planners, seeds)]
