@@ -36,3 +36,15 @@ class Planner(ABC):
     def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
         """Decide for many observations; learned planners override this with one forward pass."""
         return [self.decide(o) for o in observations]
+
+
+class SeededPlanner(Planner):
+    """A planner whose only episode state is its seed: its random draws depend on the seed and the
+    observation alone, so each observation is answered as by a fresh planner, in-process or over HTTP."""
+
+    fresh_batches = True
+    seed: int = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.seed = seed

@@ -10,23 +10,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.base import Planner
+from planners.base import SeededPlanner
 from planners.greedy import go_recharge
 from planners.navigation import affordable, decision, legal_moves, nearest_safe_steps
 from simulator.observation import Decision, Observation
 
 
-class RandomPlanner(Planner):
+class RandomPlanner(SeededPlanner):
     name = "random"
     description = "uniform random legal move, with the energy guard"
-    fresh_batches = True
 
     def __init__(self, seed: int = 0):
         self.seed = seed
-
-    def reset(self, seed: int | None = None) -> None:
-        if seed is not None:
-            self.seed = seed
 
     def decide(self, obs: Observation) -> Decision:
         x, y = obs.position

@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from planners.base import Planner
+from planners.base import Planner, SeededPlanner
 from planners.navigation import decision
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
 from planners.dqn.encoding import encode_moves, encode_moves_batch, encode_targets, encode_targets_batch
@@ -126,7 +126,7 @@ class _Learned(Planner):
         return q.argmax(axis=1)
 
 
-class DQNPlanner(_Learned):
+class DQNPlanner(SeededPlanner, _Learned):
     """The four-move DQN, acting epsilon-greedily (``epsilon``; 0 is purely greedy).
 
     Acting purely greedily the shipped model falls into short cycles (north, south, north, ...)
@@ -138,7 +138,6 @@ class DQNPlanner(_Learned):
 
     name = "dqn"
     description = "the paper's DQN over north/east/south/west(/hover), safety-masked, epsilon-greedy (0.2)"
-    fresh_batches = True
     kind = "moves"
     default_model = "default"
 
@@ -148,10 +147,6 @@ class DQNPlanner(_Learned):
             raise ValueError(f"epsilon: must be between 0 and 1, got {epsilon}")
         super().__init__(model, threads)
         self.epsilon, self.seed = float(epsilon), seed
-
-    def reset(self, seed: int | None = None) -> None:
-        if seed is not None:
-            self.seed = seed
 
     def decide(self, obs: Observation) -> Decision:
         return self.decide_batch([obs])[0]
