@@ -35,7 +35,7 @@ class SameWorlds:
     """Make every env draw its worlds from a fixed sequence keyed by the order envs are first reset."""
 
     def __init__(self):
-        from simulator.gym_env import CollectorSimEnv
+        from planners.dqn.env import CollectorSimEnv
 
         self.cls, self.original = CollectorSimEnv, CollectorSimEnv._pick_world
         self.envs = 0
@@ -90,7 +90,7 @@ def sb3(steps: int, ratio: int, starts: int) -> float:
     from stable_baselines3 import DQN
     from stable_baselines3.common.env_util import make_vec_env
 
-    from simulator.gym_env import CollectorSimEnv
+    from planners.dqn.env import CollectorSimEnv
 
     venv = make_vec_env(lambda: CollectorSimEnv(window_s=3600.0, reward="paper"), n_envs=4, seed=0)
     model = DQN("MlpPolicy", venv, policy_kwargs={"net_arch": [256, 256]}, batch_size=128, buffer_size=100_000,

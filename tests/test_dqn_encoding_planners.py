@@ -14,7 +14,7 @@ from planners.dqn import checkpoint as ck
 from planners.dqn.macro import Macro
 from planners.dqn.network import QNetwork
 from planners.dqn.planner import DQNPlanner, DQNTargetPlanner
-from planners.dqn.target_env import macro_for
+from planners.dqn.macro import macro_for
 from planners.dqn.worlds import random_world
 from planners.greedy import GreedyPlanner
 from planners.random_walk import RandomPlanner

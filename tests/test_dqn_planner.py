@@ -17,7 +17,7 @@ from planners.dqn.planner import DQNPlanner, DQNTargetPlanner
 from planners.dqn.target_env import TargetEnv
 from planners.registry import make_planner
 from simulator.episode import run_episode
-from simulator.gym_env import CollectorSimEnv
+from planners.dqn.env import CollectorSimEnv
 from simulator.metrics import episode_metrics
 from simulator.moves import MOVE_ORDER
 from simulator.scenario import load_scenario

@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import simulator.gym_env  # noqa: F401  (registers the env ids)
 from planners.dqn.encoding import encode_moves, encode_targets, move_mask
 from planners.greedy import GreedyPlanner
 from simulator.episode import run_episode
-from simulator.gym_env import ENV_ID, TARGET_ENV_ID, CollectorSimEnv
+from planners.dqn.env import ENV_ID, TARGET_ENV_ID, CollectorSimEnv, register_envs
 from simulator.metrics import episode_metrics
 from simulator.moves import MOVE_ORDER
 from simulator.scenario import load_scenario
@@ -21,6 +20,7 @@ DIURNAL = "scenarios/diurnal.yaml"
 
 @pytest.mark.parametrize("env_id", [ENV_ID, TARGET_ENV_ID])
 def test_check_env_passes(env_id):
+    register_envs()
     env = gym.make(env_id, window_s=1800.0)
     check_env(env.unwrapped, skip_render_check=True)
 

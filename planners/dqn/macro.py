@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.dqn.encoding import move_mask
+from planners.dqn.encoding import PARK, move_mask
 from planners.navigation import legal_moves, move_toward, nearest_safe_steps, steps_into_range
 from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Observation
@@ -102,3 +102,10 @@ class Macro:
             self.homing = True
             return self._home(obs)
         return mv
+
+
+def macro_for(action: int, candidates: np.ndarray, obs: Observation) -> Macro:
+    """The macro a target-picking action names: PARK, or go collect the relay in that candidate slot."""
+    if action == PARK or action - 1 >= len(candidates):
+        return Macro("park")
+    return Macro("relay", relay_id=obs.relays.id[int(candidates[action - 1])])

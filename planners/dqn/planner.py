@@ -16,9 +16,8 @@ from planners.base import Planner, SeededPlanner
 from planners.navigation import decision
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
 from planners.dqn.encoding import encode_moves, encode_moves_batch, encode_targets, encode_targets_batch
-from planners.dqn.macro import Macro
+from planners.dqn.macro import Macro, macro_for
 from planners.dqn.network import QNetwork
-from planners.dqn.target_env import macro_for
 from simulator.moves import MOVE_ORDER
 from simulator.observation import Decision, Observation
 

@@ -1,6 +1,6 @@
 """The target-picking variant's env: one step = one macro (park, or go collect relay j).
 
-Same world choice, windows and rewards as ``simulator.gym_env.CollectorSimEnv``; the slots of a
+Same world choice, windows and rewards as ``planners.dqn.env.CollectorSimEnv``; the slots of a
 macro are played through the same SimPy model one by one. The reward of a step is the sum of its
 slots' rewards; ``info["slots"]`` and ``info["discounted_reward"]`` (the slots discounted by the
 per-slot ``gamma``) let a learner treat macros of different lengths correctly (an SMDP).
@@ -10,18 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.dqn.encoding import N_TARGET_ACTIONS, PARK, TARGETS_DIM, TARGETS_VERSION, encode_targets
-from planners.dqn.macro import Macro
-from simulator.gym_env import TARGET_ENV_ID, CollectorSimEnv
+from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION, encode_targets
+from planners.dqn.env import TARGET_ENV_ID, CollectorSimEnv
+from planners.dqn.macro import Macro, macro_for
 from simulator.observation import Observation
 
-__all__ = ["TARGET_ENV_ID", "TargetEnv", "macro_for"]
-
-
-def macro_for(action: int, candidates: np.ndarray, obs: Observation) -> Macro:
-    if action == PARK or action - 1 >= len(candidates):
-        return Macro("park")
-    return Macro("relay", relay_id=obs.relays.id[int(candidates[action - 1])])
+__all__ = ["TARGET_ENV_ID", "TargetEnv"]
 
 
 class TargetEnv(CollectorSimEnv):

@@ -73,7 +73,7 @@ def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_
         from planners.dqn.target_env import TargetEnv
 
         return TargetEnv(scenario, gamma=spec.slot_gamma, world_episodes=world_episodes or spec.world_episodes, **kwargs)
-    from simulator.gym_env import CollectorSimEnv
+    from planners.dqn.env import CollectorSimEnv
 
     return CollectorSimEnv(scenario, world_episodes=world_episodes or spec.world_episodes, **kwargs)
 

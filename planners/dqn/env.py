@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, encode_moves
+from planners.dqn.worlds import random_world
 from simulator.model import Simulation
 from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Observation
@@ -115,8 +116,6 @@ class CollectorSimEnv(gym.Env):
         return self._world
 
     def _random_world(self, rng: np.random.Generator) -> tuple[Scenario, object]:
-        from planners.dqn.worlds import random_world
-
         s = random_world(rng, horizon_s=self.world_horizon_s, hover=self.hover)
         return s, build_traffic(s)
 
@@ -189,11 +188,10 @@ class CollectorSimEnv(gym.Env):
         return self._outcome(self._slot(MOVE_ORDER[int(action)]))
 
 
-def register() -> None:
+def register_envs() -> None:
+    """Register both env ids with gymnasium (the one place they are registered; call it before
+    ``gym.make``). Idempotent."""
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="simulator.gym_env:CollectorSimEnv")
+        gym.register(id=ENV_ID, entry_point="planners.dqn.env:CollectorSimEnv")
     if TARGET_ENV_ID not in gym.registry:
         gym.register(id=TARGET_ENV_ID, entry_point="planners.dqn.target_env:TargetEnv")
-
-
-register()
