@@ -1,7 +1,7 @@
 """Wall time of a `collector-sim compare` sweep with 1 and 2 workers, and the speed-up.
 
 The sweep: 2 scenarios (diurnal, static: the shipped files, full horizons) x 3 planners (greedy,
-tsp, random) x 8 paired seeds = 48 episodes, run by ``simulator.compare.sweep.run_sweep`` exactly
+tsp, random) x 8 paired seeds = 48 episodes, run by ``simulator.app.compare.sweep.run_sweep`` exactly
 as the command does (process pool, planners cached per worker, every episode persisted atomically,
 showcase trajectories rendered). The report step (serial statistics and figures) is timed once,
 separately. A tiny warm-up sweep starts the fork server first, so neither timed run pays for it.
@@ -25,9 +25,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from simulator.compare.plan import build_plan
-from simulator.compare.publish import publish
-from simulator.compare.sweep import run_sweep
+from simulator.app.compare.plan import build_plan
+from simulator.app.compare.publish import publish
+from simulator.app.compare.sweep import run_sweep
 from simulator.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

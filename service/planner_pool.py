@@ -15,7 +15,6 @@ import copy
 import inspect
 import logging
 from dataclasses import dataclass
-from importlib import import_module
 from pathlib import Path
 
 from planners.base import Planner
@@ -74,16 +73,6 @@ class PlannerEntry:
         return planner
 
 
-def _load_class(name: str, extra: dict[str, str]) -> type[Planner]:
-    if name in extra:
-        module, _, attr = extra[name].partition(":")
-        cls = getattr(import_module(module), attr)
-        if not (isinstance(cls, type) and issubclass(cls, Planner)):
-            raise TypeError(f"{extra[name]} is not a planners.base.Planner subclass")
-        return cls
-    return planner_class(name)
-
-
 def _construct(cls: type[Planner], name: str, model_path: Path | None) -> Planner:
     if model_path is None:
         return cls()
@@ -114,7 +103,7 @@ class PlannerPool:
     def _load_one(self, name: str) -> PlannerEntry:
         entry = PlannerEntry(name=name)
         try:
-            cls = _load_class(name, self.extra)
+            cls = planner_class(name, self.extra)
             entry.description = getattr(cls, "description", "")
             entry.learned = bool(getattr(cls, "learned", False))
             entry.episodic = cls.reset is not Planner.reset

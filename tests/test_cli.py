@@ -15,7 +15,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from simulator.cli import app
+from simulator.app.cli import app
 from simulator.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parent.parent

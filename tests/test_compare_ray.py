@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from simulator.compare.plan import build_plan
-from simulator.compare.publish import publish
-from simulator.compare.sweep import run_sweep
+from simulator.app.compare.plan import build_plan
+from simulator.app.compare.publish import publish
+from simulator.app.compare.sweep import run_sweep
 from simulator.scenario import load_scenario
 
 ray = pytest.importorskip("ray", reason="the optional extra collector-sim[ray] is not installed")

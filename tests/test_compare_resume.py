@@ -13,14 +13,14 @@ from pathlib import Path
 import csv
 import sys
 
-from simulator.compare.plan import build_plan
-from simulator.compare.publish import publish
-from simulator.compare.sweep import run_sweep
+from simulator.app.compare.plan import build_plan
+from simulator.app.compare.publish import publish
+from simulator.app.compare.sweep import run_sweep
 from simulator.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 _EXE = ROOT / ".venv" / "bin" / "collector-sim"
-CLI = [str(_EXE)] if _EXE.exists() else [sys.executable, "-m", "simulator.cli"]
+CLI = [str(_EXE)] if _EXE.exists() else [sys.executable, "-m", "simulator.app.cli"]
 
 PLANNERS = "greedy,tsp"
 SEEDS = 20

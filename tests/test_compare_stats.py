@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from simulator.compare import stats
+from simulator.app.compare import stats
 
 
 def test_bootstrap_ci_of_a_normal_sample_matches_the_analytic_interval():

@@ -17,16 +17,16 @@ import numpy as np
 import pytest
 
 from planners.registry import planner_names
-from simulator.compare.plan import build_plan, parse_planner_list, sweep_seeds
-from simulator.compare.publish import publish
-from simulator.compare.stats import DIRECTION
-from simulator.compare.sweep import run_sweep
+from simulator.app.compare.plan import build_plan, parse_planner_list, sweep_seeds
+from simulator.app.compare.publish import publish
+from simulator.app.compare.stats import DIRECTION
+from simulator.app.compare.sweep import run_sweep
 from simulator.metrics import HEADLINE
 from simulator.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [str(ROOT / ".venv" / "bin" / "collector-sim")] if (ROOT / ".venv" / "bin" / "collector-sim").exists() else [
-    sys.executable, "-m", "simulator.cli"]
+    sys.executable, "-m", "simulator.app.cli"]
 
 
 
@@ -301,7 +301,7 @@ def test_an_existing_sweep_needs_resume(sweep_w2):
 
 def test_a_sweep_episode_is_reproduced_by_a_single_run(sweep_w2):
     from planners.registry import make_planner
-    from simulator.compare.worker import scalar_metrics
+    from simulator.app.compare.worker import scalar_metrics
     from simulator.episode import run_episode
 
     plan, out, _ = sweep_w2

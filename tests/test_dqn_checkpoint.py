@@ -19,7 +19,7 @@ from planners.dqn.train import Trainer
 from tests.test_dqn_tiny import tiny_trainer, write_tiny
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "simulator.cli"]
+CLI = [sys.executable, "-m", "simulator.app.cli"]
 
 
 def test_model_round_trip(tmp_path):

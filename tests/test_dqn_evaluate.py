@@ -1,8 +1,8 @@
-"""The quality-floor check used to select dqn-target models (planners.dqn.evaluate --floor)."""
+"""The quality-floor check used to select dqn-target models (simulator.app.evaluate --floor)."""
 
 from __future__ import annotations
 
-from planners.dqn.evaluate import floor_report
+from simulator.app.evaluate import floor_report
 
 
 def _rows(model_bits: list[float], model_collection: float) -> list[dict]:

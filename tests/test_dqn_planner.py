@@ -106,7 +106,7 @@ def test_registry_and_shipped_models_load():
 def test_cli_run_with_model_option(tmp_path):
     path, _ = random_model(tmp_path, "targets", seed=0)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, "-m", "simulator.cli", "run", "scenarios/paper.yaml", "-p", "dqn-target",
+    r = subprocess.run([sys.executable, "-m", "simulator.app.cli", "run", "scenarios/paper.yaml", "-p", "dqn-target",
                         "--model", str(path), "-q", "--no-plots", "-o", str(tmp_path / "out")],
                        cwd=ROOT, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

@@ -73,7 +73,7 @@ def test_cors_answers_the_configured_origin_only(svc):
 
 def test_remote_planner_sends_the_key_from_the_environment(svc, request_body, monkeypatch):
     from simulator.observation import Observation
-    from simulator.remote import RemotePlanner, RemotePlannerError
+    from simulator.app.remote import RemotePlanner, RemotePlannerError
 
     obs = Observation.model_validate(request_body["observation"])
     monkeypatch.delenv("COLLECTOR_SIM_API_KEY", raising=False)

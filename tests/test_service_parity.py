@@ -16,10 +16,10 @@ from planners.registry import make_planner
 from service.testing import ROOT, ServiceProcess
 from simulator.episode import run_episode
 from simulator.outputs import metrics_json
-from simulator.remote import RemotePlanner
+from simulator.app.remote import RemotePlanner
 from simulator.scenario import load_scenario
 
-CLI = [sys.executable, "-c", "from simulator.cli import main; main()"]
+CLI = [sys.executable, "-c", "from simulator.app.cli import main; main()"]
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from service.testing import ROOT, ServiceProcess, sample_observations
 from simulator.episode import run_episode
 from simulator.observation import Observation
 from simulator.outputs import metrics_json
-from simulator.remote import RemotePlanner
+from simulator.app.remote import RemotePlanner
 from simulator.scenario import load_scenario
 
 STATEFUL = textwrap.dedent('''

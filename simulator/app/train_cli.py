@@ -10,22 +10,18 @@ from typing import List, Optional
 
 import typer
 
+from simulator.app.console import err_console, fail, scenario_or_exit
+
 KIND_OF = {"dqn": "moves", "dqn-target": "targets"}
-
-
-def _fail(message: str) -> None:
-    from simulator.cli import fail
-
-    fail(message)
 
 
 def _seeds(text: str) -> list[int]:
     try:
         seeds = [int(s) for s in text.split(",") if s.strip()]
     except ValueError:
-        _fail(f"--eval-seeds: expected comma-separated integers, got {text!r}")
+        fail(f"--eval-seeds: expected comma-separated integers, got {text!r}")
     if not seeds:
-        _fail("--eval-seeds: give at least one seed")
+        fail("--eval-seeds: give at least one seed")
     return seeds
 
 
@@ -67,7 +63,6 @@ def train(
     from planners.dqn.agent import DQNConfig
     from planners.dqn.checkpoint import CheckpointError
     from planners.dqn.train import RunSpec, Trainer
-    from simulator.cli import err_console, scenario_or_exit
 
     command = ["collector-sim", "train", *sys.argv[2:]] if sys.argv[1:2] == ["train"] else sys.argv[:]
     progress = Progress(
@@ -85,24 +80,24 @@ def train(
             trainer = Trainer.resume(resume, on_progress=tick, steps=steps if steps != 100_000 else None)
         else:
             if out is None:
-                _fail("--out: give the run folder (or --resume DIR)")
+                fail("--out: give the run folder (or --resume DIR)")
             if (out / "latest.json").exists():
-                _fail(f"--out {out}: already holds a run; use --resume {out} to continue it")
+                fail(f"--out {out}: already holds a run; use --resume {out} to continue it")
             if planner not in KIND_OF:
-                _fail(f"--planner: must be one of {sorted(KIND_OF)}, got {planner!r}")
+                fail(f"--planner: must be one of {sorted(KIND_OF)}, got {planner!r}")
             if not scenarios and not random_worlds:
-                _fail("SCENARIO: --scenario-worlds needs at least one scenario file")
+                fail("SCENARIO: --scenario-worlds needs at least one scenario file")
             for p in scenarios or []:
                 scenario_or_exit(p)
             try:
                 widths = tuple(int(h) for h in hidden.split(","))
                 assert widths and all(w > 0 for w in widths)
             except (ValueError, AssertionError):
-                _fail(f"--hidden: expected comma-separated positive widths, got {hidden!r}")
+                fail(f"--hidden: expected comma-separated positive widths, got {hidden!r}")
             kind = KIND_OF[planner]
             chosen_reward = reward or ("paper" if kind == "moves" else "efficiency")
             if chosen_reward not in ("paper", "efficiency"):
-                _fail(f"--reward: must be paper or efficiency, got {reward!r}")
+                fail(f"--reward: must be paper or efficiency, got {reward!r}")
             spec = RunSpec(
                 kind=kind, scenarios=[str(p) for p in scenarios or []], random_worlds=random_worlds,
                 window_s=window_h * 3600.0 if window_h > 0 else None, end_window_p=end_window_p, reward=chosen_reward, energy_price=energy_price, drop_penalty=drop_penalty, slot_gamma=slot_gamma,
@@ -116,9 +111,9 @@ def train(
             out.mkdir(parents=True, exist_ok=True)
             trainer = Trainer(spec, cfg, out, command, on_progress=tick)
     except CheckpointError as e:
-        _fail(f"--resume: {e}")
+        fail(f"--resume: {e}")
     except OSError as e:
-        _fail(f"cannot use the run folder: {e}")
+        fail(f"cannot use the run folder: {e}")
     with progress:
         task = progress.add_task("train", total=trainer.spec.steps, completed=trainer.step, sps=0.0,
                                  ret=float("nan"), eps=1.0, loss=float("nan"))

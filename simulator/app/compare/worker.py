@@ -14,11 +14,10 @@ import signal
 import threading
 import time
 import traceback
-from importlib import import_module
 
 import numpy as np
 
-from simulator.compare.plan import EpisodeSpec
+from simulator.app.compare.plan import EpisodeSpec
 from simulator.episode import run_episode
 
 BUFFER_SAMPLES = 120  # points of the buffered-data-over-time curve per episode
@@ -26,24 +25,12 @@ _planners: dict[str, object] = {}
 _started = None  # local pool: a queue that hears which episode a worker starts
 
 
-def make_sweep_planner(name: str):
-    """A registry planner by name, or ``module:Class`` for a Planner class importable from PYTHONPATH."""
-    from planners.base import Planner
+def _planner(name: str):
     from planners.registry import make_planner
 
-    if ":" not in name:
-        return make_planner(name)
-    module, _, attr = name.partition(":")
-    cls = getattr(import_module(module), attr)
-    if not (isinstance(cls, type) and issubclass(cls, Planner)):
-        raise TypeError(f"{name} is not a planners.base.Planner subclass")
-    return cls()
-
-
-def _planner(name: str):
     p = _planners.get(name)
     if p is None:
-        p = _planners[name] = make_sweep_planner(name)
+        p = _planners[name] = make_planner(name)
     return p
 
 

@@ -1,7 +1,7 @@
 """Evaluation table: planners x shipped scenarios x seeds, mean and 95% CI of bits per joule and
 collection ratio, and depletion count; ``--floor MODEL...`` checks candidate ``dqn-target`` models
 against issue 3's quality floor instead (the model-selection protocol of docs/dqn.md).
-``python -m planners.dqn.evaluate --help``."""
+``python -m simulator.app.evaluate --help``."""
 
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from simulator import atomic as files
-from simulator.compare.plan import EpisodeSpec
+from simulator.app.compare.plan import EpisodeSpec
 
 
 class EpisodeStore:

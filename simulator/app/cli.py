@@ -8,31 +8,18 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
-from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from simulator.scenario import Scenario, ScenarioError, load_scenario
+from service.cli import serve
+from simulator.app.compare.cli import compare
+from simulator.app.console import console, err_console, fail, scenario_or_exit
+from simulator.app.train_cli import train
+from simulator.scenario import Scenario
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Mobile data collection in cluster-based IoT networks.")
-console = Console()
-err_console = Console(stderr=True)
 
 DEFAULT_PLANNER = "dqn-target"  # meets the issue-3 quality floor; see docs/dqn.md
-
-
-def fail(message: str, code: int = 2) -> None:
-    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
-    raise typer.Exit(code)
-
-
-def scenario_or_exit(path: Path, seed: int | None = None) -> Scenario:
-    try:
-        s = load_scenario(path)
-    except ScenarioError as e:
-        fail(str(e))
-    return s.with_seed(seed) if seed is not None else s
 
 
 def summary_table(m: dict, title: str) -> Table:
@@ -76,7 +63,7 @@ def run(
     from planners.registry import UnknownPlannerError, make_planner
     from simulator.episode import run_episode
 
-    from simulator.remote import RemotePlanner, RemotePlannerError
+    from simulator.app.remote import RemotePlanner, RemotePlannerError
 
     s = scenario_or_exit(scenario, seed)
     if model is not None and planner_url:
@@ -155,14 +142,8 @@ def planners() -> None:
             console.print(f"[bold]{name}[/]: [red]unavailable[/] ({e})", highlight=False)
 
 
-# --- commands that live in their own modules register here (one import + one line each) ---
-from planners.dqn.cli import train as _train_command  # noqa: E402
-app.command("train")(_train_command)
-from simulator.compare.cli import compare  # noqa: E402
-
+app.command("train")(train)
 app.command()(compare)
-from service.cli import serve  # noqa: E402
-
 app.command()(serve)
 
 

@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 
 from simulator import atomic as files
-from simulator.compare.stats import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES
+from simulator.app.compare.stats import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES
 from simulator.metrics import HEADLINE
 
 BASE_COLUMNS = ("scenario", "planner", "seed", "status", "error")

@@ -1,4 +1,4 @@
-"""``collector-sim compare``: the typer command (registered in simulator/cli.py).
+"""``collector-sim compare``: the typer command (registered in simulator/app/cli.py).
 
 Kept light at import time: the simulator, scipy and matplotlib load only when the command runs.
 """
@@ -10,15 +10,9 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 
-err_console = Console(stderr=True)
-
-
-def _fail(message: str, code: int = 2) -> None:
-    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
-    raise typer.Exit(code)
+from simulator.app.console import err_console, fail
 
 
 def compare(
@@ -35,8 +29,8 @@ def compare(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Compare planners over scenarios x paired seeds: results.csv, summary.csv/json, report.md/html."""
-    from simulator.compare.backends import BackendError, ray_module
-    from simulator.compare.plan import PlanError, build_plan, parse_planner_list
+    from simulator.app.compare.backends import BackendError, ray_module
+    from simulator.app.compare.plan import PlanError, build_plan, parse_planner_list
     from simulator.scenario import ScenarioError, load_scenario
 
     try:
@@ -62,29 +56,29 @@ def compare(
         if out.exists() and not out.is_dir():
             raise PlanError(f"--out {out}: exists and is not a folder")
     except (PlanError, ScenarioError) as e:
-        _fail(str(e))
+        fail(str(e))
     _warn_unavailable(names)
 
     try:
         result = _run(plan, out, backend, workers, ray_address, resume, retry_failed, quiet)
     except PlanError as e:
-        _fail(str(e))
+        fail(str(e))
     except BackendError as e:
-        _fail(f"{e}. Finished episodes are saved under {out / 'episodes'}; rerun with --resume to continue.", 1)
+        fail(f"{e}. Finished episodes are saved under {out / 'episodes'}; rerun with --resume to continue.", 1)
     except KeyboardInterrupt:
-        from simulator.compare.store import EpisodeStore
+        from simulator.app.compare.store import EpisodeStore
 
-        _fail(f"interrupted; {EpisodeStore(out).count()} finished episodes are saved under {out / 'episodes'}; "
+        fail(f"interrupted; {EpisodeStore(out).count()} finished episodes are saved under {out / 'episodes'}; "
               "rerun the same command with --resume to run only the missing ones.", 130)
     except OSError as e:
-        _fail(f"--out {out}: cannot write the results: {e}", 1)
+        fail(f"--out {out}: cannot write the results: {e}", 1)
 
-    from simulator.compare.publish import publish
+    from simulator.app.compare.publish import publish
 
     try:
         written = publish(out, plan, result.records, reference)
     except OSError as e:
-        _fail(f"--out {out}: cannot write the report: {e}", 1)
+        fail(f"--out {out}: cannot write the report: {e}", 1)
     failed = result.failed
     msg = f"{len(result.records)} episodes ({result.ran} run now, {result.reused} from an earlier run), {len(failed)} failed"
     if failed:
@@ -110,7 +104,7 @@ def _warn_unavailable(names: list[str]) -> None:
 def _run(plan, out, backend, workers, ray_address, resume, retry_failed, quiet):
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from simulator.compare.sweep import run_sweep
+    from simulator.app.compare.sweep import run_sweep
 
     if quiet or not sys.stderr.isatty():
         return run_sweep(plan, out, backend=backend, workers=workers, ray_address=ray_address,

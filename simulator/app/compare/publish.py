@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from simulator.compare import stats
-from simulator.compare.plan import SweepPlan
-from simulator.compare.report import load_trajectories, write_report
-from simulator.compare.tables import summary_document, write_tables
+from simulator.app.compare import stats
+from simulator.app.compare.plan import SweepPlan
+from simulator.app.compare.report import load_trajectories, write_report
+from simulator.app.compare.tables import summary_document, write_tables
 
 
 def publish(out: Path, plan: SweepPlan, records: list[dict], reference: str) -> list[Path]:

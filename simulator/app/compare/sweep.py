@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Callable
 
 from simulator import atomic as files
-from simulator.compare.backends import default_workers, run_local, run_ray
-from simulator.compare.plan import EpisodeSpec, PlanError, SweepPlan
-from simulator.compare.store import EpisodeStore
+from simulator.app.compare.backends import default_workers, run_local, run_ray
+from simulator.app.compare.plan import EpisodeSpec, PlanError, SweepPlan
+from simulator.app.compare.store import EpisodeStore
 
 Progress = Callable[[dict], None]
 

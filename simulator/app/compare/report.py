@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from simulator import atomic as files
-from simulator.compare import display, figures
-from simulator.compare.stats import best_planners
+from simulator.app.compare import display, figures
+from simulator.app.compare.stats import best_planners
 from simulator.metrics import HEADLINE
 
 

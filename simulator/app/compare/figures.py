@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from simulator.compare import display  # noqa: E402
-from simulator.compare.stats import DIRECTION, group  # noqa: E402
+from simulator.app.compare import display  # noqa: E402
+from simulator.app.compare.stats import DIRECTION, group  # noqa: E402
 
 
 def _png(fig) -> bytes:

@@ -9,8 +9,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Iterable, Iterator
 
-from simulator.compare.plan import EpisodeSpec, PlanError
-from simulator.compare.worker import crashed_record, init_worker, run_spec
+from simulator.app.compare.plan import EpisodeSpec, PlanError
+from simulator.app.compare.worker import crashed_record, init_worker, run_spec
 
 RAY_LOCAL_CPUS = 2
 
@@ -31,7 +31,7 @@ def _pool_context():
     start, and no fork of a process that runs threads such as the progress bar)."""
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["simulator.compare.worker", "simulator.plots", "planners.registry"])
+        ctx.set_forkserver_preload(["simulator.app.compare.worker", "simulator.plots", "planners.registry"])
         return ctx
     return multiprocessing.get_context("spawn")
 
