@@ -27,11 +27,12 @@ import numpy as np
 import simpy
 
 from simulator.energy import hover_energy_j, move_energy_j, park_energy_j, tx_energy_j
-from simulator.grid import disk_offsets
+from simulator.grid import cells_in_range
 from simulator.moves import Move
 from simulator.observation import Observation, RelayTable, trusted
 from simulator.relays import RelayBank
 from simulator.scenario import Scenario
+from simulator.trace import Trace
 from simulator.traffic import TrafficPlan, build_traffic
 
 EPS = 1e-9
@@ -44,27 +45,6 @@ class Actor(Protocol):
 
 class PlannerMoveError(ValueError):
     """The planner answered a move the scenario does not allow."""
-
-
-TRACE_FIELDS = ("time_s", "x", "y", "action", "refused", "energy_j", "bits", "relay", "reward")
-
-
-class Trace:
-    """One row per slot (and per recharge); columns are read as attributes (``trace.x``), and
-    ``buffered`` holds each row's per-relay buffered bits."""
-
-    def __init__(self) -> None:
-        self.rows: list[tuple] = []
-        self.buffered: list[np.ndarray] = []
-
-    def __len__(self) -> int:
-        return len(self.rows)
-
-    def __getattr__(self, name: str) -> list:
-        if name in TRACE_FIELDS:
-            i = TRACE_FIELDS.index(name)
-            return [row[i] for row in self.rows]
-        raise AttributeError(name)
 
 
 class Simulation:
@@ -112,7 +92,7 @@ class Simulation:
         k = self.bank.count
         self.relay_cells = np.array([r.cell for r in self.plan.relays], dtype=np.int64).reshape(k, 2)
         self.active_from = np.array([r.active_from_s for r in self.plan.relays])
-        self._in_range_sets = self._range_table(s.link.range_cells)
+        self._in_range_sets = cells_in_range(self.relay_cells.tolist(), self.grid, s.link.range_cells)
         self._active_idx = np.flatnonzero(self.active_from <= 0.0)
         self._some_inactive = len(self._active_idx) < k
         self._next_activation = self._upcoming_activation(0.0)
@@ -165,17 +145,6 @@ class Simulation:
         }
 
     # --- geometry ----------------------------------------------------------------------------
-
-    def _range_table(self, radius: float) -> dict[tuple[int, int], frozenset[int]]:
-        """cell -> the relays in collection range of it."""
-        table: dict[tuple[int, int], set[int]] = {}
-        m = self.grid
-        for k, (rx, ry) in enumerate(self.relay_cells.tolist()):
-            for dx, dy in disk_offsets(radius):
-                cx, cy = rx + dx, ry + dy
-                if 0 <= cx < m and 0 <= cy < m:
-                    table.setdefault((cx, cy), set()).add(k)
-        return {c: frozenset(v) for c, v in table.items()}
 
     def _upcoming_activation(self, t: float) -> float:
         later = self.active_from[self.active_from > t]

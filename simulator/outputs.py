@@ -10,7 +10,7 @@ from pathlib import Path
 from simulator import atomic
 from simulator.model import Simulation
 
-from simulator.model import TRACE_FIELDS as TRACE_COLUMNS
+from simulator.trace import TRACE_FIELDS as TRACE_COLUMNS
 
 
 def metrics_json(metrics: dict) -> str:
