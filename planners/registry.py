@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from importlib import import_module
 from importlib.metadata import entry_points
+from pathlib import Path
 
 from planners.base import Planner
 
@@ -51,9 +52,18 @@ def load_reference(target: str) -> type[Planner]:
     return cls
 
 
+def split_spec(spec: str) -> tuple[str, Path | None]:
+    """``NAME@MODEL`` -> (NAME, model path); a plain name or module:Class -> (it, None)."""
+    name, at, model = spec.partition("@")
+    if at and not (name and model):
+        raise UnknownPlannerError(spec, f"{spec!r}: expected NAME@MODEL_FILE, e.g. dqn-target@runs/t/model")
+    return name, Path(model) if at else None
+
+
 def planner_class(name: str, extra: dict[str, str] | None = None) -> type[Planner]:
     """A planner class by registered name, by a name in ``extra`` (name -> module:Class), or by a
-    ``module:Class`` reference."""
+    ``module:Class`` reference; a ``@MODEL`` suffix is ignored here (see ``make_planner``)."""
+    name = split_spec(name)[0]
     target = (extra or {}).get(name) or _targets().get(name)
     if target is None:
         if ":" in name:
@@ -62,5 +72,11 @@ def planner_class(name: str, extra: dict[str, str] | None = None) -> type[Planne
     return load_reference(target)
 
 
-def make_planner(name: str, **options) -> Planner:
+def make_planner(spec: str, **options) -> Planner:
+    """A planner from a spec: NAME, module:Class, or NAME@MODEL (a learned planner with that model file)."""
+    name, model = split_spec(spec)
+    if model is not None:
+        if "model" in options:
+            raise UnknownPlannerError(spec, f"{spec!r}: the model is given twice (@MODEL and model=)")
+        options["model"] = model
     return planner_class(name)(**options)

@@ -3,6 +3,7 @@ continues with --resume and runs only the episodes that are missing."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import signal
@@ -10,27 +11,15 @@ import subprocess
 import time
 from pathlib import Path
 
-import csv
-import sys
-
 from simulator.app.compare.plan import build_plan
 from simulator.app.compare.publish import publish
 from simulator.app.compare.sweep import run_sweep
 from simulator.scenario import load_scenario
+from tests.support import CLI, ROOT, short_copy
 
-ROOT = Path(__file__).resolve().parents[1]
-_EXE = ROOT / ".venv" / "bin" / "collector-sim"
-CLI = [str(_EXE)] if _EXE.exists() else [sys.executable, "-m", "simulator.app.cli"]
 
 PLANNERS = "greedy,tsp"
 SEEDS = 20
-
-
-def short_copy(tmp_path: Path, shipped: str, horizon_s: int) -> Path:
-    text = (ROOT / "scenarios" / shipped).read_text().splitlines()
-    p = tmp_path / shipped
-    p.write_text("\n".join(f"horizon_s: {horizon_s}" if ln.startswith("horizon_s:") else ln for ln in text) + "\n")
-    return p
 
 
 def read_csv(path: Path) -> list[dict]:

@@ -8,42 +8,19 @@ import csv
 import io
 import json
 import os
-import subprocess
-import sys
 from html.parser import HTMLParser
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from planners.registry import planner_names
 from simulator.app.compare.plan import build_plan, parse_planner_list, sweep_seeds
 from simulator.app.compare.publish import publish
 from simulator.app.compare.stats import DIRECTION
 from simulator.app.compare.sweep import run_sweep
 from simulator.metrics import HEADLINE
 from simulator.scenario import load_scenario
-
-ROOT = Path(__file__).resolve().parents[1]
-CLI = [str(ROOT / ".venv" / "bin" / "collector-sim")] if (ROOT / ".venv" / "bin" / "collector-sim").exists() else [
-    sys.executable, "-m", "simulator.app.cli"]
-
-
-
-
-def short_copy(tmp_path: Path, shipped: str, horizon_s: int = 1800, name: str | None = None) -> Path:
-    lines = (ROOT / "scenarios" / shipped).read_text().splitlines()
-    out = []
-    for line in lines:
-        if line.startswith("horizon_s:"):
-            line = f"horizon_s: {horizon_s}"
-        elif name and line.startswith("name:"):
-            line = f"name: {name}"
-        out.append(line)
-    p = tmp_path / f"{name or Path(shipped).stem}.yaml"
-    p.write_text("\n".join(out) + "\n")
-    return p
-
+from tests.support import ROOT, run_cli, short_copy
 
 def plan_for(paths, planners, n):
     return build_plan([(p, load_scenario(p)) for p in paths], planners, n)
@@ -215,10 +192,6 @@ def test_report_files_are_present_and_well_formed(sweep_w2):
     assert "Paired differences against tsp" in md
 
 
-def run_cli(*args, env=None, timeout=120):
-    return subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=env)
-
-
 def test_a_planner_that_raises_and_dqn_do_not_stop_the_sweep(scenarios, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
     out = tmp_path / "cmp"
@@ -235,12 +208,7 @@ def test_a_planner_that_raises_and_dqn_do_not_stop_the_sweep(scenarios, tmp_path
         else:
             assert row["status"] == "ok" and float(row["collection_ratio"]) > 0
     dqn = [r for r in rows if r["planner"] == "dqn"]
-    assert len(dqn) == 4
-    if "dqn" not in planner_names():  # until the DQN lands: reported as an unknown planner
-        assert all(r["status"] == "failed" and "unknown planner 'dqn'" in r["error"] for r in dqn)
-        assert "dqn not available" in r.stderr
-    else:  # landed: it runs, or (no trained model yet) every episode fails with the loading error
-        assert all(r["status"] == "ok" for r in dqn) or all(r["status"] == "failed" and r["error"] for r in dqn)
+    assert len(dqn) == 4 and all(r["status"] == "ok" for r in dqn)  # the shipped model loads and flies
     assert all(r["status"] == "ok" for r in rows if r["planner"] == "tsp")
     stored = json.loads(next((out / "episodes").glob("*ExplodingPlanner*__3.json")).read_text())
     assert stored["status"] == "failed" and "boom" in stored["traceback"]

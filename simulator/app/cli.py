@@ -14,6 +14,7 @@ from rich.table import Table
 from service.cli import serve
 from simulator.app.compare.cli import compare
 from simulator.app.console import console, err_console, fail, scenario_or_exit
+from simulator.app.floor import floor
 from simulator.app.train_cli import train
 from simulator.scenario import Scenario
 
@@ -144,6 +145,7 @@ def planners() -> None:
 
 app.command("train")(train)
 app.command()(compare)
+app.command()(floor)
 app.command()(serve)
 
 

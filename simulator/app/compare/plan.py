@@ -15,7 +15,7 @@ from pathlib import Path
 
 from simulator.scenario import Scenario
 
-PLANNER_NAME = re.compile(r"^[A-Za-z0-9_.-]+(:[A-Za-z_][A-Za-z0-9_]*)?$")
+PLANNER_NAME = re.compile(r"^[A-Za-z0-9_.-]+(:[A-Za-z_][A-Za-z0-9_]*)?(@[A-Za-z0-9_./-]+)?$")
 
 
 class PlanError(ValueError):
@@ -41,7 +41,7 @@ def parse_planner_list(text: str) -> list[str]:
     if bad:
         raise PlanError(
             f"--planners: {', '.join(map(repr, bad))} is not a planner name (letters, digits, '_', '.', '-', "
-            "or module:Class for a planner class importable from PYTHONPATH)"
+            "or module:Class for a planner class importable from PYTHONPATH, optionally @MODEL_FILE)"
         )
     dupes = sorted({p for p in names if names.count(p) > 1})
     if dupes:

@@ -1,0 +1,119 @@
+"""``collector-sim floor SWEEP_DIR``: the quality floor of a learned planner, read off a finished
+``compare`` sweep (the one evaluation path: the sweep's episode records and its summary.json).
+
+A candidate passes a scenario when
+- its mean bits/J is above the best static planner's (the static planner with the best mean bits/J
+  on that scenario) with the 95% bootstrap CI of the paired per-seed difference above zero;
+- its mean collection ratio is at most ``--gap`` points below the best static planner's mean;
+- it never depletes.
+This is the model-selection protocol of docs/dqn.md: run it on a sweep over generated validation
+worlds, never on the shipped scenario files it will be judged on.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from simulator.app.compare.stats import DIRECTION, ok_values, paired_difference
+from simulator.app.console import console, fail
+
+DEFAULT_STATIC = ("greedy", "tsp", "lookahead")
+DEFAULT_GAP_POINTS = 2.0
+
+
+@dataclass(frozen=True)
+class Verdict:
+    candidate: str
+    scenario: str
+    best_static: str
+    bits_diff: float | None
+    bits_ci_low: float | None
+    collection_gap_points: float
+    depletions: int
+    passed: bool
+
+    def line(self) -> str:
+        diff = "n/a" if self.bits_diff is None else f"{self.bits_diff:+.2f} bits/J (CI low {self.bits_ci_low:+.2f})"
+        return (f"{'PASS' if self.passed else 'fail'} {self.candidate} on {self.scenario}: vs {self.best_static} "
+                f"{diff}, collection {self.collection_gap_points:+.2f} points below, {self.depletions} depletions")
+
+
+def load_sweep(out: Path) -> tuple[dict, list[dict]]:
+    """summary.json and the finished episode records of a compare sweep folder."""
+    try:
+        document = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{out}: not a finished compare sweep (summary.json: {e})") from None
+    records = []
+    for path in sorted((out / "episodes").glob("*.json")):
+        if not path.name.startswith("."):
+            records.append(json.loads(path.read_text(encoding="utf-8")))
+    return document, records
+
+
+def _mean(summary: dict, metric: str) -> float | None:
+    return summary["metrics"][metric]["mean"]
+
+
+def verdicts(document: dict, records: list[dict], candidates: list[str], static: list[str],
+             gap_points: float = DEFAULT_GAP_POINTS) -> list[Verdict]:
+    rows = {(s["scenario"], s["planner"]): s for s in document["summary"]}
+    scenarios = [s["name"] for s in document["sweep"]["scenarios"]]
+    present = {p for _, p in rows}
+    missing = sorted(set(candidates + static) - present)
+    if missing:
+        raise ValueError(f"planners {', '.join(missing)} are not in this sweep (it has {', '.join(sorted(present))})")
+    out = []
+    for sc in scenarios:
+        by_planner = {p: [r for r in records if r["scenario"] == sc and r["planner"] == p] for p in present}
+        scored = [(p, _mean(rows[(sc, p)], "bits_per_joule")) for p in static]
+        best, _ = max(((p, b) for p, b in scored if b is not None), key=lambda pb: pb[1], default=(static[0], None))
+        best_collection = _mean(rows[(sc, best)], "collection_ratio") or 0.0
+        for cand in candidates:
+            diff = paired_difference(ok_values(by_planner[cand], "bits_per_joule"),
+                                     ok_values(by_planner[best], "bits_per_joule"), DIRECTION["bits_per_joule"])
+            collection = _mean(rows[(sc, cand)], "collection_ratio")
+            gap = 100.0 * (best_collection - (collection or 0.0))
+            depleted = ok_values(by_planner[cand], "depleted")
+            n_failed = rows[(sc, cand)]["n_failed"]
+            depletions = int(sum(depleted.values()))
+            passed = (diff["ci_low"] is not None and diff["ci_low"] > 0 and gap <= gap_points
+                      and depletions == 0 and n_failed == 0)
+            out.append(Verdict(cand, sc, best, diff["mean_diff"], diff["ci_low"], gap, depletions, passed))
+    return out
+
+
+def floor(
+    sweep: Path = typer.Argument(..., help="a finished `collector-sim compare` output folder"),
+    candidates: str = typer.Option("dqn-target", "--candidates", "-c", help="comma-separated planners to judge (NAME or NAME@MODEL, as in the sweep)"),
+    static: str = typer.Option(",".join(DEFAULT_STATIC), "--static", help="the static planners to beat (those present in the sweep)"),
+    gap: float = typer.Option(DEFAULT_GAP_POINTS, "--gap", min=0.0, help="collection ratio points a candidate may lose to the best static planner"),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="also write the verdicts here"),
+) -> None:
+    """Check learned planners against the quality floor on a finished compare sweep (exit 1 if any fails)."""
+    from simulator import atomic
+
+    try:
+        document, records = load_sweep(sweep)
+        present = {s["planner"] for s in document["summary"]}
+        judged = [c.strip() for c in candidates.split(",") if c.strip()]
+        against = [p.strip() for p in static.split(",") if p.strip() and p.strip() in present]
+        if not judged:
+            raise ValueError("--candidates: give at least one planner")
+        if not against:
+            raise ValueError(f"--static: none of {static!r} is in this sweep")
+        result = verdicts(document, records, judged, against, gap)
+    except ValueError as e:
+        fail(str(e))
+    for v in result:
+        console.print(v.line(), highlight=False)
+    if json_out is not None:
+        atomic.write_text(json_out, json.dumps([v.__dict__ for v in result], indent=1, allow_nan=False) + "\n")
+    if not all(v.passed for v in result):
+        raise typer.Exit(1)
+

@@ -1,0 +1,71 @@
+"""`collector-sim floor`: the quality floor read off a real compare sweep, and its rules on
+hand-made records (paired CI above zero, collection gap, depletions, missing planners)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from simulator.app.floor import verdicts
+from tests.support import invoke, short_copy
+
+
+def sweep(values: dict[str, list[tuple[float, float, bool]]]) -> tuple[dict, list[dict]]:
+    """A summary.json document and episode records for one scenario 's': planner -> per seed
+    (bits/J, collection ratio, depleted)."""
+    from simulator.app.compare.stats import summarize
+
+    records = [
+        {"scenario": "s", "planner": p, "seed": seed, "status": "ok", "error": None,
+         "metrics": {"bits_per_joule": b, "collection_ratio": c, "depleted": d}}
+        for p, rows in values.items() for seed, (b, c, d) in enumerate(rows, 1)
+    ]
+    metrics = ("bits_per_joule", "collection_ratio", "depleted")
+    summary = summarize(records, ["s"], list(values), metrics=metrics)
+    return {"sweep": {"scenarios": [{"name": "s"}]}, "summary": summary}, records
+
+
+STATIC = {"greedy": [(10.0, 0.99, False), (10.5, 0.99, False), (9.8, 0.98, False), (10.1, 0.99, False)],
+          "tsp": [(9.0, 0.97, False), (9.2, 0.97, False), (9.1, 0.96, False), (9.0, 0.97, False)]}
+
+
+def test_a_clear_winner_within_the_gap_passes_against_the_best_static_planner():
+    doc, recs = sweep({**STATIC, "m": [(12.0, 0.98, False), (12.5, 0.985, False), (11.9, 0.975, False), (12.2, 0.98, False)]})
+    (v,) = verdicts(doc, recs, ["m"], ["greedy", "tsp"])
+    assert v.passed and v.best_static == "greedy"
+    assert v.bits_diff == pytest.approx(2.05) and v.bits_ci_low > 0
+    assert v.collection_gap_points == pytest.approx(100 * (0.9875 - 0.98))
+
+
+@pytest.mark.parametrize("why, rows", [
+    ("below greedy on one seed: the paired CI reaches below 0",
+     [(12.0, 0.99, False), (12.5, 0.99, False), (9.0, 0.99, False), (12.2, 0.99, False)]),
+    ("2.5 points below greedy's collection", [(30.0, 0.9625, False)] * 4),
+    ("one depletion", [(30.0, 0.99, False), (30.0, 0.99, True), (30.0, 0.99, False), (30.0, 0.99, False)]),
+])
+def test_each_rule_fails_a_candidate_on_its_own(why, rows):
+    doc, recs = sweep({**STATIC, "m": rows})
+    (v,) = verdicts(doc, recs, ["m"], ["greedy", "tsp"])
+    assert not v.passed, why
+
+
+def test_a_planner_missing_from_the_sweep_is_a_clear_error():
+    doc, recs = sweep(STATIC)
+    with pytest.raises(ValueError, match="lookahead"):
+        verdicts(doc, recs, ["greedy"], ["lookahead"])
+
+
+def test_floor_on_a_real_sweep_passes_greedy_over_random_and_fails_the_reverse(tmp_path):
+    scenario = short_copy(tmp_path, "diurnal", 5400)
+    out = tmp_path / "cmp"
+    r = invoke("compare", scenario, "--planners", "greedy,random", "--seeds", 3, "--out", out, "--workers", 1, "-q")
+    assert r.exit_code == 0, r.output
+    good = invoke("floor", out, "--candidates", "greedy", "--static", "random", "--json", tmp_path / "v.json")
+    assert good.exit_code == 0, good.output
+    assert good.stdout.startswith("PASS greedy on diurnal: vs random")
+    assert json.loads((tmp_path / "v.json").read_text())[0]["passed"] is True
+    bad = invoke("floor", out, "--candidates", "random", "--static", "greedy")
+    assert bad.exit_code == 1 and bad.stdout.startswith("fail random")
+    missing = invoke("floor", tmp_path / "nowhere")
+    assert missing.exit_code == 2 and "not a finished compare sweep" in missing.stderr
