@@ -159,3 +159,30 @@ def test_encodings_do_not_depend_on_k_or_grid_size():
         assert np.isfinite(f1).all() and np.isfinite(f2).all()
         assert np.abs(f1).max() <= 5 and np.abs(f2).max() <= 5
     assert len(dims) == 1
+
+
+@pytest.mark.parametrize("targets", [False, True])
+def test_recharging_counts_as_elapsed_time_in_the_smdp_discount(tiny, targets):
+    """A step that ends in a recharge reports the recharge's simulated time: elapsed_slots = slots
+    flown + recharge time / slot length, so gamma ** elapsed_slots makes recharging cost time."""
+    from planners.dqn.target_env import TargetEnv
+
+    s = tiny(horizon_s=7200.0, mobile={"battery_j": 50_000.0, "recharge_power_w": 20.0})  # recharges take many slots
+    env = (TargetEnv if targets else CollectorSimEnv)(s)
+    env.reset(seed=0)
+    if targets:
+        _, _, _, _, out = env.step(1)  # go collect the first candidate relay: no recharge on the way
+        assert out["elapsed_slots"] == pytest.approx(out["slots"]) and out["slots"] >= 1
+        used = env.sim.energy_used_j
+        _, _, _, _, back = env.step(0)  # park: back to the pad, which recharges to full
+    else:
+        _, _, _, _, out = env.step(1)  # east, off the pad
+        assert out["elapsed_slots"] == pytest.approx(1.0)
+        used = env.sim.energy_used_j
+        _, _, _, _, back = env.step(3)  # west, back onto the pad at (0, 0): the slot ends in a recharge
+    if targets:  # the park macro may go on parking after the recharge: its slots plus the recharge
+        assert back["elapsed_slots"] > back["slots"] + 20
+        return
+    recharge_slots = env.sim.energy_used_j / s.mobile.recharge_power_w / s.slot_s  # refilled from empty-of-use
+    assert env.sim.energy_used_j > used and recharge_slots > 20
+    assert back["elapsed_slots"] == pytest.approx(1 + recharge_slots, rel=1e-6)

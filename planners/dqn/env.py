@@ -14,6 +14,10 @@ Rewards: ``"paper"`` (default) is the scenario's threshold reward, exactly as th
 ``"efficiency"`` is an alternative for learning: collected data in buffer-fulls, minus a price per
 move-slot of energy, minus dropped data (times ``drop_penalty``), minus data left in the buffers when the horizon ends,
 plus the scenario's depletion penalty; see docs/dqn.md for why.
+
+``info["elapsed_slots"]`` is the simulated time a step took, in slots: 1 for a slot flown, more
+when the slot ended in a recharge (which takes simulated time inside the same step). A learner
+discounts the next state by ``gamma ** elapsed_slots`` (an SMDP), so recharging is not free.
 """
 
 from __future__ import annotations
@@ -180,12 +184,22 @@ class CollectorSimEnv(gym.Env):
         info = {"action_mask": mask.astype(np.int8), "bits": sim.last_bits, "depleted": sim.depleted}
         return features, float(reward), terminated, truncated, info
 
-    def step(self, action):
+    def _check_running(self) -> None:
         if self.sim is None:
             raise RuntimeError("call reset() before step()")
         if self.sim.done:
             raise RuntimeError("the episode has ended; call reset()")
-        return self._outcome(self._slot(MOVE_ORDER[int(action)]))
+
+    def _elapsed_slots(self, since_s: float) -> float:
+        """Simulated time since ``since_s`` in slots, recharging included (the SMDP's duration)."""
+        return (self.sim.env.now - since_s) / self.sim.scenario.slot_s
+
+    def step(self, action):
+        self._check_running()
+        start = self.sim.env.now
+        features, reward, terminated, truncated, info = self._outcome(self._slot(MOVE_ORDER[int(action)]))
+        info["elapsed_slots"] = self._elapsed_slots(start)
+        return features, reward, terminated, truncated, info
 
 
 def register_envs() -> None:

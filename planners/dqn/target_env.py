@@ -2,8 +2,10 @@
 
 Same world choice, windows and rewards as ``planners.dqn.env.CollectorSimEnv``; the slots of a
 macro are played through the same SimPy model one by one. The reward of a step is the sum of its
-slots' rewards; ``info["slots"]`` and ``info["discounted_reward"]`` (the slots discounted by the
-per-slot ``gamma``) let a learner treat macros of different lengths correctly (an SMDP).
+slots' rewards; ``info["elapsed_slots"]`` (simulated time in slots, recharges included; ``slots``
+counts the slots flown) and ``info["discounted_reward"]`` (each slot's reward discounted by the
+per-slot ``gamma`` to the power of its start time in slots) let a learner treat macros of
+different lengths correctly (an SMDP).
 """
 
 from __future__ import annotations
@@ -37,11 +39,9 @@ class TargetEnv(CollectorSimEnv):
         return features, mask
 
     def step(self, action):
-        if self.sim is None:
-            raise RuntimeError("call reset() before step()")
-        if self.sim.done:
-            raise RuntimeError("the episode has ended; call reset()")
+        self._check_running()
         macro = macro_for(int(action), self.candidates, self.obs)
+        start = self.sim.env.now
         total, discounted, slots = 0.0, 0.0, 0
         while self.obs is not None:
             mv = macro.next_move(self.obs)
@@ -50,10 +50,11 @@ class TargetEnv(CollectorSimEnv):
                     macro = Macro("park")
                     continue
                 break
+            offset = self._elapsed_slots(start)  # recharges earlier in the macro count as time
             r = self._slot(mv)
             total += r
-            discounted += self.gamma**slots * r
+            discounted += self.gamma**offset * r
             slots += 1
         features, reward, terminated, truncated, info = self._outcome(total)
-        info.update(slots=slots, discounted_reward=discounted)
+        info.update(slots=slots, elapsed_slots=self._elapsed_slots(start), discounted_reward=discounted)
         return features, reward, terminated, truncated, info
