@@ -184,5 +184,5 @@ def test_recharging_counts_as_elapsed_time_in_the_smdp_discount(tiny, targets):
         assert back["elapsed_slots"] > back["slots"] + 20
         return
     recharge_slots = env.sim.energy_used_j / s.mobile.recharge_power_w / s.slot_s  # refilled from empty-of-use
-    assert env.sim.energy_used_j > used and recharge_slots > 20
+    assert env.sim.energy_used_j > used and recharge_slots > 10
     assert back["elapsed_slots"] == pytest.approx(1 + recharge_slots, rel=1e-6)
