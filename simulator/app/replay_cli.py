@@ -1,0 +1,35 @@
+"""``collector-sim replay RUN_DIR``: rebuild a run's replay.html from its trace.csv and metrics.json."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from simulator.app.console import console, fail, scenario_or_exit
+
+
+def replay(
+    run_dir: Path = typer.Argument(..., help="a run folder (metrics.json, trace.csv) written by `collector-sim run`"),
+    scenario: Optional[Path] = typer.Option(
+        None, "--scenario", help="the run's scenario file (default: RUN_DIR/scenario.json); the run's seed is applied"
+    ),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="the page to write (default RUN_DIR/replay.html)"),
+    max_frames: Optional[int] = typer.Option(
+        None, "--max-frames", min=100, help="decimate to at most this many frames (default: 20,000, fewer for many relays)"
+    ),
+) -> None:
+    """Write replay.html: the episode animated on the grid, one self-contained page (docs/replay.md)."""
+    from simulator.replay import ReplayError, write_replay
+
+    if not run_dir.is_dir():
+        fail(f"{run_dir}: not a run folder (expected a folder with metrics.json and trace.csv)")
+    s = scenario_or_exit(scenario, limits=None) if scenario is not None else None
+    try:
+        path = write_replay(run_dir, s, out=out, max_frames=max_frames)
+    except ReplayError as e:
+        fail(str(e))
+    except OSError as e:
+        fail(f"--out {out or run_dir / 'replay.html'}: cannot write the page: {e.strerror or e}")
+    console.print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)", highlight=False)

@@ -1,0 +1,173 @@
+"""replay.html: built from a run folder, checked in Python and in a real headless Chromium.
+
+The browser test loads the page from a file URL with ``?selftest=play``: the page plays the whole
+episode through its own playback loop (driven by a fake clock), scrubs the slider to the last
+frame and writes a JSON verdict into ``<pre id="selftest">`` (frames, JavaScript errors caught by
+window.onerror / console.error, the counters it then shows). A screenshot is kept in the test's
+tmp folder (its path is printed; run with ``-s`` to see it).
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import json
+import os
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from planners.registry import make_planner
+from simulator import atomic
+from simulator.app.replay_cli import replay
+from simulator.episode import run_episode
+from simulator.outputs import write_episode
+from simulator.replay import ReplayError, max_frames_for, select_rows, write_replay
+from simulator.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+CHROMIUM = Path("/usr/bin/chromium")
+FIVE_MB = 5 * 1024 * 1024
+DATA = re.compile(r'<script id="replay-data" type="application/json">(.*?)</script>', re.S)
+SELFTEST = re.compile(r'<pre id="selftest">(.*?)</pre>', re.S)
+
+_app = typer.Typer()
+_app.command()(replay)
+_app.command("noop", hidden=True)(lambda: None)  # two commands: typer keeps `replay` as a subcommand
+
+
+def replay_cli(*args):
+    return CliRunner().invoke(_app, ["replay", *map(str, args)])
+
+
+@pytest.fixture(scope="module")
+def day(tmp_path_factory):
+    """A whole diurnal day with the greedy planner: the run folder as `collector-sim run` writes it."""
+    scenario = load_scenario(ROOT / "scenarios" / "diurnal.yaml")
+    sim, metrics = run_episode(scenario, make_planner("greedy"))
+    out = tmp_path_factory.mktemp("run") / "diurnal-greedy-1"
+    write_episode(sim, metrics, out, plots=False)
+    return out, scenario, sim, metrics
+
+
+def page_data(path: Path) -> dict:
+    return json.loads(DATA.search(path.read_text(encoding="utf-8")).group(1))
+
+
+def test_replay_command_rebuilds_the_page_from_the_run_folder(day, tmp_path):
+    run_dir, _, _, metrics = day
+    page = tmp_path / "replay.html"
+    result = replay_cli(run_dir, "--scenario", ROOT / "scenarios" / "diurnal.yaml", "--out", page)
+    assert result.exit_code == 0, result.output
+    text = page.read_text(encoding="utf-8")
+    assert page.stat().st_size <= FIVE_MB
+    assert not re.search(r'\b(src|href)\s*=|https?://|@import|url\(', text), "the page must load nothing from elsewhere"
+    data = page_data(page)
+    rows = sum(1 for _ in open(run_dir / "trace.csv")) - 1
+    assert data["decimation"] == {"rows": rows, "frames": rows + 2, "stride": 1, "max_frames": max_frames_for(6)}
+    assert len(data["t"]) == len(data["x"]) == len(data["fill"][0]) == rows + 2
+    assert sum(data["collected"]) == metrics["data_collected_bits"]
+    assert sum(data["dropped"]) == metrics["data_dropped_bits"]
+    assert data["buffered"][-1] == metrics["data_buffered_bits"]
+    assert sum(data["recharges"]) == metrics["recharges"]
+    assert data["t"][-1] == metrics["end_time_s"]
+    assert "target" not in data  # the trace does not record the planner's target (docs/replay.md)
+
+
+def test_the_rebuilt_buffers_are_the_episodes_own(day):
+    """Per-relay buffers come from a fresh relay bank fed the same traffic: equal to the model's."""
+    run_dir, scenario, sim, _ = day
+    atomic.write_text(run_dir / "scenario.json", scenario.model_dump_json(indent=2))  # what the run hook writes
+    page = write_replay(run_dir, plan=sim.plan)
+    data = page_data(page)
+    cap = [r["capacity_bits"] for r in data["relays"]]
+    kinds = [row[3] for row in csv.reader(open(run_dir / "trace.csv"))][1:]
+    for f, (kind, held) in enumerate(zip(kinds, sim.trace.buffered), start=1):
+        if kind != "recharge":  # the model records a recharge row without bringing the relays up to date
+            assert [data["fill"][k][f] for k in range(len(cap))] == [round(1000 * b / c) for b, c in zip(held, cap)]
+            assert data["buffered"][f] == sum(held)
+
+
+def test_decimation_keeps_recharges_the_end_and_exact_counters(day, tmp_path):
+    run_dir, scenario, _, metrics = day
+    actions = [row[3] for row in csv.reader(open(run_dir / "trace.csv"))][1:]
+    rows, stride = select_rows(actions, 1000)
+    assert len(rows) <= 1000 and stride > 1 and rows[-1] == len(actions) - 1
+    assert all(i in rows and i - 1 in rows for i, a in enumerate(actions) if a == "recharge")
+    data = page_data(write_replay(run_dir, scenario, out=tmp_path / "small.html", max_frames=1000))
+    assert data["decimation"]["stride"] == stride and len(data["t"]) == len(rows) + 2
+    assert sum(data["collected"]) == metrics["data_collected_bits"] and data["buffered"][-1] == metrics["data_buffered_bits"]
+    assert max_frames_for(6) == 20_000 and max_frames_for(400) < 20_000
+
+
+def test_bad_run_folders_get_a_clear_error(day, tmp_path):
+    run_dir, scenario, _, _ = day
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for name in ("metrics.json", "trace.csv"):
+        (bare / name).write_bytes((run_dir / name).read_bytes())
+    result = replay_cli(bare)
+    assert result.exit_code == 2 and "no scenario.json" in result.output and "--scenario" in result.output
+    result = replay_cli(tmp_path / "missing")
+    assert result.exit_code == 2 and "not a run folder" in result.output
+    lines = (bare / "trace.csv").read_text().splitlines()
+    i = next(n for n, line in enumerate(lines) if n and line.split(",")[6] != "0")
+    cols = lines[i].split(",")
+    cols[6] = str(int(cols[6]) * 50)
+    lines[i] = ",".join(cols)
+    (bare / "trace.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(ReplayError, match="another world"):
+        write_replay(bare, scenario)
+    other = scenario.model_copy(update={"name": "other"})
+    with pytest.raises(ReplayError, match="not 'other'"):
+        write_replay(run_dir, other)
+
+
+def chromium(tmp_path: Path, url: str, *extra: str, timeout: float = 120) -> tuple[str, float]:
+    """Run headless Chromium once; it is stopped by its own pid (its process group) if it hangs."""
+    cmd = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync",
+           "--disable-extensions", "--mute-audio", f"--user-data-dir={tmp_path / 'chromium-profile'}",
+           "--virtual-time-budget=10000", *extra, url]
+    start = time.monotonic()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return out, time.monotonic() - start
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)")
+def test_the_page_plays_a_whole_day_in_chromium_and_ends_on_the_metrics(day, tmp_path):
+    run_dir, scenario, sim, metrics = day
+    page = write_replay(run_dir, scenario, plan=sim.plan, out=tmp_path / "replay.html")
+    assert page.stat().st_size <= FIVE_MB
+    dom, seconds = chromium(tmp_path, page.as_uri() + "?selftest=play", "--dump-dom")
+    found = SELFTEST.search(dom)
+    assert found, f"no self-check in the page's DOM:\n{dom[:2000]}"
+    check = json.loads(html.unescape(found.group(1)))
+    rows = len(sim.trace)
+    assert check["errors"] == [] and check["ok"] is True
+    assert check["frames"] == rows + 2 and check["rows"] == rows
+    assert check["played"]["reached_s"] == metrics["end_time_s"] and check["played"]["draws"] > 100
+    final = check["final"]
+    assert final["frame"] == rows + 1 and final["time_s"] == metrics["end_time_s"]
+    assert final["collected_bits"] == metrics["data_collected_bits"]
+    assert final["dropped_bits"] == metrics["data_dropped_bits"]
+    assert final["buffered_bits"] == metrics["data_buffered_bits"]
+    assert final["generated_bits"] == metrics["data_generated_bits"]
+    assert final["recharges"] == metrics["recharges"]
+    assert final["energy_j"] == round(metrics["final_energy_j"])
+    shot = tmp_path / "replay-noon.png"
+    _, shot_seconds = chromium(tmp_path, page.as_uri() + "?t=43200", f"--screenshot={shot}", "--window-size=1200,900")
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    print(f"\nchromium: self-check {seconds:.1f} s ({check['played']}), screenshot {shot_seconds:.1f} s: {shot}")
