@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from planners.base import Planner
 from planners.navigation import (
-    _reduction_table,
+    reduction_table,
     affordable,
     head_for_relay,
     heading_to,
@@ -45,7 +45,7 @@ class GreedyPlanner(Planner):
             return stay
         rel = obs.relays
         x, y = obs.position
-        big, table = _reduction_table(obs.range_cells)
+        big, table = reduction_table(obs.range_cells)
         per_slot = slot_energy(obs)
         spare = obs.energy_j - 1e-6 * obs.battery_j  # as in navigation.affordable
         best, best_value = None, 0.0

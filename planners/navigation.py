@@ -21,7 +21,7 @@ EPS = 1e-9
 
 
 @lru_cache(maxsize=64)
-def _reduction_table(radius: float) -> tuple[int, tuple[tuple[int, ...], ...]]:
+def reduction_table(radius: float) -> tuple[int, tuple[tuple[int, ...], ...]]:
     big = int(math.floor(radius + EPS))
     pts = [(a, b) for a in range(big + 1) for b in range(big + 1) if a * a + b * b <= radius * radius + EPS]
     table = tuple(
@@ -30,10 +30,13 @@ def _reduction_table(radius: float) -> tuple[int, tuple[tuple[int, ...], ...]]:
     return big, table
 
 
+_reduction_table = reduction_table  # old private name, still imported by planners/lookahead.py
+
+
 def steps_into_range(px: int, py: int, tx: int, ty: int, radius: float) -> int:
     """Fewest unit moves from (px, py) to a cell within ``radius`` of (tx, ty)."""
     dx, dy = abs(px - tx), abs(py - ty)
-    big, table = _reduction_table(radius)
+    big, table = reduction_table(radius)
     return dx + dy - table[dx if dx < big else big][dy if dy < big else big]
 
 
@@ -120,7 +123,7 @@ def move_toward(obs: Observation, tx: int, ty: int, radius: float) -> Move:
     m = obs.grid_size
     hover_j = obs.park_energy_j if [x, y] in obs.safe_spots else obs.hover_energy_j
     move_j = obs.move_energy_j
-    big, table = _reduction_table(radius)
+    big, table = reduction_table(radius)
     best, best_key = None, None
     for rank, mv, ddx, ddy in _move_table(obs):
         nx, ny = x + ddx, y + ddy

@@ -1,10 +1,11 @@
-"""The fast (vectorised, per-layout-tabulated) DQN encoders give the reference encoders' numbers.
+"""The DQN encoders reproduce the golden features bit for bit, one observation at a time and in batches.
 
-The shipped models were trained on ``tests/dqn_reference_encoding.py`` (the pre-vectorisation code,
-frozen): features must match it to float32 rounding, masks and candidates exactly, one observation
-at a time and in batches (one layout, mixed layouts), on observations recorded from real simulator
-runs of every shipped scenario and of random training worlds, plus perturbed copies of them
-(low energy, never-collected relays, no hover, odd times) that reach the rarer branches.
+The shipped models were trained on these features and simulation traces depend on them, so
+``tests/data/encoding_golden.npz`` freezes them: observations recorded from every shipped scenario
+(several seeds) and from random training worlds, plus hand-made edge cases, with their features,
+masks and candidates as the encoder computed them when the file was made
+(``tests/data/make_encoding_golden.py``; this test only reads it). Any change to a feature must
+come with a new encoding version and a regenerated file.
 """
 
 from __future__ import annotations
@@ -13,157 +14,161 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-import tests.dqn_reference_encoding as ref
-from planners.dqn import encoding as fast
-from planners.dqn.worlds import random_world
-from planners.greedy import GreedyPlanner
-from planners.random_walk import RandomPlanner
-from simulator.model import Simulation
+from planners.dqn import encoding, encoding_geometry
 from simulator.moves import Move
-from simulator.scenario import load_scenario
+from simulator.observation import Observation
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = sorted((ROOT / "scenarios").glob("*.yaml"))
-
-
-def _record(scenario, planner, count: int) -> list:
-    seen: list = []
-    inner = planner
-
-    class Recorder(type(inner)):
-        def act(self, obs):
-            seen.append(obs)
-            return inner.act(obs)
-
-    rec = Recorder.__new__(Recorder)
-    rec.__dict__ = inner.__dict__
-    Simulation(scenario, rec, record=False).run()
-    step = max(1, len(seen) // count)
-    return seen[::step][:count]
+GOLDEN = Path(__file__).parent / "data" / "encoding_golden.npz"
 
 
-def _perturbed(obs, rng: np.random.Generator) -> list:
-    """Copies of an observation that exercise the energy guard, missing history and move sets."""
-    rel = obs.relays
-    out = []
-    for frac in (0.0, 0.002, 0.01, 0.05):
-        out.append(obs.model_copy(update={"energy_j": obs.battery_j * frac}))
-    never = rel.model_copy(update={"last_collected_s": [None] * len(rel.id)})
-    out.append(obs.model_copy(update={"relays": never, "time_s": float(rng.uniform(0, 2 * obs.horizon_s))}))
-    empty = rel.model_copy(update={"buffered_bits": [0.0] * len(rel.id)})
-    out.append(obs.model_copy(update={"relays": empty}))
-    moves = [m for m in obs.allowed_moves if m is not Move.hover] or [Move.north]
-    out.append(obs.model_copy(update={"allowed_moves": moves, "energy_j": obs.battery_j * 0.01}))
-    out.append(obs.model_copy(update={"rx_j_per_bit": 0.0, "hover_energy_j": 0.0, "move_energy_j": 0.0}))
-    return out
+class Golden:
+    def __init__(self, path: Path):
+        with np.load(path) as data:
+            self.arrays = {name: data[name] for name in data.files}
+        self.observations = [Observation.model_validate_json(str(t)) for t in self.arrays["observations"]]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.arrays[name]
+
+    def candidates(self, i: int) -> np.ndarray:
+        return self["candidates"][i, : self["n_candidates"][i]]
 
 
 @pytest.fixture(scope="module")
-def observations() -> list:
-    rng = np.random.default_rng(7)
-    obs: list = []
-    for path in SCENARIOS:
-        s = load_scenario(path)
-        s = s.model_copy(update={"horizon_s": min(s.horizon_s, 6 * 3600.0)})
-        obs += _record(s, GreedyPlanner(), 40)
-        obs += _record(s, RandomPlanner(seed=3), 20)
-    for i in range(8):
-        w = random_world(rng, horizon_s=3 * 3600.0, hover=bool(i % 3))
-        obs += _record(w, GreedyPlanner() if i % 2 else RandomPlanner(seed=i), 25)
-    extra = []
-    for o in obs[:: 7]:
-        extra += _perturbed(o, rng)
-    return obs + extra
+def golden() -> Golden:
+    return Golden(GOLDEN)
 
 
-def _same_moves(a, b):
-    fa, ma = a
-    fb, mb = b
-    assert fa.dtype == fb.dtype == np.float32 and fa.shape == fb.shape
-    np.testing.assert_allclose(fa, fb, rtol=1e-6, atol=1e-6)
-    np.testing.assert_array_equal(ma, mb)
+def _exactly(got: np.ndarray, want: np.ndarray) -> None:
+    assert got.dtype == want.dtype and got.shape == want.shape
+    assert np.array_equal(got, want), f"differs at {np.flatnonzero(got.ravel() != want.ravel())[:10]}"
 
 
-def test_observations_cover_the_branches(observations):
-    """The sample reaches what the comparison must cover (else the test proves little)."""
-    masks = np.array([ref.move_mask(o) for o in observations])
-    assert len(observations) > 500
-    assert (~masks).any() and masks.all(axis=1).any()
-    assert len({len(o.relays) for o in observations}) > 3
-    assert any(len(o.relays) > fast.RELAY_SLOTS for o in observations)
-    assert any(o.range_cells == 0 for o in observations) or any(o.range_cells > 1 for o in observations)
-    assert any(None in o.relays.last_collected_s for o in observations)
-    t = [ref.encode_targets(o)[1] for o in observations]
-    assert any(not m[1:].any() for m in t) and any(m[1:].all() for m in t)
+def test_golden_covers_the_branches(golden):
+    """The stored sample reaches what the comparison must cover (else the test proves little)."""
+    obs = golden.observations
+    moves_mask, targets_mask = golden["moves_mask"], golden["targets_mask"]
+    assert GOLDEN.stat().st_size < 1_000_000 and len(obs) > 500
+    assert golden["moves_features"].shape == (len(obs), encoding.MOVES_DIM)
+    assert golden["targets_features"].shape == (len(obs), encoding.TARGETS_DIM)
+    assert (~moves_mask).any() and moves_mask.all(axis=1).any() and (moves_mask.sum(axis=1) == 1).any()
+    assert any(not m[1:].any() for m in targets_mask) and any(m[1:].all() for m in targets_mask)
+    sizes = {len(o.relays) for o in obs}
+    assert {0, 1} <= sizes and max(sizes) > encoding.RELAY_SLOTS and len(sizes) > 5
+    assert {0.0, 1.0, 1.5} <= {o.range_cells for o in obs}
+    assert any(None in o.relays.last_collected_s for o in obs)
+    assert any(Move.hover not in o.allowed_moves for o in obs)
+    assert any(o.position in o.safe_spots for o in obs) and any(o.energy_j == 0 for o in obs)
+    assert any(o.grid_size ** 2 * (len(o.relays) + 1) > encoding_geometry.TABLE_LIMIT for o in obs)
+    assert golden["edge_case"].any() and not golden["edge_case"].all()
 
 
-def test_single_matches_reference(observations):
-    for o in observations:
-        _same_moves(fast.encode_moves(o), ref.encode_moves(o))
-        np.testing.assert_array_equal(fast.move_mask(o), ref.move_mask(o))
-        fa, ma, ca = fast.encode_targets(o)
-        fb, mb, cb = ref.encode_targets(o)
-        assert fa.dtype == np.float32 and fa.shape == fb.shape
-        np.testing.assert_allclose(fa, fb, rtol=1e-6, atol=1e-6)
-        np.testing.assert_array_equal(ma, mb)
-        np.testing.assert_array_equal(ca, cb)
+def test_single_observations_are_golden(golden):
+    for i, o in enumerate(golden.observations):
+        features, mask = encoding.encode_moves(o)
+        _exactly(features, golden["moves_features"][i])
+        _exactly(mask, golden["moves_mask"][i])
+        _exactly(encoding.move_mask(o), golden["move_mask"][i])
+        features, mask, cand = encoding.encode_targets(o)
+        _exactly(features, golden["targets_features"][i])
+        _exactly(mask, golden["targets_mask"][i])
+        _exactly(cand, golden.candidates(i))
+        _exactly(encoding.candidates(o), golden.candidates(i))
 
 
-@pytest.mark.parametrize("shuffle", [False, True])
-def test_batch_matches_reference(observations, shuffle):
-    """Batches of one layout and of mixed layouts (shuffled), row for row."""
-    obs = list(observations)
+@pytest.mark.parametrize("chunk, shuffle", [(None, False), (97, False), (53, True)])
+def test_batches_are_golden(golden, chunk, shuffle):
+    """Whole, in chunks of one layout at a time, and shuffled (mixed layouts), row for row."""
+    order = np.arange(len(golden.observations))
     if shuffle:
-        np.random.default_rng(1).shuffle(obs)
-    for start in range(0, len(obs), 97):
-        chunk = obs[start : start + 97]
-        f, m = fast.encode_moves_batch(chunk)
-        assert f.shape == (len(chunk), fast.MOVES_DIM) and m.shape == (len(chunk), fast.N_MOVES)
-        for i, o in enumerate(chunk):
-            _same_moves((f[i], m[i]), ref.encode_moves(o))
-        f, m, c = fast.encode_targets_batch(chunk)
-        assert len(c) == len(chunk)
-        for i, o in enumerate(chunk):
-            fb, mb, cb = ref.encode_targets(o)
-            np.testing.assert_allclose(f[i], fb, rtol=1e-6, atol=1e-6)
-            np.testing.assert_array_equal(m[i], mb)
-            np.testing.assert_array_equal(c[i], cb)
+        np.random.default_rng(1).shuffle(order)
+    chunk = chunk or len(order)
+    for start in range(0, len(order), chunk):
+        rows = order[start : start + chunk]
+        batch = [golden.observations[i] for i in rows]
+        features, mask = encoding.encode_moves_batch(batch)
+        _exactly(features, golden["moves_features"][rows])
+        _exactly(mask, golden["moves_mask"][rows])
+        features, mask, cands = encoding.encode_targets_batch(batch)
+        _exactly(features, golden["targets_features"][rows])
+        _exactly(mask, golden["targets_mask"][rows])
+        assert len(cands) == len(rows)
+        for i, cand in zip(rows, cands):
+            _exactly(cand, golden.candidates(i))
+
+
+def test_layouts_too_big_to_tabulate_are_golden(golden, monkeypatch):
+    """A layout over TABLE_LIMIT is tabulated for the observed cells only: the same numbers, alone or
+    mixed into a batch with fully tabulated ones."""
+    obs = golden.observations[::4]
+    sizes = [o.grid_size ** 2 * (len(o.relays) + 1) for o in obs]
+    limit = int(np.median(sizes))
+    assert any(s > limit for s in sizes) and any(s <= limit for s in sizes)
+    monkeypatch.setattr(encoding_geometry, "TABLE_LIMIT", limit)
+    monkeypatch.setattr(encoding_geometry, "_LAYOUTS", {})
+    monkeypatch.setattr(encoding_geometry, "_last", [(None,) * 6])
+    rows = np.arange(len(golden.observations))[::4]
+    features, mask = encoding.encode_moves_batch(obs)
+    _exactly(features, golden["moves_features"][rows])
+    _exactly(mask, golden["moves_mask"][rows])
+    features, mask, cands = encoding.encode_targets_batch(obs)
+    _exactly(features, golden["targets_features"][rows])
+    _exactly(mask, golden["targets_mask"][rows])
+    for j, (i, o) in enumerate(zip(rows, obs)):
+        _exactly(cands[j], golden.candidates(i))
+        _exactly(encoding.encode_moves(o)[0], golden["moves_features"][i])
+        _exactly(encoding.encode_targets(o)[0], golden["targets_features"][i])
+        _exactly(encoding.move_mask(o), golden["move_mask"][i])
+    assert any(lay.tables is None for lay in encoding_geometry._LAYOUTS.values())
 
 
 def test_empty_batch_and_versions():
-    f, m = fast.encode_moves_batch([])
-    assert f.shape == (0, fast.MOVES_DIM) and m.shape == (0, fast.N_MOVES)
-    f, m, c = fast.encode_targets_batch([])
-    assert f.shape == (0, fast.TARGETS_DIM) and c == []
-    assert (fast.MOVES_VERSION, fast.TARGETS_VERSION) == (ref.MOVES_VERSION, ref.TARGETS_VERSION)
-    assert (fast.MOVES_DIM, fast.TARGETS_DIM) == (ref.MOVES_DIM, ref.TARGETS_DIM)
+    f, m = encoding.encode_moves_batch([])
+    assert f.shape == (0, encoding.MOVES_DIM) and f.dtype == np.float32 and m.shape == (0, encoding.N_MOVES)
+    f, m, c = encoding.encode_targets_batch([])
+    assert f.shape == (0, encoding.TARGETS_DIM) and m.shape == (0, encoding.N_TARGET_ACTIONS) and c == []
+    # The golden file holds these versions' numbers: a changed feature needs a new version and file.
+    assert (encoding.MOVES_VERSION, encoding.TARGETS_VERSION) == ("moves-v1", "targets-v2")
+    assert (encoding.MOVES_DIM, encoding.TARGETS_DIM, encoding.N_TARGET_ACTIONS) == (116, 128, 9)
 
 
-def test_layouts_too_big_to_tabulate_are_encoded_directly(observations, monkeypatch):
-    """A layout over TABLE_LIMIT (a foreign observation may claim any grid) takes the original
-    per-observation code, alone or mixed into a batch with tabulated ones: same numbers."""
-    obs = observations[::4]
-    sizes = [o.grid_size ** 2 * (len(o.relays.id) + 1) for o in obs]
-    limit = int(np.median(sizes))
-    monkeypatch.setattr(fast, "TABLE_LIMIT", limit)
-    assert any(s > limit for s in sizes) and any(s <= limit for s in sizes)
-    f, m = fast.encode_moves_batch(obs)
-    tf, tm, tc = fast.encode_targets_batch(obs)
-    for i, o in enumerate(obs):
-        _same_moves((f[i], m[i]), ref.encode_moves(o))
-        _same_moves(fast.encode_moves(o), ref.encode_moves(o))
-        np.testing.assert_array_equal(fast.move_mask(o), ref.move_mask(o))
-        fb, mb, cb = ref.encode_targets(o)
-        np.testing.assert_allclose(tf[i], fb, rtol=1e-6, atol=1e-6)
-        np.testing.assert_array_equal(tm[i], mb)
-        np.testing.assert_array_equal(tc[i], cb)
+@st.composite
+def _variants(draw, observations):
+    """A golden observation with energy, time, position, buffers and history redrawn."""
+    o = draw(st.sampled_from(observations))
+    rel = o.relays
+    k = len(rel.id)
+    fraction = st.floats(0.0, 1.0)
+    buffered = [draw(fraction) * c for c in rel.capacity_bits]
+    time_s = draw(st.floats(0.0, 2 * o.horizon_s))
+    last = [draw(st.none() | st.floats(0.0, time_s)) for _ in range(k)]
+    relays = rel.model_copy(update={"buffered_bits": buffered, "last_collected_s": last})
+    position = [draw(st.integers(0, min(o.grid_size, 60) - 1)), draw(st.integers(0, min(o.grid_size, 60) - 1))]
+    return o.model_copy(update={"energy_j": draw(fraction) * o.battery_j, "time_s": time_s, "relays": relays,
+                                "position": position})
 
 
-def test_a_huge_grid_is_not_tabulated(observations):
-    o = observations[3]
-    huge = o.model_copy(update={"grid_size": 10**7})
-    _same_moves(fast.encode_moves(huge), ref.encode_moves(huge))
-    f, m = fast.encode_moves_batch([huge, o])
-    _same_moves((f[0], m[0]), ref.encode_moves(huge))
-    _same_moves((f[1], m[1]), ref.encode_moves(o))
+@pytest.fixture(scope="module")
+def small_sample(golden) -> list:
+    return golden.observations[::5]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_batch_equals_single_on_redrawn_observations(small_sample, data):
+    """Off the golden sample too, a batch row is the observation encoded alone, bit for bit."""
+    batch = [data.draw(_variants(small_sample)) for _ in range(data.draw(st.integers(1, 6)))]
+    features, mask = encoding.encode_moves_batch(batch)
+    t_features, t_mask, t_cands = encoding.encode_targets_batch(batch)
+    for i, o in enumerate(batch):
+        single, single_mask = encoding.encode_moves(o)
+        _exactly(features[i], single)
+        _exactly(mask[i], single_mask)
+        _exactly(mask[i], encoding.move_mask(o))
+        single, single_mask, cand = encoding.encode_targets(o)
+        _exactly(t_features[i], single)
+        _exactly(t_mask[i], single_mask)
+        _exactly(t_cands[i], cand)
