@@ -171,3 +171,32 @@ def test_the_page_plays_a_whole_day_in_chromium_and_ends_on_the_metrics(day, tmp
     _, shot_seconds = chromium(tmp_path, page.as_uri() + "?t=43200", f"--screenshot={shot}", "--window-size=1200,900")
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     print(f"\nchromium: self-check {seconds:.1f} s ({check['played']}), screenshot {shot_seconds:.1f} s: {shot}")
+
+
+def test_trajectory_figures_label_the_grid_and_keep_the_markers_on_top(day, tmp_path):
+    import matplotlib.image
+    import matplotlib.pyplot as plt
+
+    from simulator.plots import draw_trajectory, plot_trajectory, windows
+
+    _, scenario, sim, _ = day
+    assert windows(86400.0) == [(0.0, 21600.0), (21600.0, 43200.0), (43200.0, 64800.0), (64800.0, 86400.0)]
+    assert windows(3600.0) == [(0.0, 3600.0)] and len(windows(7 * 86400.0)) == 4
+    fig, ax = plt.subplots()
+    draw_trajectory(ax, sim, "t")
+    assert ax.get_xlabel().startswith("x (cell") and ax.get_ylabel().startswith("y (cell")
+    for ticks in (ax.get_xticks(), ax.get_yticks()):
+        inside = [t for t in ticks if -0.5 <= t <= scenario.grid.size - 0.5]
+        assert inside == list(range(scenario.grid.size))  # one integer tick per cell
+    z = {tuple(c.get_offsets()[0]) if len(c.get_offsets()) == 1 else "many": c.get_zorder() for c in ax.collections
+         if hasattr(c, "get_offsets") and c.get_offsets().size}
+    safe_z = max(c.get_zorder() for c in ax.collections if len(c.get_offsets()) == len(scenario.safe_spots))
+    start = tuple(map(float, scenario.mobile.start))
+    assert z[start] > safe_z  # the start star is drawn above the safe spot it sits on
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "start" in labels and "end" in labels and any("size = data collected" in t for t in labels)
+    assert sum(t.endswith("Mbit") for t in labels) == 3
+    plt.close(fig)
+    out = tmp_path / "trajectory.png"
+    plot_trajectory(sim, out)  # a day: four 6 h panels
+    assert matplotlib.image.imread(out).shape[1] > 1000
