@@ -15,6 +15,7 @@ ENTRY_POINT_GROUP = "collector_sim.planners"
 BUILTIN = {
     "greedy": "planners.greedy:GreedyPlanner",
     "tsp": "planners.tsp:TSPPlanner",
+    "lookahead": "planners.lookahead:LookaheadPlanner",
     "random": "planners.random_walk:RandomPlanner",
     "dqn": "planners.dqn.planner:DQNPlanner",
     "dqn-target": "planners.dqn.planner:DQNTargetPlanner",

@@ -1,0 +1,286 @@
+"""Lookahead: receding-horizon choice of the next few stops, for expected bits per joule.
+
+At every decision the planner scores short plans and follows the first step of the best one:
+
+- **Inflow.** Each relay's inflow is estimated from the observation alone, as the DQN encoder does
+  (``planners.dqn.encoding.relay_columns``): buffered bits / time since its last collection (since
+  the episode start if never collected), at least one slot. A buffer starts again from (nearly)
+  empty after a collection, so this is its recent mean rate and needs no history.
+- **Candidates.** Relays are ranked by the bits expected in them on arrival (after the longest
+  wait considered) per slot of the round trip here -> relay -> safe spot; the best ``candidates``
+  (default 8) enter the enumeration, relays with nothing expected never do.
+- **Plans.** Every ordered sequence of 1..``depth`` (default 3) distinct candidates, started either
+  *now* from here, or from the nearest safe spot after going there and parking ``w`` slots
+  (``waits``, default 1, 4, 16 and 64 slots; also 0 when the node is not on a safe spot). A stop's
+  expected bits on arrival are ``min(capacity, buffered + inflow * arrival_time)`` (nothing after the
+  horizon), collected at the link rate over the slots that takes; its energy is the travel (move
+  energy per slot, steps into range as ``planners.navigation`` counts them), the dwell slots, the
+  reception energy, and after the last stop the way back to a safe spot (``Layout.back``); parked
+  slots cost the pad's ``park_energy_j`` (a move per slot when hovering is not allowed). Overflow
+  is charged against the plan: with the inflow raised by ``inflow_margin`` (default 0.5, so an
+  underestimated rate does not overflow a buffer), the bits a candidate would drop before it is
+  served, or before the plan ends if the plan skips it, cost ``drop_weight`` (default 2) bits each.
+- **Score.** ``(bits - drop_weight * dropped) / joules``: expected bits per joule net of expected
+  losses (a plan that loses more than it collects is ranked by its net loss, below every plan
+  that does not). Plans that would not fit the energy left (the worst-case slot energy of
+  ``planners.navigation.slot_energy``; a full battery after the recharge a safe spot gives) are
+  dropped.
+- **Move.** If the best plan starts now, head for its first stop (``head_for_relay``; the relay in
+  range through ``dwell_or_none``); if it waits, go to / stay parked at the nearest safe spot
+  (``go_recharge``). The first stop must pass greedy's guard (``affordable`` for the trip there and
+  back to a safe spot), so the planner is exactly as energy-safe as greedy.
+
+Waiting on the pad costs almost nothing while buffers fill, so the planner leaves when waiting
+longer would start losing data (or run into the horizon): few trips, full buffers, no overflow.
+The planner keeps no state and draws nothing at random: its answer depends on the observation
+only, and the per-layout geometry it caches is a pure function of the observation.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from weakref import WeakKeyDictionary
+
+import numpy as np
+
+from planners.base import Planner
+from planners.greedy import dwell_or_none, go_recharge
+from planners.navigation import (
+    affordable,
+    head_for_relay,
+    layout,
+    nearest_safe_steps,
+    relay_in_range,
+    slot_energy,
+    steps_into_range,
+    trip_slots,
+)
+from simulator.moves import Move
+from simulator.observation import Decision, Observation
+
+NEG = -np.inf
+
+
+@lru_cache(maxsize=64)
+def _reduction(radius: float) -> tuple[int, np.ndarray]:
+    """navigation's reduction table as an array: reduction[dx, dy] for offsets clipped to floor(r)."""
+    big = int(np.floor(radius + 1e-9))
+    red = np.array([[dx + dy - steps_into_range(0, 0, dx, dy, radius) for dy in range(big + 1)]
+                    for dx in range(big + 1)], dtype=np.int64)
+    return big, red
+
+
+def _steps(px, py, tx, ty, radius: float) -> np.ndarray:
+    """``navigation.steps_into_range``, vectorised over NumPy arrays of cells."""
+    big, red = _reduction(radius)
+    dx, dy = np.abs(px - tx), np.abs(py - ty)
+    return dx + dy - red[np.minimum(dx, big), np.minimum(dy, big)]
+
+
+_edges: WeakKeyDictionary = WeakKeyDictionary()  # Layout -> each relay's shortest edge
+
+
+def _nearest_edges(obs: Observation, rx: np.ndarray, ry: np.ndarray, back: np.ndarray) -> np.ndarray:
+    """Per relay, the fewest slots from it into another relay's range or to a safe spot (as
+    ``Layout.back`` counts it); cached per layout, so it is a pure function of the observation."""
+    geo = layout(obs)
+    found = _edges.get(geo)
+    if found is None:
+        found = back.copy()
+        for i in range(0, len(rx), 256):  # rows in chunks: bounded memory for large layouts
+            block = np.maximum(1, _steps(rx[i:i + 256, None], ry[i:i + 256, None], rx[None, :], ry[None, :], obs.range_cells))
+            block[np.arange(len(block)), np.arange(i, i + len(block))] = np.iinfo(np.int64).max
+            found[i:i + 256] = np.minimum(found[i:i + 256], block.min(axis=1))
+        _edges[geo] = found
+    return found
+
+
+@lru_cache(maxsize=64)
+def _levels(n: int, depth: int) -> tuple[list[tuple[np.ndarray | None, np.ndarray]], np.ndarray, np.ndarray]:
+    """The ordered sequences of 1..depth distinct indices below n, by length, each level in
+    lexicographic order and built by appending one stop to a sequence of the level before:
+    per level (parent index in the level before or None, appended stop); then, over all levels in
+    that order, each sequence's first stop and the stops it visits (S x n)."""
+    levels = [(None, np.arange(n))]
+    seqs = [(j,) for j in range(n)]
+    every = list(seqs)
+    for _ in range(1, min(depth, n)):
+        grown = [(pi, seq + (j,)) for pi, seq in enumerate(seqs) for j in range(n) if j not in seq]
+        seqs = [seq for _, seq in grown]
+        every += seqs
+        levels.append((np.array([pi for pi, _ in grown]), np.array([seq[-1] for seq in seqs])))
+    visited = np.zeros((len(every), n), dtype=bool)
+    for i, seq in enumerate(every):
+        visited[i, list(seq)] = True
+    return levels, np.array([seq[0] for seq in every]), visited
+
+
+class LookaheadPlanner(Planner):
+    name = "lookahead"
+    description = (
+        "receding horizon: best expected bits per joule over the next 1..3 stops (or parking on a "
+        "safe spot until waiting would lose data), from per-relay inflow estimates; greedy's energy guard"
+    )
+
+    def __init__(
+        self,
+        candidates: int = 8,
+        depth: int = 3,
+        waits: tuple[int, ...] = (1, 4, 16, 64),
+        drop_weight: float = 2.0,
+        inflow_margin: float = 0.5,
+    ):
+        if candidates < 1 or depth < 1:
+            raise ValueError("candidates and depth must be at least 1")
+        if any(w < 1 for w in waits):
+            raise ValueError("waits must be positive numbers of slots")
+        self.candidates = int(candidates)
+        self.depth = int(depth)
+        self.waits = tuple(sorted({int(w) for w in waits}))
+        self.drop_weight = float(drop_weight)
+        self.inflow_margin = float(inflow_margin)
+
+    # --- the pieces ----------------------------------------------------------------------------
+
+    def plan(self, obs: Observation) -> tuple[int | None, bool, float]:
+        """The best plan: (column index of its first stop, or None when no plan collects anything;
+        whether it starts now rather than from a safe spot; its score)."""
+        rel = obs.relays
+        k = len(rel.id)
+        if k == 0:
+            return None, False, NEG
+        back_all = np.asarray(layout(obs).back, dtype=np.int64)
+        rx = np.asarray(rel.x, dtype=np.int64)
+        ry = np.asarray(rel.y, dtype=np.int64)
+        now, slot = obs.time_s, obs.slot_s
+        left = obs.horizon_s - now
+        x, y = obs.position
+        r = obs.range_cells
+        per_slot = slot_energy(obs)
+        move_j = obs.move_energy_j
+        hover = Move.hover in obs.allowed_moves
+        on_safe = [x, y] in obs.safe_spots
+        park_j = obs.park_energy_j if hover else move_j
+        dwell_j = (min(move_j, obs.hover_energy_j) if r >= 1 else obs.hover_energy_j) if hover else 2 * move_j
+        budget = obs.link_rate_bps * slot
+
+        buf = np.asarray(rel.buffered_bits, dtype=np.float64)
+        cap = np.asarray(rel.capacity_bits, dtype=np.float64)
+        since = np.array([now if t is None else now - t for t in rel.last_collected_s], dtype=np.float64)
+        rate = buf / np.maximum(since, slot)
+
+        here = np.maximum(1, _steps(x, y, rx, ry, r))
+        h, spot = nearest_safe_steps(x, y, obs)
+        home = np.maximum(1, _steps(spot[0], spot[1], rx, ry, r))
+
+        # rank: bits expected on arrival after the longest wait, per slot of the round trip
+        horizon_t = np.minimum((here + self.waits[-1]) * slot, left)
+        expect = np.minimum(cap, buf + rate * horizon_t)
+        score = expect / (here + back_all)
+        order = np.lexsort((np.arange(k), -score))
+        cand = order[: self.candidates]
+        cand = cand[score[cand] > 0]
+        n = len(cand)
+        if n == 0:
+            return None, False, NEG
+
+        # rows: the plan started now from here, then parked w slots at the nearest safe spot
+        home_waits = list(self.waits) if on_safe else [0, *self.waits]
+        rows = 1 + len(home_waits)
+        first = np.empty((rows, n), dtype=np.int64)
+        first[0] = here[cand]
+        first[1:] = home[cand]
+        t0 = np.zeros(rows)
+        e0 = np.zeros(rows)
+        w = np.asarray(home_waits, dtype=np.float64)
+        t0[1:] = (h + w) * slot
+        e0[1:] = h * move_j + w * park_j
+        spare = obs.energy_j - 1e-6 * obs.battery_j  # as in navigation.affordable
+        at_home = obs.energy_j - h * per_slot
+        refill = obs.battery_j if at_home < obs.recharge_below * obs.battery_j else at_home
+        cap_slots = np.empty(rows)
+        cap_slots[0] = spare / per_slot if per_slot > 0 else np.inf
+        cap_slots[1:] = (refill - 1e-6 * obs.battery_j) / per_slot if per_slot > 0 else np.inf
+
+        cb, cc, crate = buf[cand], cap[cand], rate[cand]
+        hi = crate * (1.0 + self.inflow_margin)
+        cx, cy = rx[cand], ry[cand]
+        pair = np.maximum(1, _steps(cx[:, None], cy[:, None], cx[None, :], cy[None, :], r))
+        back = back_all[cand]
+        rx_j = obs.rx_j_per_bit
+        levels, lead, visited = _levels(n, self.depth)
+
+        # plans level by level (sequences of 1, 2, ... stops), each extending one of the level before
+        done = []  # per level: (energy, slots, end, bits, drops)
+        state = None
+        for parent, stop in levels:
+            if parent is None:
+                travel = first
+                t, energy = t0[:, None], e0[:, None]
+                slots = bits = drops = 0.0
+            else:
+                t, energy, slots, bits, drops = (a[:, parent] for a in state[:5])
+                travel = pair[state[5][parent], stop]
+            arrive = t + travel * slot
+            got = np.minimum(cc[stop], cb[stop] + crate[stop] * arrive)
+            latest = float(arrive.max())
+            if latest > left + 1e-9:
+                got = np.where(arrive <= left + 1e-9, got, 0.0)
+            if (cb + hi * min(latest, left) > cc).any():  # some stop may overflow before it is served
+                drops = drops + np.maximum(0.0, cb[stop] + hi[stop] * np.minimum(arrive, left) - cc[stop])
+            dwell = np.maximum(0.0, np.ceil(got / budget - 1e-9) - 1.0)
+            t = arrive + dwell * slot
+            energy = energy + travel * move_j + dwell * dwell_j + got * rx_j
+            slots = slots + travel + dwell
+            bits = bits + got
+            state = (t, energy, slots, bits, np.broadcast_to(drops, t.shape), stop)
+            home_slots = back[stop]
+            done.append((energy + home_slots * move_j, slots + home_slots, t + home_slots * slot, bits, state[4]))
+        energy, slots, end, bits, drops = (np.concatenate([d[i] for d in done], axis=1) for i in range(5))
+
+        # skipped candidates overflowing before the plan ends
+        clipped = np.minimum(end, left)
+        risky = np.flatnonzero(cb + hi * float(clipped.max()) > cc)
+        if len(risky):
+            over = np.maximum(0.0, cb[risky] + hi[risky] * clipped[:, :, None] - cc[risky])
+            drops = drops + (over * ~visited[:, risky]).sum(axis=2)
+        # Relays a plan skips (all of them, not only the candidates) still hold their data at the
+        # horizon unless trips after the plan fetch it. A tour from a safe spot over them takes at
+        # least the sum of each one's shortest edge (to another relay or a safe spot) plus the
+        # shortest way out of a safe spot; the share of it that no longer fits is counted as lost.
+        at_end = np.minimum(cap, buf + rate * left)
+        held = at_end > 0
+        edge = _nearest_edges(obs, rx, ry, back_all) * held
+        edge_sum = edge.sum() + (back_all[held].min() if held.any() else 0)
+        if float(end.max()) + edge_sum * slot > left:
+            tour = (edge_sum - visited @ edge[cand]) * slot
+            unfetched = 1.0 - np.clip((left - end) / np.maximum(tour, slot), 0.0, 1.0)
+            drops = drops + unfetched * (at_end.sum() - visited @ at_end[cand])
+        # Every plan is scored over the same stretch of time, parked after its own end: the slots a
+        # plan does not fly are spent waiting anyway, so waiting is cheap, not free.
+        window = min(float(end.max()), left)
+        energy = energy + np.maximum(0.0, window - end) * (park_j / slot)
+        net = bits - self.drop_weight * drops
+        value = np.where(net >= 0, net / np.maximum(energy, 1e-12), net)
+        value[(slots > cap_slots[:, None]) | (bits <= 0)] = NEG
+        value[0, ~(here[cand] + back < cap_slots[0])[lead]] = NEG  # greedy's guard on a plan started now
+        best = int(np.argmax(value))
+        row, col = divmod(best, value.shape[1])
+        if value[row, col] == NEG:
+            return None, False, NEG
+        return int(cand[lead[col]]), row == 0, float(value[row, col])
+
+    # --- the contract --------------------------------------------------------------------------
+
+    def decide(self, obs: Observation) -> Decision:
+        stop, now, _ = self.plan(obs)
+        if stop is None or not now:
+            return go_recharge(obs)
+        if stop == relay_in_range(obs):
+            stay = dwell_or_none(obs)
+            if stay is not None:
+                return stay
+        there, back = trip_slots(obs, stop)
+        if not affordable(obs, there + back):
+            return go_recharge(obs)
+        return head_for_relay(obs, stop)
