@@ -10,7 +10,8 @@ Frames: frame 0 is the start (t = 0), then one frame per trace row, then the epi
 (``end_time_s``: the relays brought up to it, as for the metrics). Episodes longer than
 ``max_frames`` are decimated (docs/replay.md): every ``stride``-th row is kept, plus every
 recharge row and the row before it, plus the last row; counters are cumulative, so every kept
-frame shows them exactly.
+frame shows them exactly. The path itself is never decimated: every row's cell is kept, one
+letter per row (``encode_path``).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ MAX_FRAMES = 20_000  # frames in a page at most (a day of 10 s slots is 8,640)
 VALUE_BUDGET = 1_000_000  # numbers per page: max_frames shrinks for many relays (size <= ~5 MB)
 TARGET_FIELDS = ("target_x", "target_y")  # optional trace columns: the planner's chosen cell
 MOVES = ("north", "east", "south", "west")
+STEPS = "abcdefghi"  # a path step (dx, dy) in {-1, 0, 1}^2 as one letter (encode_path)
 ACTIONS = ("start", "north", "east", "south", "west", "hover", "recharge", "end")
 
 
@@ -198,8 +200,6 @@ def replay_data(run_dir: Path, scenario: Scenario, trace: dict[str, list], metri
     last = rows[-1] if rows else None
     idx = [*rows, n]  # the rebuilt arrays' rows of each frame after the start; n = the end
     t = [0.0, *(trace["time_s"][i] for i in rows), end_t]
-    x = [start[0], *(trace["x"][i] for i in rows), trace["x"][last] if n else start[0]]
-    y = [start[1], *(trace["y"][i] for i in rows), trace["y"][last] if n else start[1]]
     e = [battery, *(trace["energy_j"][i] for i in rows), float(metrics.get("final_energy_j", trace["energy_j"][last] if n else battery))]
     a = [0, *(ACTIONS.index(trace["action"][i]) for i in rows), ACTIONS.index("end")]
     collected = [0, *(int(cum_bits[i]) for i in rows), int(cum_bits[-1]) if n else 0]
@@ -230,8 +230,7 @@ def replay_data(run_dir: Path, scenario: Scenario, trace: dict[str, list], metri
                                                    "data_generated_bits", "recharges", "depleted", "end_time_s")
                     if key in metrics},
         "t": [round(v, 3) for v in t],
-        "x": x,
-        "y": y,
+        "path": encode_path(start, trace, float(scenario.slot_s)),
         "e": [round(v) for v in e],
         "a": a,
         "refused": [f + 1 for f, i in enumerate(rows) if trace["refused"][i]],
@@ -247,6 +246,23 @@ def replay_data(run_dir: Path, scenario: Scenario, trace: dict[str, list], metri
         pairs = [(-1, -1), *(trace["target"][i] for i in rows), (-1, -1)]
         data["target"] = [[f, tx, ty] for f, (tx, ty) in enumerate(pairs) if tx >= 0]
     return data
+
+
+def encode_path(start: tuple[int, int], trace: dict[str, list], slot_s: float) -> dict:
+    """Every row's cell, undecimated, one letter per row: ``STEPS[(dx + 1) * 3 + (dy + 1)]``
+    from the previous cell; each row is ``slot_s`` after the previous one unless listed in
+    ``times`` (recharges): [row, time_s]. Rows are numbered from 1 (0 is the start)."""
+    steps, times = [], []
+    px, py, pt = start[0], start[1], 0.0
+    for i, (x, y, t) in enumerate(zip(trace["x"], trace["y"], trace["time_s"]), start=1):
+        dx, dy = x - px, y - py
+        if abs(dx) > 1 or abs(dy) > 1:
+            raise ReplayError(f"trace.csv, row {i}: the node jumps from {[px, py]} to {[x, y]} in one slot")
+        steps.append(STEPS[(dx + 1) * 3 + (dy + 1)])
+        if abs(t - (pt + slot_s)) > 1e-3:
+            times.append([i, round(t, 3)])
+        px, py, pt = x, y, t
+    return {"steps": "".join(steps), "times": times}
 
 
 def _deltas(values: list[int]) -> list[int]:

@@ -10,7 +10,16 @@ SCRIPT = r"""
 (function () {
   const D = JSON.parse(document.getElementById("replay-data").textContent);
   const N = D.t.length, K = D.relays.length, M = D.grid, SLOT = D.slot_s;
-  const T = Float64Array.from(D.t), X = Float64Array.from(D.x), Y = Float64Array.from(D.y), E = Float64Array.from(D.e);
+  const T = Float64Array.from(D.t), E = Float64Array.from(D.e);
+  const steps = D.path.steps, PN = steps.length + 2;  // the undecimated path: the start, every row, the end
+  const PX = new Float64Array(PN), PY = new Float64Array(PN), PT = new Float64Array(PN);
+  PX[0] = D.start[0]; PY[0] = D.start[1];
+  const jumps = new Map(D.path.times.map(function (p) { return [p[0], p[1]]; }));  // rows not one slot after the previous
+  for (let i = 1; i <= steps.length; i++) {
+    const c = steps.charCodeAt(i - 1) - 97; PX[i] = PX[i - 1] + Math.floor(c / 3) - 1; PY[i] = PY[i - 1] + c % 3 - 1;
+    PT[i] = jumps.has(i) ? jumps.get(i) : PT[i - 1] + SLOT;
+  }
+  PX[PN - 1] = PX[PN - 2]; PY[PN - 1] = PY[PN - 2]; PT[PN - 1] = Math.max(PT[PN - 2], T[N - 1]);
   const A = D.a.map(function (i) { return D.actions[i]; });
   function cumulative(d) { const o = new Float64Array(d.length); let s = 0; for (let i = 0; i < d.length; i++) { s += d[i]; o[i] = s; } return o; }
   const COL = cumulative(D.collected), DROP = cumulative(D.dropped), REC = cumulative(D.recharges), BUF = D.buffered;
@@ -31,7 +40,8 @@ SCRIPT = r"""
   function fmtTime(s) { const h = Math.floor(s / 3600), m = Math.floor(s % 3600 / 60), x = Math.floor(s % 60); return String(h).padStart(2, "0") + ":" + String(m).padStart(2, "0") + ":" + String(x).padStart(2, "0"); }
   function px(x) { return ox + (x + 0.5) * cell; }
   function py(y) { return oy + (M - 0.5 - y) * cell; }
-  function frameAt(t) { let lo = 0, hi = N - 1; while (lo < hi) { const mid = (lo + hi + 1) >> 1; if (T[mid] <= t) lo = mid; else hi = mid - 1; } return lo; }
+  function search(A, n, t) { let lo = 0, hi = n - 1; while (lo < hi) { const mid = (lo + hi + 1) >> 1; if (A[mid] <= t) lo = mid; else hi = mid - 1; } return lo; }
+  function frameAt(t) { return search(T, N, t); }
   function lastBefore(list, f) { let lo = 0, hi = list.length - 1, best = -1; while (lo <= hi) { const mid = (lo + hi) >> 1; if (list[mid] <= f) { best = list[mid]; lo = mid + 1; } else hi = mid - 1; } return best; }
   function fillColour(v) { return "hsl(" + Math.round(130 * (1 - v)) + ", 70%, " + (48 - 6 * v) + "%)"; }
 
@@ -80,26 +90,24 @@ SCRIPT = r"""
     c.strokeStyle = "#344054"; c.lineWidth = 1.2; c.strokeRect(x - w / 2, y - w / 2, w, w);
     c.fillStyle = "#101828"; c.font = Math.round(Math.max(9, cell * 0.32)) + "px system-ui, sans-serif"; c.textAlign = "center"; c.textBaseline = "bottom";
     c.fillText(String(k), x, y - w / 2 - 1);
+    if (D.fill[k][f] > 0) { c.textBaseline = "top"; c.font = Math.round(Math.max(8, cell * 0.26)) + "px system-ui, sans-serif"; c.fillText((D.fill[k][f] / 10).toFixed(D.fill[k][f] < 100 ? 1 : 0) + "%", x, y + w / 2 + 1); }
     const lo = lastBefore(overflowAt[k], f);
     if (lo >= 0 && t - T[lo] <= FLASH_S && Math.floor(clock / 250) % 2 === 0) {
       c.strokeStyle = "#dc2626"; c.lineWidth = 3; c.strokeRect(x - w / 2 - 3, y - w / 2 - 3, w + 6, w + 6);
     }
   }
-  function position(f, t) {
-    if (f >= N - 1 || !(t > T[f])) return [X[f], Y[f], E[f]];
-    const g = Math.min(1, (t - T[f]) / Math.max(1e-9, T[f + 1] - T[f]));
-    return [X[f] + (X[f + 1] - X[f]) * g, Y[f] + (Y[f + 1] - Y[f]) * g, E[f] + (E[f + 1] - E[f]) * g];
-  }
+  function lerp(V, W, i, n, t) { if (i >= n - 1 || !(t > W[i])) return V[i]; const g = Math.min(1, (t - W[i]) / Math.max(1e-9, W[i + 1] - W[i])); return V[i] + (V[i + 1] - V[i]) * g; }
+  function position(f, t) { const j = search(PT, PN, t); return [lerp(PX, PT, j, PN, t), lerp(PY, PT, j, PN, t), lerp(E, T, f, N, t), j]; }
   function draw(clock) {
     const f = frameAt(now), p = position(f, now), charging = f + 1 < N && A[f + 1] === "recharge" && now > T[f];
     ctx.setTransform(1, 0, 0, 1, 0, 0); ctx.drawImage(background, 0, 0); ctx.scale(dpr, dpr);
     for (let k = 0; k < K; k++) drawRelay(ctx, k, f, now, clock);
     ctx.lineCap = "round";  // the trail: the last TRAIL_S seconds, older segments fainter
-    let j = f, prevX = px(p[0]), prevY = py(p[1]);
-    while (j >= 0 && now - T[j] <= TRAIL_S) {
-      const age = (now - T[j]) / TRAIL_S;
+    let j = p[3], prevX = px(p[0]), prevY = py(p[1]);
+    while (j >= 0 && now - PT[j] <= TRAIL_S) {
+      const age = (now - PT[j]) / TRAIL_S;
       ctx.strokeStyle = "rgba(37, 99, 235, " + (0.85 * (1 - age) + 0.05).toFixed(3) + ")"; ctx.lineWidth = Math.max(1.5, cell * 0.16 * (1 - age * 0.7));
-      ctx.beginPath(); ctx.moveTo(prevX, prevY); prevX = px(X[j]); prevY = py(Y[j]); ctx.lineTo(prevX, prevY); ctx.stroke(); j--;
+      ctx.beginPath(); ctx.moveTo(prevX, prevY); prevX = px(PX[j]); prevY = py(PY[j]); ctx.lineTo(prevX, prevY); ctx.stroke(); j--;
     }
     const nx = px(p[0]), ny = py(p[1]);
     if (served[f] >= 0 && !charging) {
@@ -171,15 +179,17 @@ SCRIPT = r"""
   window.__replaySelftest = function (mode) {
     const out = {frames: N, rows: D.decimation.rows, mode: mode};
     if (mode === "play") {  // the real playback path, driven by a fake clock: the whole episode
-      const t0 = performance.now(); let draws = 0, worst = 0, clock = 0;
+      const t0 = performance.now(), ms = []; let clock = 0;
       now = 0; setPlaying(true);
-      while (playing && draws < 1e6) { const a = performance.now(); clock += 1000 / 60; loop.step(clock); draws++; worst = Math.max(worst, performance.now() - a); }
-      out.played = {draws: draws, reached_s: now, ms_total: Math.round(performance.now() - t0), ms_worst_draw: +worst.toFixed(2)};
+      while (playing && ms.length < 1e6) { const a = performance.now(); clock += 1000 / 60; loop.step(clock); ms.push(performance.now() - a); }
+      const sorted = ms.slice().sort(function (p, q) { return p - q; }), pct = function (p) { return +sorted[Math.min(sorted.length - 1, Math.floor(p * sorted.length))].toFixed(2); };
+      out.played = {draws: ms.length, reached_s: now, ms_total: Math.round(performance.now() - t0), ms_median: pct(0.5), ms_p99: pct(0.99), ms_worst: pct(1)};
     }
     slider.value = String(N - 1); slider.dispatchEvent(new Event("input"));  // scrub to the end
     const v = function (id) { return Number($(id).dataset.value); };
     out.final = {frame: Number(slider.value), time_s: now, collected_bits: v("c-collected"), dropped_bits: v("c-dropped"),
-      buffered_bits: v("c-buffered"), generated_bits: v("c-generated"), recharges: v("c-recharges"), energy_j: v("gauge"), status: $("status").textContent};
+      buffered_bits: v("c-buffered"), generated_bits: v("c-generated"), recharges: v("c-recharges"), energy_j: v("gauge"), status: $("status").textContent,
+      cell: position(N - 1, now).slice(0, 2), path_rows: PN - 2};
     return out;
   };
   loop.step = function (clock) { if (playing) { if (last !== null) advance(Math.min(0.1, (clock - last) / 1000) * speed); last = clock; } draw(clock); };

@@ -71,13 +71,24 @@ def test_replay_command_rebuilds_the_page_from_the_run_folder(day, tmp_path):
     data = page_data(page)
     rows = sum(1 for _ in open(run_dir / "trace.csv")) - 1
     assert data["decimation"] == {"rows": rows, "frames": rows + 2, "stride": 1, "max_frames": max_frames_for(6)}
-    assert len(data["t"]) == len(data["x"]) == len(data["fill"][0]) == rows + 2
+    assert len(data["t"]) == len(data["e"]) == len(data["fill"][0]) == rows + 2 and len(data["path"]["steps"]) == rows
     assert sum(data["collected"]) == metrics["data_collected_bits"]
     assert sum(data["dropped"]) == metrics["data_dropped_bits"]
     assert data["buffered"][-1] == metrics["data_buffered_bits"]
     assert sum(data["recharges"]) == metrics["recharges"]
     assert data["t"][-1] == metrics["end_time_s"]
     assert "target" not in data  # the trace does not record the planner's target (docs/replay.md)
+    x, y, cells = *data["start"], []
+    for step in data["path"]["steps"]:  # the undecimated path decodes to the trace's cells
+        code = "abcdefghi".index(step)
+        x, y = x + code // 3 - 1, y + code % 3 - 1
+        cells.append([x, y])
+    with open(run_dir / "trace.csv") as f:
+        trace = list(csv.DictReader(f))
+    assert cells == [[int(r["x"]), int(r["y"])] for r in trace]
+    timed = {row: t for row, t in data["path"]["times"]}  # rows not one slot after the previous: recharges
+    assert {i for i, r in enumerate(trace, start=1) if r["action"] == "recharge"} == set(timed)
+    assert all(timed[i] == float(trace[i - 1]["time_s"]) for i in timed)
 
 
 def test_the_rebuilt_buffers_are_the_episodes_own(day):
@@ -167,6 +178,7 @@ def test_the_page_plays_a_whole_day_in_chromium_and_ends_on_the_metrics(day, tmp
     assert final["generated_bits"] == metrics["data_generated_bits"]
     assert final["recharges"] == metrics["recharges"]
     assert final["energy_j"] == round(metrics["final_energy_j"])
+    assert final["path_rows"] == rows and final["cell"] == [sim.trace.x[-1], sim.trace.y[-1]]
     shot = tmp_path / "replay-noon.png"
     _, shot_seconds = chromium(tmp_path, page.as_uri() + "?t=43200", f"--screenshot={shot}", "--window-size=1200,900")
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -200,3 +212,29 @@ def test_trajectory_figures_label_the_grid_and_keep_the_markers_on_top(day, tmp_
     out = tmp_path / "trajectory.png"
     plot_trajectory(sim, out)  # a day: four 6 h panels
     assert matplotlib.image.imread(out).shape[1] > 1000
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)")
+def test_a_decimated_page_with_planner_targets_plays_without_errors(day, tmp_path):
+    """Target columns, when a trace has them, are drawn; a decimated page still ends on the metrics."""
+    run_dir, scenario, sim, metrics = day
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.json").write_bytes((run_dir / "metrics.json").read_bytes())
+    rows = list(csv.reader(open(run_dir / "trace.csv")))
+    cells = [r["cell"] for r in metrics["relays"]]
+    with open(run / "trace.csv", "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow([*rows[0], "target_x", "target_y"])
+        for i, row in enumerate(rows[1:]):
+            target = cells[(i // 50) % len(cells)] if i % 7 else ["", ""]
+            w.writerow([*row, *target])
+    page = write_replay(run, scenario, plan=sim.plan, max_frames=1500)
+    data = page_data(page)
+    assert data["decimation"]["stride"] > 1 and len(data["t"]) <= 1502 and len(data["target"]) > 1000
+    dom, _ = chromium(tmp_path, page.as_uri() + "?selftest=play", "--dump-dom")
+    check = json.loads(html.unescape(SELFTEST.search(dom).group(1)))
+    assert check["errors"] == [] and check["frames"] == len(data["t"])
+    assert check["final"]["collected_bits"] == metrics["data_collected_bits"]
+    assert check["final"]["buffered_bits"] == metrics["data_buffered_bits"]
+    assert check["final"]["recharges"] == metrics["recharges"]
