@@ -1,10 +1,12 @@
 """TSP: cycle a near-optimal tour over the relays.
 
-The tour is solved with fast-tsp on the Manhattan distances between relay cells (exactly for up to
-20 relays; single-threaded local search with a fixed time budget above that, which converges to the
-same tour run after run on our instances) and cached per relay set, so it is re-solved exactly
-when relays appear or vanish. The next stop follows the tour from the relay visited most recently,
-read from the observation's ``last_visited_s``, so the planner is stateless.
+The tour is solved on the Manhattan distances between relay cells: exactly by fast-tsp for up to
+20 relays (Held-Karp), and above that by our own iterated local search (2-opt and Or-opt moves,
+best improvement, with double-bridge kicks from a fixed-seed generator) bounded by a count of
+kicks and of distance-matrix cells evaluated, never by wall time, so the tour is the same on any
+machine under any load. It is cached per relay set, so it is re-solved exactly when relays appear
+or vanish. The next stop follows the tour from the relay visited most recently, read from the
+observation's ``last_visited_s``, so the planner is stateless.
 While the relay in range still has data the node stays to empty it. It goes to the nearest safe
 spot when the next leg plus the way back to a safe spot would not fit the energy left.
 """
@@ -21,11 +23,117 @@ from planners.greedy import dwell_or_none, go_recharge
 from planners.navigation import affordable, head_for_relay, trip_slots
 from simulator.observation import Decision, Observation
 
-SOLVE_SECONDS = 0.2
+EXACT_MAX = 20  # fast-tsp solves up to this many relays exactly
+SOLVE_SECONDS = 0.2  # fast-tsp's argument; unused by its exact solver (<= EXACT_MAX relays)
+KICKS = 300  # double-bridge perturbations of the local search (matches fast-tsp on large.yaml)
+MAX_CELLS = 200_000_000  # distance-matrix cells the local search may evaluate (~3 s at 1,000 relays)
+
+
+class _LocalSearch:
+    """Iterated local search over a symmetric integer distance matrix, deterministic.
+
+    Moves are taken best-first (ties: the lowest index), so every step is a pure function of the
+    tour; kicks alternate a double bridge anywhere and one within 30 positions, from
+    ``default_rng(n)``; a kicked tour replaces the best when it is no longer.
+    """
+
+    def __init__(self, d: np.ndarray, max_cells: int = MAX_CELLS):
+        self.d = d
+        self.n = n = len(d)
+        self.left = max_cells
+        i, j = np.triu_indices(n, 2)
+        keep = ~((i == 0) & (j == n - 1))  # the two edges of a 2-opt move must not touch
+        self.pi, self.pj = i[keep], j[keep]
+
+    def cost(self, t: np.ndarray) -> int:
+        return int(self.d[t, np.roll(t, -1)].sum())
+
+    def _charge(self, cells: int) -> bool:
+        self.left -= cells
+        return self.left >= 0
+
+    def two_opt(self, t: np.ndarray) -> np.ndarray | None:
+        d, pi, pj = self.d, self.pi, self.pj
+        if not self._charge(4 * len(pi)):
+            return None
+        a, b = t, np.roll(t, -1)
+        gain = d[a[pi], a[pj]] + d[b[pi], b[pj]] - d[a[pi], b[pi]] - d[a[pj], b[pj]]
+        k = int(np.argmin(gain))
+        if gain[k] >= 0:
+            return None
+        i, j = int(pi[k]), int(pj[k])
+        t = t.copy()
+        t[i + 1 : j + 1] = t[i + 1 : j + 1][::-1]
+        return t
+
+    def or_opt(self, t: np.ndarray) -> np.ndarray | None:
+        """Move a run of 1 to 3 relays elsewhere in the tour, either way round."""
+        d, n = self.d, self.n
+        pos = np.arange(n)
+        best_delta, best = 0, None
+        for length in (1, 2, 3):
+            if length > n - 3 or not self._charge(4 * n * n):
+                break
+            s0, se = t, t[(pos + length - 1) % n]  # the run starting at position i
+            p, q = t[(pos - 1) % n], t[(pos + length) % n]
+            removed = d[p, s0] + d[se, q] - d[p, q]
+            u, v = t, t[(pos + 1) % n]  # inserted between positions j and j + 1
+            base = d[u, v][None, :]
+            off = (pos[None, :] - pos[:, None]) % n  # j - i: the edge may not touch the run
+            bad = (off >= n - 1) | (off <= length - 1)
+            for flip, ins in (
+                (False, d[u[None, :], s0[:, None]] + d[se[:, None], v[None, :]] - base),
+                (True, d[u[None, :], se[:, None]] + d[s0[:, None], v[None, :]] - base),
+            ):
+                delta = np.where(bad, 0, ins - removed[:, None])
+                k = int(np.argmin(delta))
+                if delta.flat[k] < best_delta:
+                    best_delta, best = int(delta.flat[k]), (k // n, k % n, length, flip)
+        if best is None:
+            return None
+        i, j, length, flip = best
+        run = [int(t[(i + m) % n]) for m in range(length)]
+        if flip:
+            run.reverse()
+        rest = [int(t[(i + length + m) % n]) for m in range(n - length)]
+        at = rest.index(int(t[j])) + 1
+        return np.asarray(rest[:at] + run + rest[at:], dtype=np.int64)
+
+    def descend(self, t: np.ndarray) -> np.ndarray:
+        while True:
+            nxt = self.two_opt(t)
+            if nxt is None:
+                nxt = self.or_opt(t)
+            if nxt is None:
+                return t
+            t = nxt
+
+    def solve(self, start: list[int], kicks: int = KICKS) -> list[int]:
+        n = self.n
+        rng = np.random.default_rng(n)  # fixed: the same cells give the same tour
+        best = self.descend(np.asarray(start, dtype=np.int64))
+        best_cost = self.cost(best)
+        for k in range(kicks):
+            if self.left <= 0:
+                break
+            if k % 2 == 0:
+                rot = best
+                a, b, c = np.sort(rng.choice(np.arange(1, n), size=3, replace=False))
+            else:
+                rot = np.roll(best, -int(rng.integers(n)))
+                a, b, c = np.sort(rng.choice(np.arange(1, min(n - 1, 30) + 1), size=3, replace=False))
+            t = self.descend(np.concatenate([rot[:a], rot[b:c], rot[a:b], rot[c:]]))
+            cost = self.cost(t)
+            if cost <= best_cost:
+                best, best_cost = t, cost
+        return best.tolist()
 
 
 def solve_tour(cells: list[tuple[int, int]], duration_s: float = SOLVE_SECONDS) -> list[int]:
-    """A closed tour over ``cells`` as a list of indices, starting at 0, in canonical direction."""
+    """A closed tour over ``cells`` as a list of indices, starting at 0, in canonical direction.
+
+    Deterministic: the same cells give the same tour on any machine and under any load.
+    """
     n = len(cells)
     if n <= 3:
         return list(range(n))
@@ -33,7 +141,10 @@ def solve_tour(cells: list[tuple[int, int]], duration_s: float = SOLVE_SECONDS) 
     dists = np.abs(pts[:, None, :] - pts[None, :, :]).sum(axis=-1)
     if int(dists.max()) == 0:
         return list(range(n))
-    tour = fast_tsp.find_tour(dists.tolist(), duration_seconds=duration_s, max_threads=1, stop_when_converged=True)
+    if n <= EXACT_MAX:
+        tour = fast_tsp.find_tour(dists.tolist(), duration_seconds=duration_s, max_threads=1, stop_when_converged=True)
+    else:
+        tour = _LocalSearch(dists).solve(fast_tsp.greedy_nearest_neighbor(dists.tolist()))
     start = tour.index(0)
     tour = tour[start:] + tour[:start]
     if tour[1] > tour[-1]:
@@ -50,7 +161,7 @@ def tour_length(cells: list[tuple[int, int]], tour: list[int]) -> int:
 
 class TSPPlanner(Planner):
     name = "tsp"
-    description = "cycle a near-optimal tour over the relays (fast-tsp), recharging when needed"
+    description = "cycle a near-optimal tour over the relays (exact or deterministic local search), recharging when needed"
 
     def __init__(self, cache_size: int = 256):
         self._tours: OrderedDict[tuple, dict[int, int]] = OrderedDict()

@@ -14,7 +14,7 @@ from simulator.trace import TRACE_FIELDS as TRACE_COLUMNS
 
 
 def metrics_json(metrics: dict) -> str:
-    return json.dumps(metrics, indent=2, sort_keys=True) + "\n"
+    return json.dumps(metrics, indent=2, sort_keys=True, allow_nan=False) + "\n"  # strict JSON: no NaN/Infinity
 
 
 def trace_csv(sim: Simulation) -> str:
@@ -27,8 +27,9 @@ def trace_csv(sim: Simulation) -> str:
 
 
 def write_episode(sim: Simulation, metrics: dict, out: Path, plots: bool = True) -> list[Path]:
+    metrics_text = metrics_json(metrics)  # before anything is written: a NaN fails here
     out.mkdir(parents=True, exist_ok=True)
-    atomic.write_text(out / "metrics.json", metrics_json(metrics))
+    atomic.write_text(out / "metrics.json", metrics_text)
     atomic.write_text(out / "trace.csv", trace_csv(sim))
     written = [out / "metrics.json", out / "trace.csv"]
     if plots:

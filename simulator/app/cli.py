@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import re
 import sys
 from pathlib import Path
 from typing import Optional
@@ -16,11 +18,23 @@ from simulator.app.compare.cli import compare
 from simulator.app.console import console, err_console, fail, scenario_or_exit
 from simulator.app.floor import floor
 from simulator.app.train_cli import train
+from simulator.budget import DEFAULT_LIMITS, Limits, limits_with
 from simulator.scenario import Scenario
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Mobile data collection in cluster-based IoT networks.")
 
 DEFAULT_PLANNER = "dqn-target"  # meets the issue-3 quality floor; see docs/dqn.md
+_SAFE = re.compile(r"[^A-Za-z0-9._:-]")  # a planner name in the default output folder's name
+MAX_PACKETS_HELP = f"work budget: packet draws allowed (default {DEFAULT_LIMITS.max_packets:g}; docs/model.md, Limits)"
+MAX_SLOTS_HELP = f"work budget: slots allowed (default {DEFAULT_LIMITS.max_slots:g}; docs/model.md, Limits)"
+
+
+def budget_limits(max_packets: float | None, max_slots: float | None) -> Limits:
+    """The default budget with the command's --max-packets / --max-slots, checked."""
+    for flag, value in (("--max-packets", max_packets), ("--max-slots", max_slots)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            fail(f"{flag}: must be a positive finite number (got {value:g})")
+    return limits_with(max_packets=max_packets, max_slots=max_slots)
 
 
 def summary_table(m: dict, title: str) -> Table:
@@ -59,6 +73,8 @@ def run(
         None, "--planner-url", help="ask the planner service at this URL (http://HOST:PORT) for every move"
     ),
     model: Optional[Path] = typer.Option(None, "--model", help="model file for a learned planner (default: the shipped one)"),
+    max_packets: Optional[float] = typer.Option(None, "--max-packets", help=MAX_PACKETS_HELP),
+    max_slots: Optional[float] = typer.Option(None, "--max-slots", help=MAX_SLOTS_HELP),
 ) -> None:
     """Run one episode and write metrics.json, trace.csv, trajectory.png and timeline.png."""
     from planners.registry import UnknownPlannerError, make_planner
@@ -66,7 +82,7 @@ def run(
 
     from simulator.app.remote import RemotePlanner, RemotePlannerError
 
-    s = scenario_or_exit(scenario, seed)
+    s = scenario_or_exit(scenario, seed, budget_limits(max_packets, max_slots))
     if model is not None and planner_url:
         fail("--model: the planner service loads its own model (see `collector-sim serve --dqn-model`); drop --model or --planner-url")
     try:
@@ -82,7 +98,7 @@ def run(
         fail(f"--planner: {e}")
     except (OSError, ValueError) as e:
         fail(f"--planner {planner}: could not be loaded: {e}")
-    out = out or Path("runs") / f"{s.name}-{planner}-{s.seed}"
+    out = out or Path("runs") / f"{s.name}-{_SAFE.sub('_', planner)}-{s.seed}"
     total = int(s.horizon_s)
     try:
         if quiet:
@@ -101,25 +117,37 @@ def run(
                 sim, metrics = run_episode(s, agent, on_slot=tick)
     except RemotePlannerError as e:
         fail(f"--planner-url: {e}")
+    except MemoryError:
+        fail(f"{scenario}: the episode ran out of memory; lower the scenario's work (docs/model.md, Limits)")
     from simulator.outputs import write_episode
 
     try:
         written = write_episode(sim, metrics, out, plots=not no_plots)
     except OSError as e:
         fail(f"--out {out}: cannot write the results: {e}")
+    except ValueError as e:  # a non-finite number: strict JSON refuses it rather than write "NaN"
+        fail(f"{scenario}: the results are not finite numbers, nothing was written: {e}")
     if not quiet:
         console.print(summary_table(metrics, f"{s.name} / {planner} / seed {s.seed}"))
         console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
 
 
 @app.command()
-def validate(scenario: Path = typer.Argument(..., help="scenario YAML file")) -> None:
-    """Check a scenario file; print what it describes."""
-    s = scenario_or_exit(scenario)
+def validate(
+    scenario: Path = typer.Argument(..., help="scenario YAML file"),
+    max_packets: Optional[float] = typer.Option(None, "--max-packets", help=MAX_PACKETS_HELP),
+    max_slots: Optional[float] = typer.Option(None, "--max-slots", help=MAX_SLOTS_HELP),
+) -> None:
+    """Check a scenario file and its work budget; print what it describes."""
+    from simulator.budget import estimate
+
+    s = scenario_or_exit(scenario, limits=budget_limits(max_packets, max_slots))
+    w = estimate(s)
     console.print(
         f"{scenario}: ok - {s.name}: {s.grid.size}x{s.grid.size} grid, {s.relay_count} relays, "
         f"{sum(c.nodes * c.count for c in s.clusters)} IoT nodes, {s.mobile.platform.type}, "
-        f"horizon {s.horizon_s:g} s, slot {s.slot_s:g} s",
+        f"horizon {s.horizon_s:g} s, slot {s.slot_s:g} s; about {w.packets:.3g} packets "
+        f"({w.draws:.3g} drawn), up to {w.slots:g} slots",
         highlight=False,
     )
 
@@ -127,7 +155,7 @@ def validate(scenario: Path = typer.Argument(..., help="scenario YAML file")) ->
 @app.command()
 def schema() -> None:
     """Print the scenario JSON schema (for editors)."""
-    sys.stdout.write(json.dumps(Scenario.model_json_schema(), indent=2) + "\n")
+    sys.stdout.write(json.dumps(Scenario.model_json_schema(), indent=2, allow_nan=False) + "\n")
 
 
 @app.command()

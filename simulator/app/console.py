@@ -9,7 +9,10 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
+from simulator.budget import DEFAULT_LIMITS, Limits
 from simulator.scenario import Scenario, ScenarioError, load_scenario
+from simulator.scenario_limits import MAX_SEED
+from simulator.scenario_model import SEED
 
 USAGE_ERROR = 2  # bad input: a file, a field, an option; every such error exits with this code
 
@@ -23,9 +26,18 @@ def fail(message: str, code: int = USAGE_ERROR) -> NoReturn:
     raise typer.Exit(code)
 
 
-def scenario_or_exit(path: Path, seed: int | None = None) -> Scenario:
+def scenario_or_exit(path: Path, seed: int | None = None, limits: Limits | None = DEFAULT_LIMITS) -> Scenario:
+    """The scenario at ``path`` (with ``--seed`` applied), or exit 2 naming the problem.
+
+    The work budget is checked against ``limits`` (None: skipped); the seed does not change it.
+    """
+    if seed is not None:
+        try:  # the file's seed bounds, checked before reading anything
+            SEED.validate_python(seed)
+        except ValueError:
+            fail(f"--seed: must be an integer from 0 to {MAX_SEED} (got {seed})")
     try:
-        s = load_scenario(path)
+        s = load_scenario(path, limits=limits)
+        return s.with_seed(seed) if seed is not None else s
     except ScenarioError as e:
         fail(str(e))
-    return s.with_seed(seed) if seed is not None else s

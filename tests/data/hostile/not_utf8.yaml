@@ -1,0 +1,2 @@
+# expect: not a UTF-8 text file
+name: café

@@ -1,0 +1,12 @@
+# expect: ok
+name: merge
+horizon_s: 600
+grid: {size: 10, cell_m: 100}
+clusters:
+  - &c {relay: [3, 3], nodes: 5, radius_m: 100, traffic: {profile: constant, rate: 0.01}}
+  - {<<: *c, relay: [6, 6]}
+relays: {buffer_bits: 100000}
+link: {rate_bps: 250000}
+mobile: {platform: {type: uav}, battery_j: 360000, recharge_power_w: 400}
+safe_spots: [[0, 0]]
+reward: {data_threshold_bits: 50000, energy_threshold_j: 1300}

@@ -1,0 +1,2 @@
+# expect: nested
+name: &a [*a]

@@ -1,0 +1,3 @@
+# expect: must be a mapping
+- 1
+- 2
