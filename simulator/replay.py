@@ -20,16 +20,19 @@ import csv
 import json
 import math
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from simulator import atomic
+from simulator.model import Simulation
 from simulator.relays import RelayBank
 from simulator.scenario import Scenario, ScenarioError, parse_scenario
-from simulator.trace import TRACE_FIELDS
+from simulator.trace import TRACE_FIELDS, Trace
 from simulator.traffic import TrafficPlan, build_traffic
 
+CSV_TIME_TOLERANCE_S = 5e-4  # trace.csv writes times to the millisecond
 MAX_FRAMES = 20_000  # frames in a page at most (a day of 10 s slots is 8,640)
 VALUE_BUDGET = 1_000_000  # numbers per page: max_frames shrinks for many relays (size <= ~5 MB)
 TARGET_FIELDS = ("target_x", "target_y")  # optional trace columns: the planner's chosen cell
@@ -40,6 +43,10 @@ ACTIONS = ("start", "north", "east", "south", "west", "hover", "recharge", "end"
 
 class ReplayError(ValueError):
     """The run folder cannot be replayed (a file missing or not matching); the message says why."""
+
+
+class ReplayWarning(UserWarning):
+    """The page was written, but a rebuilt total differs from metrics.json (shown on the page too)."""
 
 
 def max_frames_for(relays: int) -> int:
@@ -116,32 +123,41 @@ def run_scenario(run_dir: Path, metrics: dict, scenario: Scenario | None = None)
     return scenario
 
 
-def rebuild(plan: TrafficPlan, trace: dict[str, list], end_time_s: float) -> dict[str, np.ndarray]:
-    """Per row (and the end): each relay's buffered bits and the cumulative drops, by relay."""
+def rebuild(plan: TrafficPlan, trace: dict[str, list], end_time_s: float, tolerance_s: float = 0.0) -> dict[str, np.ndarray]:
+    """Per row (and the end): each relay's buffered bits and the cumulative drops, by relay.
+
+    ``tolerance_s``: how far the trace's times may be from the model's (trace.csv rounds them to
+    the millisecond). A row takes in the arrivals up to its time, and those up to ``t + tolerance_s``
+    when its collection needs them (the model had them buffered).
+    """
     bank = RelayBank(plan)
     k, n = bank.count, len(trace["time_s"])
     buffered = np.zeros((n + 1, k), dtype=np.int64)
     dropped = np.zeros((n + 1, k), dtype=np.int64)
     times, bits, relay = trace["time_s"], trace["bits"], trace["relay"]
+    top = plan.horizon_s
     for i in range(n):
-        t = min(times[i], plan.horizon_s)
-        bank.sync(t)
+        t = min(times[i], top)
+        bank.sync(max(bank.now, t))
         if bits[i] > 0:
             if not 0 <= relay[i] < k:
                 raise ReplayError(f"trace.csv, row {i + 1}: collected from relay {relay[i]}, the scenario has {k}")
+            if tolerance_s and bank.buffered[relay[i]] < bits[i]:
+                bank.sync(min(top, t + tolerance_s))
             got = bank.collect(relay[i], bits[i], t)
             if got != bits[i]:
                 raise ReplayError(f"trace.csv, row {i + 1}: {bits[i]} bits collected from relay {relay[i]}, "
                                   f"which buffers only {got} in this scenario: the trace is of another world")
         buffered[i] = bank.buffered
         dropped[i] = bank.dropped_bits
-    bank.sync(min(max(end_time_s, bank.now), plan.horizon_s))
+    bank.sync(min(max(end_time_s, bank.now), top))
     buffered[n] = bank.buffered
     dropped[n] = bank.dropped_bits
     return {"buffered": buffered, "dropped": dropped, "generated": bank.generated_bits()}
 
 
-def check_against_metrics(rebuilt: dict[str, np.ndarray], trace: dict[str, list], metrics: dict, plan: TrafficPlan) -> None:
+def check_against_metrics(rebuilt: dict[str, np.ndarray], trace: dict[str, list], metrics: dict, plan: TrafficPlan) -> list[str]:
+    """Problems that rule the replay out raise; returned: the totals that differ from metrics.json."""
     cells = [list(map(int, r.cell)) for r in plan.relays]
     if [r.get("cell") for r in metrics["relays"]] != cells:
         raise ReplayError("metrics.json: the relays are not where this scenario puts them (another scenario or seed?)")
@@ -150,9 +166,10 @@ def check_against_metrics(rebuilt: dict[str, np.ndarray], trace: dict[str, list]
         "data_dropped_bits": int(rebuilt["dropped"][-1].sum()),
         "data_buffered_bits": int(rebuilt["buffered"][-1].sum()),
     }
-    wrong = [f"{k} {v} (metrics.json: {metrics[k]})" for k, v in got.items() if v != metrics[k]]
-    if wrong:
-        raise ReplayError("the rebuilt episode does not match metrics.json: " + "; ".join(wrong))
+    if got["data_collected_bits"] != metrics["data_collected_bits"]:
+        raise ReplayError(f"trace.csv: {got['data_collected_bits']} bits collected in all, metrics.json says "
+                          f"{metrics['data_collected_bits']}: not the same run")
+    return [f"{k} {v} (metrics.json: {metrics[k]})" for k, v in got.items() if v != metrics[k]]
 
 
 def select_rows(actions: list[str], limit: int) -> tuple[list[int], int]:
@@ -185,12 +202,21 @@ def recharge_sessions(actions: list[str], refused: list[bool]) -> list[int]:
 
 
 def replay_data(run_dir: Path, scenario: Scenario, trace: dict[str, list], metrics: dict,
-                plan: TrafficPlan | None = None, max_frames: int | None = None) -> dict:
-    """Everything the page shows, as plain JSON-able columns."""
+                plan: TrafficPlan | None = None, max_frames: int | None = None, end_time_s: float | None = None) -> dict:
+    """Everything the page shows, as plain JSON-able columns.
+
+    ``end_time_s`` is the model's exact end (with a trace of exact times); without it the times
+    are trace.csv's (rounded to the millisecond) and a total that comes out different from
+    metrics.json (an arrival within a millisecond of a collection, docs/replay.md) is reported
+    in the page's ``warnings`` rather than refused.
+    """
     plan = plan or build_traffic(scenario)
-    end_t = float(metrics["end_time_s"])
-    rebuilt = rebuild(plan, trace, end_t)
-    check_against_metrics(rebuilt, trace, metrics, plan)
+    exact = end_time_s is not None
+    end_t = float(end_time_s if exact else metrics["end_time_s"])
+    rebuilt = rebuild(plan, trace, end_t, 0.0 if exact else CSV_TIME_TOLERANCE_S)
+    differ = check_against_metrics(rebuilt, trace, metrics, plan)
+    if differ and exact:
+        raise ReplayError("the rebuilt episode does not match metrics.json: " + "; ".join(differ))
     k, n = len(plan.relays), len(trace["time_s"])
     rows, stride = select_rows(trace["action"], max_frames or max_frames_for(k))
     sessions = recharge_sessions(trace["action"], trace["refused"])
@@ -241,6 +267,7 @@ def replay_data(run_dir: Path, scenario: Scenario, trace: dict[str, list], metri
         "recharges": _deltas([0, *(sessions[i] for i in rows), sessions[-1] if n else 0]),
         "fill": fill.T.tolist(),  # relay-major: fill[k][frame]
         "overflow": overflow,  # [frame, relay]: the relay dropped data since the previous frame
+        "warnings": ["rebuilt from trace.csv: " + w for w in differ],
     }
     if "target" in trace:
         pairs = [(-1, -1), *(trace["target"][i] for i in rows), (-1, -1)]
@@ -281,20 +308,36 @@ def render_page(data: dict) -> str:
     return re.sub(r"\{\{(TITLE|DATA|SCRIPT)\}\}", lambda m: parts[m.group(1)], PAGE)  # one pass: no re-expansion
 
 
-def write_replay(run_dir: str | Path, scenario: Scenario | None = None, *, plan: TrafficPlan | None = None,
+def trace_columns(trace: Trace) -> dict[str, list]:
+    """An in-memory trace (``sim.trace``) as read_trace's columns, with the model's exact times."""
+    cols = {name: getattr(trace, name) for name in ("time_s", "x", "y", "action", "refused", "energy_j", "bits", "relay")}
+    cols["refused"] = [bool(r) for r in cols["refused"]]
+    return cols
+
+
+def write_replay(run_dir: str | Path, scenario: Scenario | None = None, *, sim: Simulation | None = None,
                  out: str | Path | None = None, max_frames: int | None = None) -> Path:
     """Write ``run_dir/replay.html`` (or ``out``) from the run's trace.csv and metrics.json.
 
-    ``scenario`` defaults to ``run_dir/scenario.json``; ``plan`` (the episode's traffic, e.g.
-    ``sim.plan``) saves drawing it again. Raises ReplayError naming the file and the problem.
+    ``scenario`` defaults to ``run_dir/scenario.json``. ``sim``, the episode just run, gives its
+    traffic and exact times instead (no traffic drawn again, no millisecond rounding). Raises
+    ReplayError naming the file and the problem.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise ReplayError(f"{run_dir}: not a run folder")
     metrics = read_metrics(run_dir / "metrics.json")
+    if sim is not None:
+        scenario = scenario or sim.scenario
     scenario = run_scenario(run_dir, metrics, scenario)
-    trace = read_trace(run_dir / "trace.csv")
-    page = render_page(replay_data(run_dir, scenario, trace, metrics, plan, max_frames))
+    if sim is not None:
+        end = sim.end_time_s if sim.end_time_s is not None else sim.env.now
+        data = replay_data(run_dir, scenario, trace_columns(sim.trace), metrics, sim.plan, max_frames, float(end))
+    else:
+        data = replay_data(run_dir, scenario, read_trace(run_dir / "trace.csv"), metrics, None, max_frames)
+    for w in data["warnings"]:
+        warnings.warn(w, ReplayWarning, stacklevel=2)
+    page = render_page(data)
     target = Path(out) if out is not None else run_dir / "replay.html"
     atomic.write_text(target, page)
     return target

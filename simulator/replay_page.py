@@ -63,6 +63,7 @@ td.v { text-align: right; font-weight: 600; }
 .legend { display: grid; grid-template-columns: 26px 1fr; gap: 4px 8px; align-items: center; font-size: 12.5px; }
 .legend canvas { border: 0; }
 .note { color: var(--muted); font-size: 12px; margin-top: 8px; }
+.warn { color: #b42318; }
 #selftest { white-space: pre-wrap; font-size: 11px; }
 </style>
 </head>

@@ -172,7 +172,8 @@ SCRIPT = r"""
     });
     const dec = D.decimation;
     $("framesnote").textContent = dec.stride === 1 ? N + " frames: the start, every one of the " + dec.rows + " trace rows, the end."
-      : N + " frames from " + dec.rows + " trace rows: every " + dec.stride + "th row, every recharge and the row before it, the last row (counters exact at every frame).";
+      : N + " frames from " + dec.rows + " trace rows: one row in " + dec.stride + ", every recharge and the row before it, the last row (counters exact at every frame; the path keeps every row).";
+    if (D.warnings.length) { const w = document.createElement("p"); w.className = "note warn"; w.textContent = "\u26a0 " + D.warnings.join("; "); $("framesnote").after(w); }
     $("subtitle").textContent = D.scenario + " \u00b7 seed " + D.seed + " \u00b7 " + M + "\u00d7" + M + " grid of " + D.cell_m + " m \u00b7 slot " + SLOT + " s \u00b7 " + K + " relays";
   }
 

@@ -91,11 +91,24 @@ def test_replay_command_rebuilds_the_page_from_the_run_folder(day, tmp_path):
     assert all(timed[i] == float(trace[i - 1]["time_s"]) for i in timed)
 
 
+def test_the_page_from_the_episode_in_memory_equals_the_page_from_its_files(day, tmp_path):
+    run_dir, scenario, sim, _ = day
+    from_files = page_data(write_replay(run_dir, scenario, out=tmp_path / "files.html"))
+    from_sim = page_data(write_replay(run_dir, sim=sim, out=tmp_path / "sim.html"))
+    assert from_sim["warnings"] == from_files["warnings"] == []
+    exact_only = ("fill", "buffered", "e")  # trace.csv rounds times to the ms and energies to the mJ
+    assert {k: v for k, v in from_files.items() if k not in exact_only} == {k: v for k, v in from_sim.items() if k not in exact_only}
+    assert from_files["buffered"][-1] == from_sim["buffered"][-1]
+    values = [(a, b) for k in range(len(from_sim["fill"])) for a, b in zip(from_files["fill"][k], from_sim["fill"][k])]
+    assert sum(a != b for a, b in values) <= len(values) // 1000  # an arrival within a ms of a row, now and then
+    assert max(abs(a - b) for a, b in zip(from_files["e"], from_sim["e"])) <= 1
+
+
 def test_the_rebuilt_buffers_are_the_episodes_own(day):
     """Per-relay buffers come from a fresh relay bank fed the same traffic: equal to the model's."""
     run_dir, scenario, sim, _ = day
     atomic.write_text(run_dir / "scenario.json", scenario.model_dump_json(indent=2))  # what the run hook writes
-    page = write_replay(run_dir, plan=sim.plan)
+    page = write_replay(run_dir, sim=sim)
     data = page_data(page)
     cap = [r["capacity_bits"] for r in data["relays"]]
     kinds = [row[3] for row in csv.reader(open(run_dir / "trace.csv"))][1:]
@@ -160,7 +173,7 @@ def chromium(tmp_path: Path, url: str, *extra: str, timeout: float = 120) -> tup
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)")
 def test_the_page_plays_a_whole_day_in_chromium_and_ends_on_the_metrics(day, tmp_path):
     run_dir, scenario, sim, metrics = day
-    page = write_replay(run_dir, scenario, plan=sim.plan, out=tmp_path / "replay.html")
+    page = write_replay(run_dir, scenario, sim=sim, out=tmp_path / "replay.html")
     assert page.stat().st_size <= FIVE_MB
     dom, seconds = chromium(tmp_path, page.as_uri() + "?selftest=play", "--dump-dom")
     found = SELFTEST.search(dom)
@@ -229,7 +242,7 @@ def test_a_decimated_page_with_planner_targets_plays_without_errors(day, tmp_pat
         for i, row in enumerate(rows[1:]):
             target = cells[(i // 50) % len(cells)] if i % 7 else ["", ""]
             w.writerow([*row, *target])
-    page = write_replay(run, scenario, plan=sim.plan, max_frames=1500)
+    page = write_replay(run, scenario, max_frames=1500)
     data = page_data(page)
     assert data["decimation"]["stride"] > 1 and len(data["t"]) <= 1502 and len(data["target"]) > 1000
     dom, _ = chromium(tmp_path, page.as_uri() + "?selftest=play", "--dump-dom")

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from simulator.app.console import console, fail, scenario_or_exit
+from rich.markup import escape
+
+from simulator.app.console import console, err_console, fail, scenario_or_exit
 
 
 def replay(
@@ -21,15 +24,19 @@ def replay(
     ),
 ) -> None:
     """Write replay.html: the episode animated on the grid, one self-contained page (docs/replay.md)."""
-    from simulator.replay import ReplayError, write_replay
+    from simulator.replay import ReplayError, ReplayWarning, write_replay
 
     if not run_dir.is_dir():
         fail(f"{run_dir}: not a run folder (expected a folder with metrics.json and trace.csv)")
     s = scenario_or_exit(scenario, limits=None) if scenario is not None else None
     try:
-        path = write_replay(run_dir, s, out=out, max_frames=max_frames)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ReplayWarning)
+            path = write_replay(run_dir, s, out=out, max_frames=max_frames)
     except ReplayError as e:
         fail(str(e))
     except OSError as e:
         fail(f"--out {out or run_dir / 'replay.html'}: cannot write the page: {e.strerror or e}")
+    for w in caught:
+        err_console.print(f"[yellow]warning:[/] {escape(str(w.message))}", highlight=False, soft_wrap=True)
     console.print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)", highlight=False)
