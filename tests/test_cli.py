@@ -135,3 +135,13 @@ def test_console_script_runs_the_headline_scenario_and_fails_cleanly(tmp_path):
     bad = subprocess.run([exe, "run", str(BAD[0])], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2
     assert "Traceback" not in bad.stderr + bad.stdout
+
+
+def test_validate_prints_the_work_estimate_and_run_honours_the_budget(tmp_path):
+    ok = runner.invoke(app, ["validate", "scenarios/large.yaml"])
+    assert ok.exit_code == 0, ok.output
+    assert "4.32e+05 packets" in " ".join(ok.output.split())  # 1000 nodes x 0.005/s x 86,400 s
+    res = runner.invoke(app, ["run", "scenarios/large.yaml", "-p", "greedy", "--max-packets", "1000", "-q", "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert "--max-packets" in res.output and "clusters[0].traffic" in res.output
+    assert not (tmp_path / "o").exists()

@@ -32,7 +32,7 @@ CORPUS = sorted(HOSTILE.glob("*.yaml"))
 REFUSED = [p for p in CORPUS if not p.read_bytes().startswith(b"# expect: ok")]
 RUNS = [p for p in CORPUS if p not in REFUSED]
 # Run as real processes: the cases that used to eat gigabytes or print a 1,100-line traceback.
-IN_A_PROCESS = ["nodes_1e9", "budget_packets", "deep_flow_list", "billion_laughs"]
+IN_A_PROCESS = ["nodes_1e9", "deep_flow_list", "billion_laughs"]
 RSS_BUDGET_MB = 300  # the interpreter with the CLI imported is ~120 MB
 runner = CliRunner()
 
