@@ -179,6 +179,7 @@ class _Rows:
     """The observations of a batch that share one layout, as columns."""
 
     def __init__(self, lay: Layout, observations: Sequence[Observation]):
+        self.observations = observations
         self.n = n = len(observations)
         x, y = np.array([o.position for o in observations], dtype=np.int64).reshape(n, 2).T
         t, rows = self.tables, self.rows = lay.rows(x, y)
@@ -210,12 +211,12 @@ class _Rows:
             out[:, j] = column
         return out
 
-    def move_mask(self, observations: Sequence[Observation]) -> np.ndarray:
+    def move_mask(self) -> np.ndarray:
         t, rows, g = self.tables, self.rows, self.inputs
         e, ps, b = g.energy[:, None], g.per_slot[:, None], g.battery[:, None]
         mask = move_open(self.allowed, t.move_in_grid[rows], t.move_parks[rows], t.move_back[rows], e, ps, b)
         for i in np.flatnonzero(~mask.any(axis=1)):  # as _mask
-            mask[i, _homing_move(observations[i], t, int(rows[i]))] = True
+            mask[i, _homing_move(self.observations[i], t, int(rows[i]))] = True
         return mask
 
 
@@ -223,20 +224,20 @@ def _take(columns: np.ndarray, index: np.ndarray) -> np.ndarray:
     return np.take_along_axis(columns, index, axis=1)
 
 
-def _fill_block(out: np.ndarray, start: int, features: tuple) -> np.ndarray:
-    """Write per-slot feature columns (each (n, slots) or a number) as consecutive blocks."""
+def _fill_block(out: np.ndarray, start: int, features: tuple) -> None:
+    """Write per-slot feature columns (each (n, slots) or a number) from ``start``, slot after slot."""
     n, slots = out.shape[0], next(np.shape(f)[1] for f in features if np.ndim(f) == 2)
     block = np.empty((n, slots, len(features)), dtype=np.float64)
     for j, column in enumerate(features):
         block[:, :, j] = column
     out[:, start : start + slots * len(features)] = block.reshape(n, -1)
-    return block
 
 
-def _moves_rows(r: _Rows, observations: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray]:
+def _moves_rows(r: _Rows) -> tuple[np.ndarray, np.ndarray]:
+    """``encode_moves`` of the rows: per move, then the RELAY_SLOTS nearest relays."""
     t, rows = r.tables, r.rows
     out = r.global_features(MOVES_DIM)
-    mask = r.move_mask(observations)
+    mask = r.move_mask()
     per_move = out[:, N_GLOBAL : N_GLOBAL + N_MOVES * MOVE_FEATURES].reshape(r.n, N_MOVES, MOVE_FEATURES)
     per_move[:, :, 0] = mask
     per_move[:, :, 1:] = t.move_geometry[rows]
@@ -253,6 +254,7 @@ def _moves_rows(r: _Rows, observations: Sequence[Observation]) -> tuple[np.ndarr
 
 
 def _targets_rows(r: _Rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``encode_targets`` of the rows: the CANDIDATES fullest relays (candidates: (n, <= CANDIDATES))."""
     t, rows, g = r.tables, r.rows, r.inputs
     out = r.global_features(TARGETS_DIM)
     mask = np.zeros((r.n, N_TARGET_ACTIONS), dtype=bool)
@@ -289,8 +291,8 @@ def encode_moves_batch(observations: Sequence[Observation]) -> tuple[np.ndarray,
     mask = np.zeros((n, N_MOVES), dtype=bool)
     for idx, r in _by_layout(observations) if n else ():
         if len(idx) == n:
-            return _moves_rows(r, observations)
-        out[idx], mask[idx] = _moves_rows(r, [observations[i] for i in idx])
+            return _moves_rows(r)
+        out[idx], mask[idx] = _moves_rows(r)
     return out, mask
 
 

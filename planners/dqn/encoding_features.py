@@ -3,8 +3,9 @@
 Every function here takes ``ops`` - ``SCALAR`` (Python numbers: one observation, where a NumPy call
 would cost more than the arithmetic on a handful of relays) or ``ARRAY`` (NumPy columns, one row
 per observation of a batch) - and the same expression runs on both. Both follow IEEE double
-arithmetic operation for operation (sines from ``math`` in both, sums in column order), so one
-observation gives the same bits alone and in a batch; the encoders round to float32 at the end.
+arithmetic operation for operation (sines from ``math`` in both, fill sums by Python's ``sum``, sorts
+stable), so for finite inputs an observation gives the same bits alone and in a batch; the encoders
+round to float32 at the end.
 """
 
 from __future__ import annotations
@@ -96,22 +97,22 @@ def global_features(ops, g: Inputs) -> list:
     remaining_h = ops.maximum(0.0, g.horizon_s - g.time_s) / 3600.0
     k = g.relays
     return [
-        g.energy / g.battery,
-        ops.clip(margin / battery_slots, -1.0, 1.0),
+        g.energy / g.battery,  # battery fraction
+        ops.clip(margin / battery_slots, -1.0, 1.0),  # slots left after reaching a safe spot, in batteries
         g.on_safe,
-        (g.near_x - g.x) / g.grid,
+        (g.near_x - g.x) / g.grid,  # offset to the nearest safe spot
         (g.near_y - g.y) / g.grid,
-        ops.minimum(1.0, g.safe_steps * g.move_j / g.battery * 4),
-        ops.sin(tod),
+        ops.minimum(1.0, g.safe_steps * g.move_j / g.battery * 4),  # and the energy to get there
+        ops.sin(tod),  # time of day
         ops.cos(tod),
-        ops.minimum(1.0, remaining_h / 4.0),
+        ops.minimum(1.0, remaining_h / 4.0),  # time left to the horizon, two scales
         ops.minimum(1.0, remaining_h / 0.5),
         g.hover_allowed,
-        min(1.0, k / 10.0),
-        g.fill_total / k if k else 0.0,
+        min(1.0, k / 10.0),  # relay count
+        g.fill_total / k if k else 0.0,  # mean, max and total fill
         g.fill_max if k else 0.0,
         g.fill_total / 10.0,
-        ops.minimum(1.0, g.hover_j / ops.maximum(g.move_j, EPS) / 2),
+        ops.minimum(1.0, g.hover_j / ops.maximum(g.move_j, EPS) / 2),  # hover-to-move energy ratio
     ]
 
 

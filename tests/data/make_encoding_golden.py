@@ -10,7 +10,8 @@ Observations are recorded from the shipped scenarios (several seeds, greedy and 
 spread over the first hours) and from random training worlds, plus hand-made edge cases (no hover,
 K = 0, K = 1, K > 8, on a safe spot, low or no energy, relays never collected, empty buffers, no
 energy cost, a grid corner, a grid too big to tabulate). They are stored as their JSON, so the test
-rebuilds exactly the observations the golden numbers came from.
+rebuilds exactly the observations the golden numbers came from (a change to the simulator or to
+``planners.dqn.worlds`` changes what a regeneration records, never what the test reads).
 """
 
 from __future__ import annotations
