@@ -30,7 +30,6 @@ def reduction_table(radius: float) -> tuple[int, tuple[tuple[int, ...], ...]]:
     return big, table
 
 
-
 def steps_into_range(px: int, py: int, tx: int, ty: int, radius: float) -> int:
     """Fewest unit moves from (px, py) to a cell within ``radius`` of (tx, ty)."""
     dx, dy = abs(px - tx), abs(py - ty)
