@@ -34,7 +34,7 @@ from simulator.traffic import TrafficPlan, build_traffic
 
 CSV_TIME_TOLERANCE_S = 5e-4  # trace.csv writes times to the millisecond
 MAX_FRAMES = 20_000  # frames in a page at most (a day of 10 s slots is 8,640)
-VALUE_BUDGET = 1_000_000  # numbers per page: max_frames shrinks for many relays (size <= ~5 MB)
+VALUE_BUDGET = 800_000  # numbers per page: max_frames shrinks for many relays (frame data <= ~4 MB)
 TARGET_FIELDS = ("target_x", "target_y")  # optional trace columns: the planner's chosen cell
 MOVES = ("north", "east", "south", "west")
 STEPS = "abcdefghi"  # a path step (dx, dy) in {-1, 0, 1}^2 as one letter (encode_path)
@@ -51,7 +51,7 @@ class ReplayWarning(UserWarning):
 
 def max_frames_for(relays: int) -> int:
     """Frames allowed for ``relays`` relays: each frame carries about ``relays + 8`` numbers."""
-    return max(1000, min(MAX_FRAMES, VALUE_BUDGET // (relays + 8)))
+    return max(500, min(MAX_FRAMES, VALUE_BUDGET // (relays + 8)))
 
 
 def read_trace(path: Path) -> dict[str, list]:

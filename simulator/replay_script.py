@@ -79,29 +79,35 @@ SCRIPT = r"""
     for (let i = 0; i < 10; i++) { const a = -Math.PI / 2 + i * Math.PI / 5, q = i % 2 ? r * 0.45 : r; c.lineTo(x + q * Math.cos(a), y + q * Math.sin(a)); }
     c.closePath(); c.fillStyle = fill; c.fill(); c.strokeStyle = stroke; c.lineWidth = 1.3; c.stroke();
   }
-  function drawRelay(c, k, f, t, clock) {
-    const r = D.relays[k], x = px(r.x), y = py(r.y), w = cell * 0.62;
-    if (r.active_from_s > t) {
-      c.setLineDash([3, 3]); c.strokeStyle = "#98a2b3"; c.strokeRect(x - w / 2, y - w / 2, w, w); c.setLineDash([]); return;
+  const COLOURS = []; for (let i = 0; i <= 100; i++) COLOURS.push(fillColour(i / 100));
+  function drawRelays(c, f, t, clock) {  // in passes, so the context state changes a few times per picture, not per relay
+    const w = cell * 0.62, h = w / 2, flash = Math.floor(clock / 250) % 2 === 0, labels = cell >= 16;
+    const outline = new Path2D(), waiting = new Path2D(), flashing = new Path2D(), shown = [];
+    for (let k = 0; k < K; k++) {
+      const r = D.relays[k], x = px(r.x), y = py(r.y);
+      if (r.active_from_s > t) { waiting.rect(x - h, y - h, w, w); continue; }
+      const v = Math.min(1, D.fill[k][f] / 1000);
+      c.fillStyle = "#fff"; c.fillRect(x - h, y - h, w, w);
+      if (v > 0) { c.fillStyle = COLOURS[Math.round(100 * v)]; c.fillRect(x - h, y + h - w * v, w, w * v); }
+      outline.rect(x - h, y - h, w, w); shown.push(k);
+      const lo = lastBefore(overflowAt[k], f);
+      if (flash && lo >= 0 && t - T[lo] <= FLASH_S) flashing.rect(x - h - 3, y - h - 3, w + 6, w + 6);
     }
-    const v = Math.min(1, D.fill[k][f] / 1000);
-    c.fillStyle = "#fff"; c.fillRect(x - w / 2, y - w / 2, w, w);
-    c.fillStyle = fillColour(v); c.fillRect(x - w / 2, y + w / 2 - w * v, w, w * v);
-    c.strokeStyle = "#344054"; c.lineWidth = 1.2; c.strokeRect(x - w / 2, y - w / 2, w, w);
-    c.fillStyle = "#101828"; c.font = Math.round(Math.max(9, cell * 0.32)) + "px system-ui, sans-serif"; c.textAlign = "center"; c.textBaseline = "bottom";
-    c.fillText(String(k), x, y - w / 2 - 1);
-    if (D.fill[k][f] > 0) { c.textBaseline = "top"; c.font = Math.round(Math.max(8, cell * 0.26)) + "px system-ui, sans-serif"; c.fillText((D.fill[k][f] / 10).toFixed(D.fill[k][f] < 100 ? 1 : 0) + "%", x, y + w / 2 + 1); }
-    const lo = lastBefore(overflowAt[k], f);
-    if (lo >= 0 && t - T[lo] <= FLASH_S && Math.floor(clock / 250) % 2 === 0) {
-      c.strokeStyle = "#dc2626"; c.lineWidth = 3; c.strokeRect(x - w / 2 - 3, y - w / 2 - 3, w + 6, w + 6);
-    }
+    c.strokeStyle = "#344054"; c.lineWidth = 1.2; c.stroke(outline);
+    c.setLineDash([3, 3]); c.strokeStyle = "#98a2b3"; c.stroke(waiting); c.setLineDash([]);
+    c.strokeStyle = "#dc2626"; c.lineWidth = 3; c.stroke(flashing);
+    if (!labels) return;  // ids and per cent only where a cell is big enough to read them
+    c.fillStyle = "#101828"; c.textAlign = "center"; c.textBaseline = "bottom"; c.font = Math.round(Math.max(9, cell * 0.32)) + "px system-ui, sans-serif";
+    shown.forEach(function (k) { const r = D.relays[k]; c.fillText(String(k), px(r.x), py(r.y) - h - 1); });
+    c.textBaseline = "top"; c.font = Math.round(Math.max(8, cell * 0.26)) + "px system-ui, sans-serif";
+    shown.forEach(function (k) { const m = D.fill[k][f], r = D.relays[k]; if (m > 0) c.fillText((m / 10).toFixed(m < 100 ? 1 : 0) + "%", px(r.x), py(r.y) + h + 2); });
   }
   function lerp(V, W, i, n, t) { if (i >= n - 1 || !(t > W[i])) return V[i]; const g = Math.min(1, (t - W[i]) / Math.max(1e-9, W[i + 1] - W[i])); return V[i] + (V[i + 1] - V[i]) * g; }
   function position(f, t) { const j = search(PT, PN, t); return [lerp(PX, PT, j, PN, t), lerp(PY, PT, j, PN, t), lerp(E, T, f, N, t), j]; }
   function draw(clock) {
     const f = frameAt(now), p = position(f, now), charging = f + 1 < N && A[f + 1] === "recharge" && now > T[f];
     ctx.setTransform(1, 0, 0, 1, 0, 0); ctx.drawImage(background, 0, 0); ctx.scale(dpr, dpr);
-    for (let k = 0; k < K; k++) drawRelay(ctx, k, f, now, clock);
+    drawRelays(ctx, f, now, clock);
     ctx.lineCap = "round";  // the trail: the last TRAIL_S seconds, older segments fainter
     let j = p[3], prevX = px(p[0]), prevY = py(p[1]);
     while (j >= 0 && now - PT[j] <= TRAIL_S) {

@@ -93,7 +93,8 @@ def test_replay_command_rebuilds_the_page_from_the_run_folder(day, tmp_path):
 
 def test_the_page_from_the_episode_in_memory_equals_the_page_from_its_files(day, tmp_path):
     run_dir, scenario, sim, _ = day
-    from_files = page_data(write_replay(run_dir, scenario, out=tmp_path / "files.html"))
+    atomic.write_text(run_dir / "scenario.json", scenario.model_dump_json(indent=2))  # what the run hook writes
+    from_files = page_data(write_replay(run_dir, out=tmp_path / "files.html"))  # the scenario from scenario.json
     from_sim = page_data(write_replay(run_dir, sim=sim, out=tmp_path / "sim.html"))
     assert from_sim["warnings"] == from_files["warnings"] == []
     exact_only = ("fill", "buffered", "e")  # trace.csv rounds times to the ms and energies to the mJ
@@ -107,7 +108,6 @@ def test_the_page_from_the_episode_in_memory_equals_the_page_from_its_files(day,
 def test_the_rebuilt_buffers_are_the_episodes_own(day):
     """Per-relay buffers come from a fresh relay bank fed the same traffic: equal to the model's."""
     run_dir, scenario, sim, _ = day
-    atomic.write_text(run_dir / "scenario.json", scenario.model_dump_json(indent=2))  # what the run hook writes
     page = write_replay(run_dir, sim=sim)
     data = page_data(page)
     cap = [r["capacity_bits"] for r in data["relays"]]
