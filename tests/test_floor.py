@@ -69,3 +69,24 @@ def test_floor_on_a_real_sweep_passes_greedy_over_random_and_fails_the_reverse(t
     assert bad.exit_code == 1 and bad.stdout.startswith("fail random")
     missing = invoke("floor", tmp_path / "nowhere")
     assert missing.exit_code == 2 and "not a finished compare sweep" in missing.stderr
+
+
+def test_pooled_weighs_worlds_by_relative_difference_not_by_their_bits_per_joule():
+    """A candidate 10% better on three small worlds and 1% worse on one big world passes pooled,
+    although its plain mean difference is negative (the big world dominates bits/J)."""
+    from simulator.app.compare.stats import summarize
+    from simulator.app.floor import pooled_verdicts
+
+    records = []
+    for sc, base, factor in (("a", 2.0, 1.1), ("b", 3.0, 1.1), ("c", 4.0, 1.1), ("big", 300.0, 0.99)):
+        for seed in range(1, 6):
+            for p, b in (("greedy", base * (1 + 0.01 * seed)), ("m", base * (1 + 0.01 * seed) * factor)):
+                records.append({"scenario": sc, "planner": p, "seed": seed, "status": "ok", "error": None,
+                                "metrics": {"bits_per_joule": b, "collection_ratio": 0.9, "depleted": False}})
+    names = ["a", "b", "c", "big"]
+    doc = {"sweep": {"scenarios": [{"name": n} for n in names]},
+           "summary": summarize(records, names, ["greedy", "m"], metrics=("bits_per_joule", "collection_ratio", "depleted"))}
+    (v,) = pooled_verdicts(doc, records, ["m"], ["greedy"])
+    assert v.relative and v.passed
+    assert v.bits_diff == pytest.approx((3 * 0.1 - 0.01) / 4)
+    assert "+7.3% bits/J" in v.line()  # 0.0725 rounds up

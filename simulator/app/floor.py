@@ -6,6 +6,10 @@ A candidate passes a scenario when
   on that scenario) with the 95% bootstrap CI of the paired per-seed difference above zero;
 - its mean collection ratio is at most ``--gap`` points below the best static planner's mean;
 - it never depletes.
+With ``--pooled`` the sweep's scenarios are one family (e.g. 50 generated test worlds): the
+best static planner is the one with the best mean bits/J relative to the family's per-world best,
+the pairs are (world, seed), and a pair's difference is relative (candidate / static - 1), so a
+world with large bits/J does not outweigh the others.
 This is the model-selection protocol of docs/dqn.md: run it on a sweep over generated validation
 worlds, never on the shipped scenario files it will be judged on.
 """
@@ -36,11 +40,18 @@ class Verdict:
     collection_gap_points: float
     depletions: int
     passed: bool
+    relative: bool = False  # bits_diff is candidate / static - 1 (pooled), not bits/J
 
     def line(self) -> str:
-        diff = "n/a" if self.bits_diff is None else f"{self.bits_diff:+.2f} bits/J (CI low {self.bits_ci_low:+.2f})"
+        if self.bits_diff is None:
+            diff = "n/a"
+        elif self.relative:
+            diff = f"{100 * self.bits_diff:+.1f}% bits/J (CI low {100 * self.bits_ci_low:+.1f}%)"
+        else:
+            diff = f"{self.bits_diff:+.2f} bits/J (CI low {self.bits_ci_low:+.2f})"
         return (f"{'PASS' if self.passed else 'fail'} {self.candidate} on {self.scenario}: vs {self.best_static} "
                 f"{diff}, collection {self.collection_gap_points:+.2f} points below, {self.depletions} depletions")
+
 
 
 def load_sweep(out: Path) -> tuple[dict, list[dict]]:
@@ -88,11 +99,53 @@ def verdicts(document: dict, records: list[dict], candidates: list[str], static:
     return out
 
 
+def _relative(candidate: dict, static: dict) -> tuple[dict, dict]:
+    """Per pair, candidate / static - 1 against 0 (pairs where the static planner has 0 are left out)."""
+    keys = [k for k in candidate if k in static and static[k] > 0]
+    return {k: candidate[k] / static[k] - 1.0 for k in keys}, {k: 0.0 for k in keys}
+
+
+def pooled_verdicts(document: dict, records: list[dict], candidates: list[str], static: list[str],
+                    gap_points: float = DEFAULT_GAP_POINTS) -> list[Verdict]:
+    """One verdict per candidate over all scenarios of the sweep taken as one family."""
+    scenarios = [s["name"] for s in document["sweep"]["scenarios"]]
+
+    def values(planner: str, metric: str) -> dict:
+        return {(sc, seed): v for sc in scenarios
+                for seed, v in ok_values([r for r in records if r["scenario"] == sc and r["planner"] == planner], metric).items()}
+
+    bits = {p: values(p, "bits_per_joule") for p in set(candidates) | set(static)}
+    best_per_pair: dict = {}
+    for p in static:
+        for k, v in bits[p].items():
+            best_per_pair[k] = max(best_per_pair.get(k, 0.0), v)
+    def score(p: str) -> float:
+        shares = [v / best_per_pair[k] for k, v in bits[p].items() if best_per_pair.get(k, 0) > 0]
+        return sum(shares) / len(shares) if shares else 0.0
+
+    best = max(static, key=score)
+    best_collection = values(best, "collection_ratio")
+    out = []
+    for cand in candidates:
+        diff = paired_difference(*_relative(bits[cand], bits[best]), DIRECTION["bits_per_joule"])
+        collection = values(cand, "collection_ratio")
+        common = [k for k in collection if k in best_collection]
+        gap = 100.0 * sum(best_collection[k] - collection[k] for k in common) / max(len(common), 1)
+        depletions = int(sum(values(cand, "depleted").values()))
+        n_failed = sum(1 for r in records if r["planner"] == cand and r["status"] != "ok")
+        passed = (diff["ci_low"] is not None and diff["ci_low"] > 0 and gap <= gap_points
+                  and depletions == 0 and n_failed == 0)
+        out.append(Verdict(cand, f"{len(scenarios)} scenarios pooled", best, diff["mean_diff"],
+                           diff["ci_low"], gap, depletions, passed, relative=True))
+    return out
+
+
 def floor(
     sweep: Path = typer.Argument(..., help="a finished `collector-sim compare` output folder"),
     candidates: str = typer.Option("dqn-target", "--candidates", "-c", help="comma-separated planners to judge (NAME or NAME@MODEL, as in the sweep)"),
     static: str = typer.Option(",".join(DEFAULT_STATIC), "--static", help="the static planners to beat (those present in the sweep)"),
     gap: float = typer.Option(DEFAULT_GAP_POINTS, "--gap", min=0.0, help="collection ratio points a candidate may lose to the best static planner"),
+    pooled: bool = typer.Option(False, "--pooled", help="judge all scenarios of the sweep as one family (relative paired differences)"),
     json_out: Optional[Path] = typer.Option(None, "--json", help="also write the verdicts here"),
 ) -> None:
     """Check learned planners against the quality floor on a finished compare sweep (exit 1 if any fails)."""
@@ -107,11 +160,11 @@ def floor(
             raise ValueError("--candidates: give at least one planner")
         if not against:
             raise ValueError(f"--static: none of {static!r} is in this sweep")
-        result = verdicts(document, records, judged, against, gap)
+        result = (pooled_verdicts if pooled else verdicts)(document, records, judged, against, gap)
     except ValueError as e:
         fail(str(e))
     for v in result:
-        console.print(v.line(), highlight=False)
+        console.print(v.line(), highlight=False, soft_wrap=True)
     if json_out is not None:
         atomic.write_text(json_out, json.dumps([v.__dict__ for v in result], indent=1, allow_nan=False) + "\n")
     if not all(v.passed for v in result):
