@@ -251,3 +251,32 @@ def test_a_decimated_page_with_planner_targets_plays_without_errors(day, tmp_pat
     assert check["final"]["collected_bits"] == metrics["data_collected_bits"]
     assert check["final"]["buffered_bits"] == metrics["data_buffered_bits"]
     assert check["final"]["recharges"] == metrics["recharges"]
+
+
+def test_overflow_is_rebuilt_per_relay_and_flagged_per_frame(tmp_path):
+    """Small buffers and a planner that dawdles: drops happen, the page counts them like the model."""
+    import yaml
+
+    data = yaml.safe_load((ROOT / "scenarios" / "diurnal.yaml").read_text())
+    data.update(horizon_s=3 * 3600.0, relays={"buffer_bits": 40_000})
+    scenario = load_scenario(_write(tmp_path / "small-buffers.yaml", yaml.safe_dump(data)))
+    sim, metrics = run_episode(scenario, make_planner("random"))
+    run_dir = tmp_path / "run"
+    write_episode(sim, metrics, run_dir, plots=False)
+    assert metrics["data_dropped_bits"] > 0
+    for page in (write_replay(run_dir, sim=sim, out=tmp_path / "a.html"), write_replay(run_dir, scenario, out=tmp_path / "b.html")):
+        d = page_data(page)
+        assert sum(d["dropped"]) == metrics["data_dropped_bits"] and d["warnings"] == []
+        assert {k for _, k in d["overflow"]} == {r["id"] for r in metrics["relays"] if r["dropped_bits"]}
+        assert all(d["dropped"][f] > 0 for f, _ in d["overflow"])
+        pkt = sim.plan.relays[0].packet_bits
+        assert max(max(fill) for fill in d["fill"]) == round(1000 * (40_000 // pkt * pkt) / 40_000)  # full: drawn full
+    if CHROMIUM.exists():  # the flashing frames drawn in a real browser, without errors
+        dom, _ = chromium(tmp_path, page.as_uri() + "?selftest=play", "--dump-dom")
+        check = json.loads(html.unescape(SELFTEST.search(dom).group(1)))
+        assert check["errors"] == [] and check["final"]["dropped_bits"] == metrics["data_dropped_bits"]
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
