@@ -95,7 +95,7 @@ SCRIPT = r"""
     }
     c.strokeStyle = "#344054"; c.lineWidth = 1.2; c.stroke(outline);
     c.setLineDash([3, 3]); c.strokeStyle = "#98a2b3"; c.stroke(waiting); c.setLineDash([]);
-    c.strokeStyle = "#dc2626"; c.lineWidth = 3; c.stroke(flashing);
+    c.strokeStyle = "#fff"; c.lineWidth = 6; c.stroke(flashing); c.strokeStyle = "#dc2626"; c.lineWidth = 3; c.stroke(flashing);
     if (!labels) return;  // ids and per cent only where a cell is big enough to read them
     c.fillStyle = "#101828"; c.textAlign = "center"; c.textBaseline = "bottom"; c.font = Math.round(Math.max(9, cell * 0.32)) + "px system-ui, sans-serif";
     shown.forEach(function (k) { const r = D.relays[k]; c.fillText(String(k), px(r.x), py(r.y) - h - 1); });
