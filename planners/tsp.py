@@ -26,15 +26,58 @@ from simulator.observation import Decision, Observation
 EXACT_MAX = 20  # fast-tsp solves up to this many relays exactly
 SOLVE_SECONDS = 0.2  # fast-tsp's argument; unused by its exact solver (<= EXACT_MAX relays)
 KICKS = 300  # double-bridge perturbations of the local search (matches fast-tsp on large.yaml)
+LOCAL_WINDOW = 30  # every other kick cuts within this many positions
 MAX_CELLS = 200_000_000  # distance-matrix cells the local search may evaluate (~3 s at 1,000 relays)
+
+
+_MASK = (1 << 64) - 1
+
+
+class _SplitMix64:
+    """A tiny fixed pseudo-random stream (Steele, Lea, Flood 2014): the kicks are the same on any
+    NumPy version, which NumPy's own generators do not promise."""
+
+    def __init__(self, seed: int):
+        self.state = seed & _MASK
+
+    def below(self, m: int) -> int:
+        self.state = (self.state + 0x9E3779B97F4A7C15) & _MASK
+        z = self.state
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+        return (z ^ (z >> 31)) % m
+
+    def three_cuts(self, top: int) -> tuple[int, int, int]:
+        """Three distinct sorted integers in 1..top."""
+        picks: list[int] = []
+        while len(picks) < 3:
+            c = 1 + self.below(top)
+            if c not in picks:
+                picks.append(c)
+        a, b, c = sorted(picks)
+        return a, b, c
+
+
+def nearest_neighbour_tour(d: np.ndarray) -> list[int]:
+    """From relay 0, always on to the nearest relay not yet visited (ties: the lowest index)."""
+    n = len(d)
+    free = np.ones(n, dtype=bool)
+    tour, here = [0], 0
+    free[0] = False
+    for _ in range(n - 1):
+        row = np.where(free, d[here], np.iinfo(np.int64).max)
+        here = int(np.argmin(row))
+        free[here] = False
+        tour.append(here)
+    return tour
 
 
 class _LocalSearch:
     """Iterated local search over a symmetric integer distance matrix, deterministic.
 
     Moves are taken best-first (ties: the lowest index), so every step is a pure function of the
-    tour; kicks alternate a double bridge anywhere and one within 30 positions, from
-    ``default_rng(n)``; a kicked tour replaces the best when it is no longer.
+    tour; kicks alternate a double bridge anywhere and one within 30 positions, drawn from a
+    SplitMix64 stream seeded with ``n``; a kicked tour replaces the best when it is no longer.
     """
 
     def __init__(self, d: np.ndarray, max_cells: int = MAX_CELLS):
@@ -110,7 +153,7 @@ class _LocalSearch:
 
     def solve(self, start: list[int], kicks: int = KICKS) -> list[int]:
         n = self.n
-        rng = np.random.default_rng(n)  # fixed: the same cells give the same tour
+        rng = _SplitMix64(n)  # fixed: the same cells give the same tour
         best = self.descend(np.asarray(start, dtype=np.int64))
         best_cost = self.cost(best)
         for k in range(kicks):
@@ -118,10 +161,10 @@ class _LocalSearch:
                 break
             if k % 2 == 0:
                 rot = best
-                a, b, c = np.sort(rng.choice(np.arange(1, n), size=3, replace=False))
+                a, b, c = rng.three_cuts(n - 1)
             else:
-                rot = np.roll(best, -int(rng.integers(n)))
-                a, b, c = np.sort(rng.choice(np.arange(1, min(n - 1, 30) + 1), size=3, replace=False))
+                rot = np.roll(best, -rng.below(n))
+                a, b, c = rng.three_cuts(min(n - 1, LOCAL_WINDOW))
             t = self.descend(np.concatenate([rot[:a], rot[b:c], rot[a:b], rot[c:]]))
             cost = self.cost(t)
             if cost <= best_cost:
@@ -144,7 +187,7 @@ def solve_tour(cells: list[tuple[int, int]], duration_s: float = SOLVE_SECONDS) 
     if n <= EXACT_MAX:
         tour = fast_tsp.find_tour(dists.tolist(), duration_seconds=duration_s, max_threads=1, stop_when_converged=True)
     else:
-        tour = _LocalSearch(dists).solve(fast_tsp.greedy_nearest_neighbor(dists.tolist()))
+        tour = _LocalSearch(dists).solve(nearest_neighbour_tour(dists))
     start = tour.index(0)
     tour = tour[start:] + tour[:start]
     if tour[1] > tour[-1]:
