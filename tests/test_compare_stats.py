@@ -102,3 +102,66 @@ def test_best_planner_follows_the_metric_direction():
     summary = [row("a", 0.9, 50.0), row("b", 0.7, 10.0), row("c", None, None)]
     assert stats.best_planners(summary, "s", "collection_ratio") == {"a"}
     assert stats.best_planners(summary, "s", "energy_used_j") == {"b"}
+
+
+# --- floating point: a statistic and its bounds (issue #14) -----------------------------------------
+
+
+@pytest.mark.parametrize("v", [1986546.503, 0.1, 100669.437, -3.3, 1e-300])
+@pytest.mark.parametrize("n", [2, 3, 10, 30])
+def test_a_constant_sample_has_its_value_as_mean_and_interval(v, n):
+    d = stats.describe([v] * n)
+    assert d["mean"] == d["median"] == d["iqm"] == d["ci_low"] == d["ci_high"] == v
+
+
+def test_the_issue_mean_is_off_by_round_off_and_describe_corrects_it():
+    assert np.array([1986546.503] * 3).mean() - 1986546.503 == pytest.approx(-2.3e-10, rel=0.05)
+    assert stats.describe([1986546.503] * 3)["mean"] == 1986546.503
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+SAMPLES = st.lists(st.floats(min_value=-1e9, max_value=1e9), min_size=2, max_size=12) | st.builds(
+    lambda v, n, k: [v] * n + [np.nextafter(v, np.inf)] * k, st.floats(-1e9, 1e9), st.integers(2, 8), st.integers(0, 2))
+
+
+@settings(max_examples=25, deadline=None)
+@given(SAMPLES)
+def test_every_statistic_lies_in_its_sample_and_inside_its_interval(x):
+    d = stats.describe(x)
+    assert min(x) <= d["mean"] <= max(x) and min(x) <= d["iqm"] <= max(x)
+    assert d["ci_low"] <= d["mean"] <= d["ci_high"]
+
+
+@settings(max_examples=25, deadline=None)
+@given(SAMPLES, st.sampled_from([+1, -1]))
+def test_a_paired_difference_lies_inside_its_intervals(x, direction):
+    ref = {s: 0.5 * v for s, v in enumerate(x)}
+    p = stats.paired_difference({s: v for s, v in enumerate(x)}, ref, direction)
+    assert p["ci_low"] <= p["mean_diff"] <= p["ci_high"]
+    assert p["poi_ci_low"] <= p["prob_improvement"] <= p["poi_ci_high"]
+    assert p["wins"] + p["ties"] + p["losses"] == p["n_pairs"] == len(x)
+
+
+def test_differences_below_round_off_are_ties():
+    cand = {s: 0.1 + 0.2 for s in range(5)}  # 0.30000000000000004
+    p = stats.paired_difference(cand, {s: 0.3 for s in range(5)}, +1)
+    assert (p["wins"], p["ties"], p["losses"]) == (0, 5, 0)
+    assert p["mean_diff"] == p["ci_low"] == p["ci_high"] == 0.0 and p["prob_improvement"] == 0.5
+    const = stats.paired_difference({s: 1986546.503 for s in range(3)}, {s: 1986540.0 for s in range(3)}, -1)
+    assert const["ci_low"] <= const["mean_diff"] <= const["ci_high"] and const["losses"] == 3
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 10, 30, 1000])
+def test_the_wilson_interval_contains_an_observed_share_of_0_or_1(n):
+    for p in (0.0, 1.0, 0.5):
+        lo, hi = stats.wilson_interval(p, n)
+        assert 0.0 <= lo <= p <= hi <= 1.0
+
+
+def test_enclose_orders_and_widens_an_interval():
+    assert stats.enclose(1.0, 2.0, 1.5) == (1.0, 2.0)
+    assert stats.enclose(2.0, 2.0, 2.0 - 1e-10) == (2.0 - 1e-10, 2.0)
+    assert stats.enclose(3.0, 1.0, 4.0) == (1.0, 4.0)
+    assert stats.enclose(None, 1.0, 0.5) == (None, 1.0)

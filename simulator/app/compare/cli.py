@@ -76,7 +76,7 @@ def compare(
     from simulator.app.compare.publish import publish
 
     try:
-        written = publish(out, plan, result.records, reference)
+        published = publish(out, plan, result.records, reference)
     except OSError as e:
         fail(f"--out {out}: cannot write the report: {e}", 1)
     failed = result.failed
@@ -85,7 +85,11 @@ def compare(
         msg += " (see report.md, 'Failed episodes')"
     err_console.print(escape(msg), highlight=False, soft_wrap=True)
     if not quiet:
-        err_console.print(escape("wrote " + ", ".join(str(p) for p in written)), highlight=False, soft_wrap=True)
+        err_console.print(escape("wrote " + ", ".join(str(p) for p in published.paths)), highlight=False, soft_wrap=True)
+    if published.problems:  # everything else is written; exit 1 so a script notices the gap
+        n = len(published.problems)
+        fail(f"the report is incomplete: could not draw {n} item(s) (noted as 'could not draw' in report.md and "
+             f"report.html; results.csv and summary.json are complete): " + "; ".join(published.problems), 1)
 
 
 def _warn_unavailable(names: list[str]) -> None:

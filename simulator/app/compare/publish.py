@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from simulator.app.compare import stats
@@ -10,11 +11,19 @@ from simulator.app.compare.report import load_trajectories, write_report
 from simulator.app.compare.tables import summary_document, write_tables
 
 
-def publish(out: Path, plan: SweepPlan, records: list[dict], reference: str) -> list[Path]:
+@dataclass
+class Published:
+    paths: list[Path]  # every file written
+    problems: list[str]  # what the report could not draw ("what: Error: message"); empty when complete
+
+
+def publish(out: Path, plan: SweepPlan, records: list[dict], reference: str) -> Published:
+    """Write the tables first, then the report: a figure or cell that cannot be drawn is noted in
+    the report and in ``problems``, never costs the other files."""
     scenarios = [name for name, _, _ in plan.scenarios]
     summary = stats.summarize(records, scenarios, plan.planners)
     paired = stats.paired(records, scenarios, plan.planners, reference)
     document = summary_document(plan.describe(), reference, summary, paired)
     written = write_tables(out, records, document)
-    written += write_report(out, records, document, load_trajectories(out, records))
-    return written
+    report = write_report(out, records, document, load_trajectories(out, records))
+    return Published(written + report.paths, report.problems)

@@ -1,18 +1,26 @@
 """report.md and the self-contained report.html, rendered from one list of blocks so the two
 always say the same thing. Figures are also written to ``DIR/figures/`` (the Markdown links them,
-the HTML embeds them as base64 PNG)."""
+the HTML embeds them as base64 PNG).
+
+One bad figure, table cell or section never costs the rest: it is replaced in the page by
+"could not draw: <what>: <Error: message>" and listed in ``Written.problems`` (the command then
+exits 1 after writing everything else). A chart with nothing on it is replaced by a sentence
+(``figures.Empty``); that is not a problem.
+"""
 
 from __future__ import annotations
 
 import base64
 import html
+import re
 import shlex
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from simulator import atomic as files
 from simulator.app.compare import display, figures
-from simulator.app.compare.stats import best_planners
+from simulator.app.compare.stats import best_planners, enclose
 from simulator.metrics import HEADLINE
 
 
@@ -33,72 +41,97 @@ class Table:
 class Image:
     name: str  # file name under figures/
     alt: str
-    png: bytes
+    png: bytes | None = None
+    note: str = ""  # shown instead when there is no picture (png is None)
 
 
 @dataclass
 class Block:
-    kind: str  # "h1", "h2", "h3", "p", "table", "images"
+    kind: str  # "h1", "h2", "h3", "p", "fail" (a could-not-draw note), "table", "images"
     text: str = ""
     table: Table | None = None
     images: list[Image] = field(default_factory=list)
 
 
-def _ci(metric: str, d: dict) -> str:
-    if d["mean"] is None:
-        return "failed"
-    text = display.fmt(metric, d["mean"])
-    if d["ci_low"] is not None:
-        text += f" [{display.fmt(metric, d['ci_low'])}, {display.fmt(metric, d['ci_high'])}]"
-    return text
+@dataclass
+class Written:
+    paths: list[Path]
+    problems: list[str]  # what could not be drawn, each "what: Error: message"
 
 
-def headline_table(summary: list[dict], scenario: str, planners: list[str]) -> Table:
+def why(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    text = text if len(text) <= 300 else text[:297] + "..."
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def _cell(problems: list[str], where: str, make: Callable[[], Cell]) -> Cell:
+    try:
+        return make()
+    except Exception as e:  # noqa: BLE001 - one cell must not cost the table
+        problems.append(f"{where}: {why(e)}")
+        return Cell(f"could not draw: {why(e)}")
+
+
+def _figure(problems: list[str], name: str, alt: str, draw: Callable[[], bytes]) -> Image:
+    try:
+        return Image(name, alt, draw())
+    except figures.Empty as e:
+        return Image(name, alt, note=str(e))
+    except Exception as e:  # noqa: BLE001 - one figure must not cost the report
+        problems.append(f"figures/{name}: {why(e)}")
+        return Image(name, alt, note=f"could not draw: {alt} (figures/{name}): {why(e)}")
+
+
+def headline_table(summary: list[dict], scenario: str, planners: list[str], problems: list[str] | None = None) -> Table:
+    problems = [] if problems is None else problems
     rows = []
     by = {s["planner"]: s for s in summary if s["scenario"] == scenario}
-    best = {m: best_planners(summary, scenario, m) for m in HEADLINE}
+    best = {}
+    for m in HEADLINE:
+        try:
+            best[m] = best_planners(summary, scenario, m)
+        except Exception as e:  # noqa: BLE001 - no star in that column, the cells still show
+            problems.append(f"{scenario} headline, best {display.label(m)}: {why(e)}")
+            best[m] = set()
     for pl in planners:
-        s = by[pl]
-        row = [Cell(pl), Cell(f"{s['n_ok']}/{s['n_episodes']}" + (f" ({s['n_failed']} failed)" if s["n_failed"] else ""))]
+        s = by.get(pl, {})  # a missing row: every cell says "could not draw: KeyError"
+        row = [Cell(pl), _cell(problems, f"{scenario} headline, {pl} episodes", lambda: Cell(
+            f"{s['n_ok']}/{s['n_episodes']}" + (f" ({s['n_failed']} failed)" if s["n_failed"] else "")))]
         for m in HEADLINE:
-            d = s["metrics"][m]
-            if m == "depleted":
-                text = "failed" if d["mean"] is None else f"{round(d['mean'] * d['n'])}/{d['n']}"
-            else:
-                text = _ci(m, d)
-            row.append(Cell(text, pl in best[m]))
+            text = display.count if m == "depleted" else (lambda d, m=m: display.with_ci(m, d))
+            # "failed" when no episode succeeded; "–" when they did but have no value (no latency without a delivery)
+            row.append(_cell(problems, f"{scenario} headline, {pl} {display.label(m)}", lambda: Cell(
+                "–" if s["n_ok"] and not s["metrics"][m]["n"] else text(s["metrics"][m]), pl in best[m])))
         rows.append(row)
     return Table(["planner", "ok episodes", *(display.label(m) for m in HEADLINE)], rows)
 
 
-def _signed(metric: str, v: float | None) -> str:
-    if v is None:
-        return "–"
-    text = display.fmt(metric, v, None if metric != "depleted" else 2)
-    return text if text.startswith("-") else "+" + text
+def _paired_row(p: dict) -> list[Cell]:
+    m = p["metric"]
+    if p["n_pairs"] == 0:
+        return [Cell(p["planner"]), Cell(display.label(m)), Cell("no paired seeds with a value"), Cell("–"), Cell("–"), Cell("0")]
+    lo, hi = enclose(p["ci_low"], p["ci_high"], p["mean_diff"])
+    significant = display.finite(lo) and display.finite(hi) and (lo > 0 or hi < 0)
+    diff, poi = display.diff_with_ci(m, p), display.share_with_ci(p)
+    return [Cell(p["planner"]), Cell(f"{display.label(m)} ({p['better']} is better)"), Cell(diff, significant, "†"),
+            Cell(poi), Cell(f"{p['wins']}/{p['ties']}/{p['losses']}"), Cell(str(p["n_pairs"]))]
 
 
-def paired_table(paired: list[dict], scenario: str) -> Table:
+def paired_table(paired: list[dict], scenario: str, problems: list[str] | None = None) -> Table:
+    problems = [] if problems is None else problems
+    header = ["planner", "metric", "mean difference [95% CI]", "P(improvement) [95% CI]", "wins/ties/losses", "pairs"]
     rows = []
     for p in paired:
         if p["scenario"] != scenario:
             continue
-        m = p["metric"]
-        if p["n_pairs"] == 0:
-            rows.append([Cell(p["planner"]), Cell(display.label(m)), Cell("no paired seeds (failed episodes)"), Cell("–"), Cell("–"), Cell("0")])
-            continue
-        diff = _signed(m, p["mean_diff"])
-        if p["ci_low"] is not None:
-            diff += f" [{_signed(m, p['ci_low'])}, {_signed(m, p['ci_high'])}]"
-        poi = f"{p['prob_improvement']:.2f}"
-        if p["poi_ci_low"] is not None:
-            poi += f" [{p['poi_ci_low']:.2f}, {p['poi_ci_high']:.2f}]"
-        significant = p["ci_low"] is not None and (p["ci_low"] > 0 or p["ci_high"] < 0)
-        rows.append([
-            Cell(p["planner"]), Cell(f"{display.label(m)} ({p['better']} is better)"), Cell(diff, significant, "†"),
-            Cell(poi), Cell(f"{p['wins']}/{p['ties']}/{p['losses']}"), Cell(str(p["n_pairs"])),
-        ])
-    return Table(["planner", "metric", "mean difference [95% CI]", "P(improvement) [95% CI]", "wins/ties/losses", "pairs"], rows)
+        try:
+            rows.append(_paired_row(p))
+        except Exception as e:  # noqa: BLE001 - one row must not cost the table
+            problems.append(f"{scenario} paired, {p.get('planner')} {p.get('metric')}: {why(e)}")
+            rows.append([Cell(str(p.get("planner"))), Cell(display.label(str(p.get("metric")))),
+                         *(Cell(f"could not draw: {why(e)}") for _ in header[2:])])
+    return Table(header, rows)
 
 
 def failures_table(records: list[dict]) -> Table | None:
@@ -118,64 +151,113 @@ def reproduce_command(plan_info: dict, reference: str) -> str:
             f"--seeds {plan_info['n_seeds']} --reference {reference} --out DIR")
 
 
-def build_blocks(records: list[dict], document: dict, trajectories: dict[tuple[str, str], bytes]) -> list[Block]:
+def _intro(records: list[dict], document: dict, problems: list[str]) -> list[Block]:
     info, reference = document["sweep"], document["reference"]
-    summary, paired = document["summary"], document["paired"]
-    scenarios = [s["name"] for s in info["scenarios"]]
-    planners = info["planners"]
+    scenarios, planners = [s["name"] for s in info["scenarios"]], info["planners"]
     n_failed = sum(r["status"] != "ok" for r in records)
-    b = [Block("h1", "Planner comparison")]
-    b.append(Block("p", (
+    return [Block("p", (
         f"{len(scenarios)} scenario(s) ({', '.join(scenarios)}) x {len(planners)} planner(s) ({', '.join(planners)}) x "
         f"{info['n_seeds']} paired seeds = {len(records)} episodes, {n_failed} failed. Every planner ran the same "
         f"seeds: episode i of a scenario uses seed scenario.seed + i. Reproduce: `{reproduce_command(info, reference)}`."
-    )))
-    b.append(Block("p", (
+    )), Block("p", (
         "Cells: mean over the successful episodes and, in brackets, its 95% bootstrap confidence interval "
         "(scipy.stats.bootstrap, BCa, 9999 resamples, fixed seed). ★ marks the best mean in the scenario. "
         "Depletion failures count episodes that ended with an empty battery away from a safe spot. "
         "Medians and interquartile means are in summary.csv / summary.json; every episode is in results.csv."
-    )))
-    b.append(Block("h2", "Headline"))
-    for sc in scenarios:
-        b.append(Block("h3", sc))
-        b.append(Block("table", table=headline_table(summary, sc, planners)))
-    b.append(Block("h2", f"Paired differences against {reference}"))
-    b.append(Block("p", (
+    ))]
+
+
+def _headline(records: list[dict], document: dict, problems: list[str]) -> list[Block]:
+    b = [Block("h2", "Headline")]
+    for sc in _scenarios(document):
+        b += [Block("h3", sc), Block("table", table=headline_table(document["summary"], sc, document["sweep"]["planners"], problems))]
+    return b
+
+
+def _paired(records: list[dict], document: dict, problems: list[str]) -> list[Block]:
+    reference = document["reference"]
+    b = [Block("h2", f"Paired differences against {reference}"), Block("p", (
         f"Per seed, planner minus {reference} on the same seed, over the seeds where both succeeded. "
         "Mean difference with its 95% bootstrap CI († and bold: the CI excludes 0); P(improvement) is the share of seeds on "
         f"which the planner beats {reference} (ties count 1/2), with its Wilson score interval; Wilcoxon signed-rank p-values "
         "are in summary.json."
-    )))
-    for sc in scenarios:
-        b.append(Block("h3", sc))
-        t = paired_table(paired, sc)
-        b.append(Block("table", table=t) if t.rows else Block("p", "Only the reference planner ran here."))
+    ))]
+    for sc in _scenarios(document):
+        t = paired_table(document["paired"], sc, problems)
+        b += [Block("h3", sc), Block("table", table=t) if t.rows else Block("p", "Only the reference planner ran here.")]
+    return b
+
+
+def _failures(records: list[dict], document: dict, problems: list[str]) -> list[Block]:
     ft = failures_table(records)
-    if ft:
-        b.append(Block("h2", "Failed episodes"))
-        b.append(Block("p", "These episodes are left out of the statistics above; their errors are in results.csv."))
-        b.append(Block("table", table=ft))
-    b.append(Block("h2", "Metrics with confidence intervals"))
-    b.append(Block("images", images=[
-        Image(f"metric-{m}.png", f"{display.label(m)} per planner and scenario", figures.metric_bars(summary, scenarios, planners, m))
+    if not ft:
+        return []
+    return [Block("h2", "Failed episodes"),
+            Block("p", "These episodes are left out of the statistics above; their errors are in results.csv."),
+            Block("table", table=ft)]
+
+
+def _metric_charts(records: list[dict], document: dict, problems: list[str]) -> list[Block]:
+    summary, scenarios, planners = document["summary"], _scenarios(document), document["sweep"]["planners"]
+    return [Block("h2", "Metrics with confidence intervals"), Block("images", images=[
+        _figure(problems, f"metric-{m}.png", f"{display.label(m)} per planner and scenario",
+                lambda m=m: figures.metric_bars(summary, scenarios, planners, m))
         for m in HEADLINE
-    ]))
-    seed0 = {s["name"]: s["seeds"][0] for s in info["scenarios"]}
+    ])]
+
+
+def _scenario(sc: str, records: list[dict], document: dict, trajectories: dict, problems: list[str]) -> list[Block]:
+    planners = document["sweep"]["planners"]
+    seed0 = next(s["seeds"][0] for s in document["sweep"]["scenarios"] if s["name"] == sc)
+    safe = sc.replace("/", "_")
+    b = [Block("h2", f"Scenario {sc}"), Block("h3", f"Trajectories (seed {seed0})")]
+    shown = [Image(f"trajectory-{safe}-{pl}.png".replace("/", "_"), f"{sc}: {pl} trajectory", trajectories[(sc, pl)])
+             for pl in planners if (sc, pl) in trajectories]
+    missing = [pl for pl in planners if (sc, pl) not in trajectories]
+    if shown:
+        b.append(Block("images", images=shown))
+    if missing:
+        b.append(Block("p", f"No trajectory for {', '.join(missing)}: the episode on seed {seed0} failed."))
+    b.append(Block("h3", "Buffered data over time"))
+    b.append(Block("images", images=[_figure(problems, f"buffered-{safe}.png", f"{sc}: buffered data over time",
+                                             lambda: figures.buffered_over_time(records, sc, planners))]))
+    b.append(Block("h3", "Visits per relay"))
+    b.append(Block("images", images=[_figure(problems, f"visits-{safe}.png", f"{sc}: visits per relay",
+                                             lambda: figures.visits_per_relay(records, sc, planners))]))
+    return b
+
+
+def _scenarios(document: dict) -> list[str]:
+    return [s["name"] for s in document["sweep"]["scenarios"]]
+
+
+def build_blocks(records: list[dict], document: dict, trajectories: dict[tuple[str, str], bytes],
+                 problems: list[str] | None = None) -> list[Block]:
+    """The report's blocks; anything that could not be drawn is a "fail" note in its place and a
+    line in ``problems``."""
+    problems = [] if problems is None else problems
+    b = [Block("h1", "Planner comparison")]
+
+    def section(title: str, make: Callable[[], list[Block]]) -> None:
+        before = len(problems)
+        try:
+            b.extend(make())
+        except Exception as e:  # noqa: BLE001 - one section must not cost the report
+            del problems[before:]  # its cells' notes are not in the page: the section's note is
+            problems.append(f"{title}: {why(e)}")
+            b.append(Block("fail", f"could not draw: {title}: {why(e)}"))
+
+    for title, make in (("introduction", _intro), ("headline tables", _headline), ("paired differences", _paired),
+                        ("failed episodes", _failures), ("metric charts", _metric_charts)):
+        section(title, lambda make=make: make(records, document, problems))
+    try:
+        scenarios = _scenarios(document)
+    except Exception as e:  # noqa: BLE001
+        scenarios = []
+        problems.append(f"scenario sections: {why(e)}")
+        b.append(Block("fail", f"could not draw: scenario sections: {why(e)}"))
     for sc in scenarios:
-        b.append(Block("h2", f"Scenario {sc}"))
-        b.append(Block("h3", f"Trajectories (seed {seed0[sc]})"))
-        shown = [Image(f"trajectory-{sc}-{pl}.png".replace("/", "_"), f"{sc}: {pl} trajectory", trajectories[(sc, pl)])
-                 for pl in planners if (sc, pl) in trajectories]
-        missing = [pl for pl in planners if (sc, pl) not in trajectories]
-        if shown:
-            b.append(Block("images", images=shown))
-        if missing:
-            b.append(Block("p", f"No trajectory for {', '.join(missing)}: the episode on seed {seed0[sc]} failed."))
-        b.append(Block("h3", "Buffered data over time"))
-        b.append(Block("images", images=[Image(f"buffered-{sc}.png".replace("/", "_"), f"{sc}: buffered data over time", figures.buffered_over_time(records, sc, planners))]))
-        b.append(Block("h3", "Visits per relay"))
-        b.append(Block("images", images=[Image(f"visits-{sc}.png".replace("/", "_"), f"{sc}: visits per relay", figures.visits_per_relay(records, sc, planners))]))
+        section(f"scenario {sc}", lambda sc=sc: _scenario(sc, records, document, trajectories, problems))
     return b
 
 
@@ -187,29 +269,55 @@ def _md_cell(c: Cell) -> str:
     return f"**{text}** {c.mark}" if c.best else text
 
 
-def to_markdown(blocks: list[Block]) -> str:
+def _md_images(images: list[Image]) -> str:
+    out = ""
+    for i, img in enumerate(images):
+        if i:  # pictures side by side; a note stands in its own paragraph
+            out += "\n" if img.png is not None and images[i - 1].png is not None else "\n\n"
+        out += f"![{img.alt}](figures/{img.name})" if img.png is not None else img.note
+    return out
+
+
+def _md_block(blk: Block) -> str:
+    if blk.kind in ("h1", "h2", "h3"):
+        return "#" * int(blk.kind[1]) + " " + blk.text
+    if blk.kind in ("p", "fail"):
+        return blk.text
+    if blk.kind == "table":
+        t = blk.table
+        return "\n".join([
+            "| " + " | ".join(t.header) + " |",
+            "|" + "|".join("---" for _ in t.header) + "|",
+            *("| " + " | ".join(_md_cell(c) for c in row) + " |" for row in t.rows),
+        ])
+    if blk.kind == "images":
+        return _md_images(blk.images)
+    raise ValueError(f"unknown block kind {blk.kind!r}")
+
+
+def _render(blocks: list[Block], one: Callable[[Block], str], fail: Callable[[str], str], problems: list[str] | None) -> list[str]:
     out = []
     for blk in blocks:
-        if blk.kind in ("h1", "h2", "h3"):
-            out.append("#" * int(blk.kind[1]) + " " + blk.text)
-        elif blk.kind == "p":
-            out.append(blk.text)
-        elif blk.kind == "table":
-            t = blk.table
-            out.append("\n".join([
-                "| " + " | ".join(t.header) + " |",
-                "|" + "|".join("---" for _ in t.header) + "|",
-                *("| " + " | ".join(_md_cell(c) for c in row) + " |" for row in t.rows),
-            ]))
-        elif blk.kind == "images":
-            out.append("\n".join(f"![{img.alt}](figures/{img.name})" for img in blk.images))
-    return "\n\n".join(out) + "\n"
+        try:
+            out.append(one(blk))
+        except Exception as e:  # noqa: BLE001 - one block must not cost the page
+            if problems is not None:
+                problems.append(f"{blk.kind} block {blk.text[:40]!r}: {why(e)}")
+            out.append(fail(f"could not draw: {blk.kind} block: {why(e)}"))
+    return out
+
+
+def to_markdown(blocks: list[Block], problems: list[str] | None = None) -> str:
+    return "\n\n".join(_render(blocks, _md_block, str, problems)) + "\n"
 
 
 CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:.5em 0 1.5em;font-size:.9em}th,td{border:1px solid #ccc;padding:.3em .6em;text-align:right}
 th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}td.best{font-weight:bold;background:#e8f5e9}td.sig{font-weight:bold}
+.ci{white-space:nowrap}.fail{color:#b71c1c}.note{font-style:italic;max-width:40em}
 .imgs{display:flex;flex-wrap:wrap;gap:1em}.imgs img{max-width:100%;height:auto}code{background:#f5f5f5;padding:0 .2em}"""
+
+_BRACKET = re.compile(r"\[[^\[\]]*\]")
 
 
 def _inline(text: str) -> str:
@@ -217,43 +325,61 @@ def _inline(text: str) -> str:
     return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
 
 
-def to_html(blocks: list[Block]) -> str:
+def _td(c: Cell) -> str:
+    # A CI bracket stays on one line in a narrow column (the cell may still break before it).
+    text = _BRACKET.sub(lambda m: f'<span class="ci">{m.group()}</span>', html.escape(c.text))
+    if c.text.startswith("could not draw"):
+        return f'<td class="fail">{text}</td>'
+    return f'<td class="{"best" if c.mark == "★" else "sig"}">{text} {c.mark}</td>' if c.best else f"<td>{text}</td>"
+
+
+def _html_image(img: Image) -> str:
+    if img.png is None:
+        kind = "fail" if img.note.startswith("could not draw") else "note"
+        return f'<p class="{kind}">{html.escape(img.note)}</p>'
+    return f'<img alt="{html.escape(img.alt)}" src="data:image/png;base64,{base64.b64encode(img.png).decode()}">'
+
+
+def _html_block(blk: Block) -> str:
+    if blk.kind in ("h1", "h2", "h3"):
+        return f"<{blk.kind}>{html.escape(blk.text)}</{blk.kind}>"
+    if blk.kind == "p":
+        return f"<p>{_inline(blk.text)}</p>"
+    if blk.kind == "fail":
+        return f'<p class="fail">{html.escape(blk.text)}</p>'
+    if blk.kind == "table":
+        t = blk.table
+        head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
+        body = "".join("<tr>" + "".join(_td(c) for c in row) + "</tr>" for row in t.rows)
+        return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    if blk.kind == "images":
+        return f'<div class="imgs">{"".join(_html_image(img) for img in blk.images)}</div>'
+    raise ValueError(f"unknown block kind {blk.kind!r}")
+
+
+def to_html(blocks: list[Block], problems: list[str] | None = None) -> str:
     out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
            "<title>Planner comparison</title>", f"<style>{CSS}</style></head><body>"]
-    for blk in blocks:
-        if blk.kind in ("h1", "h2", "h3"):
-            out.append(f"<{blk.kind}>{html.escape(blk.text)}</{blk.kind}>")
-        elif blk.kind == "p":
-            out.append(f"<p>{_inline(blk.text)}</p>")
-        elif blk.kind == "table":
-            t = blk.table
-            head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
-            body = "".join(
-                "<tr>" + "".join(
-                    f'<td class="{"best" if c.mark == "★" else "sig"}">{html.escape(c.text)} {c.mark}</td>' if c.best else f"<td>{html.escape(c.text)}</td>" for c in row
-                ) + "</tr>"
-                for row in t.rows
-            )
-            out.append(f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
-        elif blk.kind == "images":
-            imgs = "".join(
-                f'<img alt="{html.escape(img.alt)}" src="data:image/png;base64,{base64.b64encode(img.png).decode()}">'
-                for img in blk.images
-            )
-            out.append(f'<div class="imgs">{imgs}</div>')
+    out += _render(blocks, _html_block, lambda t: f'<p class="fail">{html.escape(t)}</p>', problems)
     out.append("</body></html>")
     return "\n".join(out) + "\n"
 
 
-def write_report(out: Path, records: list[dict], document: dict, trajectories: dict[tuple[str, str], bytes]) -> list[Path]:
+def write_report(out: Path, records: list[dict], document: dict, trajectories: dict[tuple[str, str], bytes]) -> Written:
+    """Figures, report.md and report.html. Whatever could not be drawn is noted in the page and
+    listed in ``problems``; only an OSError (the folder cannot be written) stops it."""
     out = Path(out)
-    blocks = build_blocks(records, document, trajectories)
+    problems: list[str] = []
+    blocks = build_blocks(records, document, trajectories, problems)
     for blk in blocks:
         for img in blk.images:
-            files.write_bytes(out / "figures" / img.name, img.png)
-    files.write_text(out / "report.md", to_markdown(blocks))
-    files.write_text(out / "report.html", to_html(blocks))
-    return [out / "report.md", out / "report.html"]
+            if img.png is not None:
+                files.write_bytes(out / "figures" / img.name, img.png)
+            else:  # not drawn this time: no stale picture from an earlier run beside the report
+                (out / "figures" / img.name).unlink(missing_ok=True)
+    files.write_text(out / "report.md", to_markdown(blocks, problems))
+    files.write_text(out / "report.html", to_html(blocks))  # same blocks: same problems, counted once
+    return Written([out / "report.md", out / "report.html"], problems)
 
 
 def load_trajectories(out: Path, records: list[dict]) -> dict[tuple[str, str], bytes]:

@@ -9,6 +9,12 @@
   its bootstrap CI, and the probability of improvement, the share of seeds on which the planner
   does better than the reference (ties count one half), with a Wilson score interval (a bootstrap
   interval collapses to [1, 1] when a planner wins every seed, which overstates 10 seeds).
+
+Floating point: the mean of n equal floats can come out an ulp beside them
+(``np.mean([1986546.503] * 3)`` is 2.3e-10 below), so every statistic is kept inside its sample's
+range and every interval is widened to contain its statistic (``enclose``): downstream, ``lo <=
+value <= hi`` holds exactly. Paired differences smaller than round-off of the values compared
+(``TIE_REL``) are ties, so wins/ties/losses, the mean difference and its CI agree.
 """
 
 from __future__ import annotations
@@ -35,11 +41,36 @@ DIRECTION = {
     "depleted": -1,
 }
 assert set(DIRECTION) == set(HEADLINE)
+# Two values closer than this (relative, and absolute near 0) are equal: ties in paired
+# differences, ties for the best mean.
+TIE_REL = 1e-12
+TIE_ABS = 1e-12
 
 
 def _f(x) -> float | None:
     x = float(x)
     return x if math.isfinite(x) else None
+
+
+def same(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=TIE_REL, abs_tol=TIE_ABS)
+
+
+def within(value: float | None, x: np.ndarray) -> float | None:
+    """``value`` clipped to the range of ``x`` (a mean or trimmed mean cannot leave it but for round-off)."""
+    if value is None or not len(x):
+        return value
+    return float(min(max(value, float(x.min())), float(x.max())))
+
+
+def enclose(lo: float | None, hi: float | None, value: float | None) -> tuple[float | None, float | None]:
+    """The interval ``[lo, hi]`` ordered and widened to contain ``value`` (no-op when it already does)."""
+    if lo is None or hi is None:
+        return lo, hi
+    lo, hi = min(lo, hi), max(lo, hi)
+    if value is None:
+        return lo, hi
+    return min(lo, value), max(hi, value)
 
 
 def bootstrap_ci(
@@ -76,20 +107,22 @@ def wilson_interval(p: float, n: int, confidence: float = CONFIDENCE) -> tuple[f
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # At p = 0 or 1 the bound equals p only up to round-off: keep p inside.
+    return enclose(max(0.0, centre - half), min(1.0, centre + half), p)
 
 
 def iqm(values) -> float | None:
     x = np.asarray(values, dtype=float)
-    return _f(stats.trim_mean(x, 0.25)) if len(x) else None
+    return within(_f(stats.trim_mean(x, 0.25)), x) if len(x) else None
 
 
 def describe(values) -> dict:
     x = np.asarray(values, dtype=float)
     if len(x) == 0:
         return {"n": 0, "mean": None, "median": None, "iqm": None, "ci_low": None, "ci_high": None}
-    lo, hi = bootstrap_ci(x)
-    return {"n": int(len(x)), "mean": _f(x.mean()), "median": _f(np.median(x)), "iqm": iqm(x), "ci_low": lo, "ci_high": hi}
+    mean = within(_f(x.mean()), x)
+    lo, hi = enclose(*bootstrap_ci(x), mean)
+    return {"n": int(len(x)), "mean": mean, "median": _f(np.median(x)), "iqm": iqm(x), "ci_low": lo, "ci_high": hi}
 
 
 def ok_values(records: list[dict], metric: str) -> dict[int, float]:
@@ -104,7 +137,7 @@ def ok_values(records: list[dict], metric: str) -> dict[int, float]:
 
 def paired_difference(candidate: dict[int, float], reference: dict[int, float], direction: int) -> dict:
     seeds = sorted(set(candidate) & set(reference))
-    d = np.array([candidate[s] - reference[s] for s in seeds], dtype=float)
+    d = np.array([0.0 if same(candidate[s], reference[s]) else candidate[s] - reference[s] for s in seeds], dtype=float)
     out = {"n_pairs": len(seeds), "mean_diff": None, "ci_low": None, "ci_high": None,
            "prob_improvement": None, "poi_ci_low": None, "poi_ci_high": None,
            "wins": 0, "ties": 0, "losses": 0, "wilcoxon_p": None}
@@ -112,10 +145,11 @@ def paired_difference(candidate: dict[int, float], reference: dict[int, float], 
         return out
     signed = direction * d
     score = np.where(signed > 0, 1.0, np.where(signed < 0, 0.0, 0.5))
-    lo, hi = bootstrap_ci(d)
+    mean_diff = within(_f(d.mean()), d)
+    lo, hi = enclose(*bootstrap_ci(d), mean_diff)
     plo, phi = wilson_interval(float(score.mean()), len(score))
     out.update(
-        mean_diff=_f(d.mean()), ci_low=lo, ci_high=hi,
+        mean_diff=mean_diff, ci_low=lo, ci_high=hi,
         prob_improvement=_f(score.mean()), poi_ci_low=plo, poi_ci_high=phi,
         wins=int((signed > 0).sum()), ties=int((signed == 0).sum()), losses=int((signed < 0).sum()),
     )
@@ -171,8 +205,9 @@ def paired(records: list[dict], scenarios: list[str], planners: list[str], refer
 def best_planners(summary: list[dict], scenario: str, metric: str) -> set[str]:
     """The planner(s) with the best mean of ``metric`` in ``scenario`` (ties share the mark)."""
     means = {r["planner"]: r["metrics"][metric]["mean"] for r in summary if r["scenario"] == scenario}
-    means = {p: v for p, v in means.items() if v is not None}
+    means = {p: v for p, v in means.items() if v is not None and math.isfinite(v)}
     if not means:
         return set()
     best = (max if DIRECTION[metric] > 0 else min)(means.values())
-    return {p for p, v in means.items() if math.isclose(v, best, rel_tol=1e-12, abs_tol=1e-12)}
+    return {p for p, v in means.items() if same(v, best)}
+
