@@ -71,7 +71,8 @@ def test_planner_forward_equals_module_forward(tmp_path, golden, dueling):
     spec = ck.KINDS["moves"]
     torch.manual_seed(3)
     net = QNetwork(spec["obs_dim"], spec["n_actions"], (64, 32, 16), dueling)
-    ck.write_model(net, ck.model_meta("moves", {"hidden": [64, 32, 16], "dueling": dueling}, ["test"]), tmp_path / "m")
+    meta = ck.model_meta("moves", {"hidden": [64, 32, 16], "dueling": dueling}, ["test"])
+    ck.write_model(net, meta, tmp_path / "m")
     p = DQNPlanner(model=tmp_path / "m")
     f, m = golden["moves_features"], golden["moves_mask"]
     np.testing.assert_array_equal(p._best(f, m), _module_best(p.net, f, m))

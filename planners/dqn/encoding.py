@@ -75,12 +75,13 @@ def _fills(obs: Observation) -> list[float]:
     return [u / v for u, v in zip(rel.buffered_bits, rel.capacity_bits)]
 
 
-def _inputs(obs: Observation, t: CellTables, row: int, fill: list[float], per_slot: float) -> Inputs:
+def _inputs(obs: Observation, t: CellTables, row: int, fill: list[float], per_slot: float,
+            allowed: list[bool]) -> Inputs:
     x, y = obs.position
     return Inputs(
         grid=t.grid_size, x=x, y=y, energy=obs.energy_j, battery=obs.battery_j, move_j=obs.move_energy_j,
         hover_j=obs.hover_energy_j, per_slot=per_slot, time_s=obs.time_s, horizon_s=obs.horizon_s,
-        hover_allowed=allowed_flags(obs)[HOVER], relays=len(fill), fill_total=sum(fill),
+        hover_allowed=allowed[HOVER], relays=len(fill), fill_total=sum(fill),
         fill_max=max(fill) if fill else 0.0, safe_steps=t.safe_steps[row], on_safe=t.on_safe[row],
         near_x=t.near_x[row], near_y=t.near_y[row],
     )
@@ -92,11 +93,11 @@ def _since_s(obs: Observation, i: int) -> float:
     return obs.time_s - last if last is not None else obs.time_s
 
 
-def _mask(obs: Observation, t: CellTables, row: int, per_slot: float) -> list[bool]:
-    allowed = allowed_flags(obs)
-    in_grid, parks, back = t.move_in_grid[row], t.move_parks[row], t.move_back[row]
+def _mask(obs: Observation, t: CellTables, row: int, per_slot: float, allowed: list[bool]) -> list[bool]:
     energy, battery = obs.energy_j, obs.battery_j
-    mask = [move_open(allowed[i], in_grid[i], parks[i], back[i], energy, per_slot, battery) for i in range(N_MOVES)]
+    per_move = zip(allowed, t.move_in_grid[row], t.move_parks[row], t.move_back[row])
+    mask = [move_open(is_allowed, in_grid, parks, back, energy, per_slot, battery)
+            for is_allowed, in_grid, parks, back in per_move]
     if not any(mask):  # cannot happen from a reachable state; a foreign observation may be anything
         mask[_homing_move(obs, t, row)] = True
     return mask
@@ -110,19 +111,18 @@ def _homing_move(obs: Observation, t: CellTables, row: int) -> int:
 def encode_moves(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
     """Features (MOVES_DIM,) and the move mask (N_MOVES,) of one observation."""
     t, row = layout_of(obs).row(obs)
-    per_slot = slot_energy(obs)
-    fill = _fills(obs)
-    mask = _mask(obs, t, row, per_slot)
-    values = global_features(SCALAR, _inputs(obs, t, row, fill, per_slot))
+    per_slot, allowed, fill = slot_energy(obs), allowed_flags(obs), _fills(obs)
+    mask = _mask(obs, t, row, per_slot, allowed)
+    values = global_features(SCALAR, _inputs(obs, t, row, fill, per_slot, allowed))
     for is_open, geometry in zip(mask, t.move_geometry[row]):
         values.append(is_open)
         values += geometry
     if fill:
-        rel = obs.relays
+        buffered, capacity = obs.relays.buffered_bits, obs.relays.capacity_bits
         steps, change, slot_s, m = t.relay_steps[row], t.step_change[row], obs.slot_s, t.grid_size
         for i in SCALAR.order(steps, [-f for f in fill], RELAY_SLOTS):
-            values += relay_slot_features(SCALAR, fill[i], rel.buffered_bits[i], rel.capacity_bits[i],
-                                          _since_s(obs, i), slot_s, steps[i], m)
+            values += relay_slot_features(SCALAR, fill[i], buffered[i], capacity[i], _since_s(obs, i), slot_s,
+                                          steps[i], m)
             values += change[i]
     out = np.zeros(MOVES_DIM, dtype=np.float32)
     out[: len(values)] = values
@@ -137,7 +137,7 @@ def move_mask(obs: Observation) -> np.ndarray:
     towards the nearest safe spot is left open so the planner always has an answer.
     """
     t, row = layout_of(obs).row(obs)
-    return np.array(_mask(obs, t, row, slot_energy(obs)))
+    return np.array(_mask(obs, t, row, slot_energy(obs), allowed_flags(obs)))
 
 
 def _candidate_order(fill: list[float], t: CellTables, row: int) -> list[int]:
@@ -153,9 +153,8 @@ def candidates(obs: Observation) -> np.ndarray:
 def encode_targets(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Features, action mask (park + one per candidate) and the candidates' relay column indices."""
     t, row = layout_of(obs).row(obs)
-    per_slot = slot_energy(obs)
-    fill = _fills(obs)
-    g = _inputs(obs, t, row, fill, per_slot)
+    per_slot, fill = slot_energy(obs), _fills(obs)
+    g = _inputs(obs, t, row, fill, per_slot, allowed_flags(obs))
     values = global_features(SCALAR, g)
     mask = np.zeros(N_TARGET_ACTIONS, dtype=bool)
     mask[PARK] = True
@@ -181,6 +180,7 @@ class _Rows:
     def __init__(self, lay: Layout, observations: Sequence[Observation]):
         self.observations = observations
         self.n = n = len(observations)
+        self.row_index = np.arange(n)[:, None]
         x, y = np.array([o.position for o in observations], dtype=np.int64).reshape(n, 2).T
         t, rows = self.tables, self.rows = lay.rows(x, y)
         cols = np.array(
@@ -205,6 +205,10 @@ class _Rows:
             safe_steps=t.safe_steps[rows], on_safe=t.on_safe[rows], near_x=t.near_x[rows], near_y=t.near_y[rows],
         )
 
+    def take(self, columns: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """Row i's columns index[i]: (n, K) and (n, slots) -> (n, slots)."""
+        return columns[self.row_index, index]
+
     def global_features(self, width: int) -> np.ndarray:
         out = np.zeros((self.n, width), dtype=np.float32)
         for j, column in enumerate(global_features(ARRAY, self.inputs)):
@@ -218,10 +222,6 @@ class _Rows:
         for i in np.flatnonzero(~mask.any(axis=1)):  # as _mask
             mask[i, _homing_move(self.observations[i], t, int(rows[i]))] = True
         return mask
-
-
-def _take(columns: np.ndarray, index: np.ndarray) -> np.ndarray:
-    return np.take_along_axis(columns, index, axis=1)
 
 
 def _fill_block(out: np.ndarray, start: int, features: tuple) -> None:
@@ -242,13 +242,12 @@ def _moves_rows(r: _Rows) -> tuple[np.ndarray, np.ndarray]:
     per_move[:, :, 0] = mask
     per_move[:, :, 1:] = t.move_geometry[rows]
     if r.inputs.relays:
-        steps = t.relay_steps[rows]
-        order = ARRAY.order(steps, -r.fill, RELAY_SLOTS)
-        slot_steps = _take(steps, order)
-        change = t.step_change[rows[:, None], order]  # (n, slots, 4)
-        features = relay_slot_features(ARRAY, _take(r.fill, order), _take(r.buffered, order),
-                                       _take(r.capacity, order), _take(r.since_s, order), r.slot_s[:, None],
-                                       slot_steps, t.grid_size)
+        order = ARRAY.order(t.relay_steps[rows], -r.fill, RELAY_SLOTS)
+        cells = rows[:, None]
+        change = t.step_change[cells, order]  # (n, slots, 4)
+        features = relay_slot_features(ARRAY, r.take(r.fill, order), r.take(r.buffered, order),
+                                       r.take(r.capacity, order), r.take(r.since_s, order), r.slot_s[:, None],
+                                       t.relay_steps[cells, order], t.grid_size)
         _fill_block(out, N_GLOBAL + N_MOVES * MOVE_FEATURES, features + tuple(np.moveaxis(change, -1, 0)))
     return out, mask
 
@@ -262,12 +261,12 @@ def _targets_rows(r: _Rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cand = ARRAY.order(-r.fill, t.relay_dist[rows], CANDIDATES)
     if not g.relays:
         return out, mask, cand
-    there, back = _take(t.relay_steps[rows], cand), t.relay_back[cand]
+    there, back, buffered = t.relay_steps[rows[:, None], cand], t.relay_back[cand], r.take(r.buffered, cand)
     energy, per_slot, battery = g.energy[:, None], g.per_slot[:, None], g.battery[:, None]
-    is_open = candidate_open(_take(r.buffered, cand), there, back, energy, per_slot, battery)
+    is_open = candidate_open(buffered, there, back, energy, per_slot, battery)
     mask[:, 1 : 1 + cand.shape[1]] = is_open
     features = candidate_features(
-        ARRAY, is_open, _take(r.fill, cand), _take(r.buffered, cand), _take(r.capacity, cand), _take(r.since_s, cand),
+        ARRAY, is_open, r.take(r.fill, cand), buffered, r.take(r.capacity, cand), r.take(r.since_s, cand),
         r.slot_s[:, None], there, back, t.relay_x[cand] - g.x[:, None], t.relay_y[cand] - g.y[:, None], t.grid_size,
         g.move_j[:, None], battery,
     )

@@ -30,7 +30,7 @@ def _ratio_or(num, den, default):
 
 
 def _order(primary, secondary, count: int) -> list[int]:
-    return sorted(range(len(primary)), key=lambda i: (primary[i], secondary[i]))[:count]
+    return [i for _, _, i in sorted(zip(primary, secondary, range(len(primary))))[:count]]
 
 
 SCALAR = SimpleNamespace(

@@ -49,7 +49,8 @@ class CellTables:
     move_geometry: Any  # (cells, N_MOVES, 3) move features: lands on a safe spot, parks, move_back / grid
 
     def as_lists(self) -> CellTables:
-        return replace(self, **{f.name: getattr(self, f.name).tolist() for f in fields(self) if f.name != "grid_size"})
+        arrays = [f.name for f in fields(self) if f.name != "grid_size"]
+        return replace(self, **{name: getattr(self, name).tolist() for name in arrays})
 
 
 def tabulate(m: int, relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequence[Sequence[int]], radius: float,

@@ -61,7 +61,8 @@ def edge_cases(obs: Observation, rng: np.random.Generator) -> list[Observation]:
     out = [obs.model_copy(update={"energy_j": obs.battery_j * f}) for f in (0.0, 0.002, 0.01, 0.05)]
     never = rel.model_copy(update={"last_collected_s": [None] * k})
     out.append(obs.model_copy(update={"relays": never, "time_s": float(rng.uniform(0, 2 * obs.horizon_s))}))
-    some = rel.model_copy(update={"last_collected_s": [None if i % 2 else t for i, t in enumerate(rel.last_collected_s)]})
+    halves = [None if i % 2 else t for i, t in enumerate(rel.last_collected_s)]
+    some = rel.model_copy(update={"last_collected_s": halves})
     out.append(obs.model_copy(update={"relays": some}))
     out.append(obs.model_copy(update={"relays": rel.model_copy(update={"buffered_bits": [0.0] * k})}))
     no_hover = [m for m in obs.allowed_moves if m is not Move.hover] or [Move.north]
