@@ -42,7 +42,7 @@ class Limits:
     max_nodes: int = 1_000_000
     max_switches: float = 2e6
     max_migration_work: float = 2e7
-    max_slots: float = 1e6
+    max_slots: float = 5e5  # ~1 min and ~400 MB of trace at 20 relays; the shipped files have <= 8,640
     max_trace_cells: float | None = None  # None: 20 relays' worth of max_slots
 
     @property

@@ -1,7 +1,7 @@
 # expect: trace cells
 name: hostile
 seed: 1
-horizon_s: 9000000.0
+horizon_s: 4000000.0
 grid: {size: 20, cell_m: 100}
 clusters:
 - count: 100
