@@ -64,8 +64,10 @@ def ours(steps: int, ratio: int, starts: int, double: bool = True) -> tuple[floa
 
     spec = RunSpec(kind="moves", random_worlds=True, window_s=3600.0, reward="paper", steps=steps, seed=0,
                    eval_every=10**12, checkpoint_every=10**12)
+    # Pinned, not the training defaults: the settings this bench has always compared (SB3 has no
+    # n-step returns; lr and the epsilon schedule as in the earlier measurements).
     cfg = DQNConfig(hidden=(256, 256), batch=128, memory=100_000, train_every=ratio, learning_starts=starts,
-                    target_every=1000, envs=4, threads=1, double=double)
+                    target_every=1000, envs=4, threads=1, double=double, n_step=1, lr=5e-4, eps_decay=0.97)
     with tempfile.TemporaryDirectory() as tmp:
         t = Trainer(spec, cfg, Path(tmp), ["bench"])
         t.export_model = lambda stem: None  # not part of the timing

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -141,36 +143,46 @@ def _random_batch(rng, g, dim=DIM, actions=5):
             rng.normal(size=(g, dim)).astype(np.float32), mask)
 
 
+def _reference_update(policy, target, optimizer, cfg, batch) -> float:
+    """The textbook update: autograd, clip_grad_norm_ and the stock optimizer step."""
+    obs, action, ret, discount, next_obs, next_mask = (torch.from_numpy(np.asarray(a)) for a in batch)
+    with torch.no_grad():
+        q_next_target = target(next_obs)
+        chooser = policy(next_obs) if cfg.double else q_next_target
+        best = masked_argmax(chooser, next_mask)
+        y = ret + discount * q_next_target.gather(1, best[:, None]).squeeze(1)
+    chosen = policy(obs).gather(1, action[:, None]).squeeze(1)
+    loss = torch.nn.functional.huber_loss(chosen, y, delta=cfg.huber_delta)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
+    optimizer.step()
+    return loss.item()
+
+
 @pytest.mark.parametrize("double", [True, False])
 @pytest.mark.parametrize("clip", [0.05, 100.0])  # the clip active on every update / never
-def test_hand_written_update_matches_autograd(double, clip):
-    """The plain-MLP update (no autograd) gives autograd's loss and parameters, with or without clipping."""
+def test_update_is_the_textbook_dqn_update(double, clip):
+    """The agent's update (flat gradient buffer, TD target in NumPy) gives the loss and parameters of
+    a plain autograd + clip_grad_norm_ + Adam update, with or without clipping, target copies included."""
     cfg = DQNConfig(hidden=(32, 16), batch=16, double=double, grad_clip=clip, lr=1e-2, target_every=7)
-    fast, ref = DQNAgent(cfg, DIM, 5, seed=4), DQNAgent(cfg, DIM, 5, seed=4)
-    assert fast._manual
+    agent = DQNAgent(cfg, DIM, 5, seed=4)
+    policy, target = copy.deepcopy(agent.policy), copy.deepcopy(agent.target)
+    for p in policy.parameters():
+        p.grad = None
+    optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     rng = np.random.default_rng(2)
-    for u in range(25):
+    for u in range(1, 26):
         batch = _random_batch(rng, 16 if u % 5 else 9)  # a minibatch of another size reallocates the buffers
-        lf, lr_ = fast.update(*batch), ref._autograd_update(*batch)
-        assert lf == pytest.approx(lr_, rel=1e-5, abs=1e-6), f"update {u}"
-    for a, b in zip(list(fast.policy.parameters()) + list(fast.target.parameters()),
-                    list(ref.policy.parameters()) + list(ref.target.parameters())):
+        got, want = agent.update(*batch), _reference_update(policy, target, optimizer, cfg, batch)
+        assert got == pytest.approx(want, rel=1e-5, abs=1e-6), f"update {u}"
+        if u % cfg.target_every == 0:
+            target.load_state_dict(policy.state_dict())
+    for a, b in zip(list(agent.policy.parameters()) + list(agent.target.parameters()),
+                    list(policy.parameters()) + list(target.parameters())):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
-    assert fast.updates == ref.updates == 25
-
-
-def test_adam_step_is_the_optimizers_step_bit_for_bit():
-    cfg = DQNConfig(hidden=(16, 8), batch=8)
-    a, b = DQNAgent(cfg, DIM, 5, seed=0), DQNAgent(cfg, DIM, 5, seed=0)
-    b._adam_step = b.optimizer.step  # the stock torch.optim.Adam(fused=True) step
-    rng = np.random.default_rng(0)
-    for _ in range(10):
-        batch = _random_batch(rng, 8)
-        assert a.update(*batch) == b.update(*batch)
-    assert all(torch.equal(p, q) for p, q in zip(a.policy.parameters(), b.policy.parameters()))
-    sa, sb = a.optimizer.state_dict()["state"], b.optimizer.state_dict()["state"]
-    assert all(torch.equal(sa[i][k], sb[i][k]) for i in sa for k in ("step", "exp_avg", "exp_avg_sq"))
-    assert float(sa[0]["step"]) == 10
+    assert agent.updates == 25
+    assert all(float(st["step"]) == 25 for st in agent.optimizer.state.values())
 
 
 def test_update_from_memory_equals_update_on_gathered_arrays():
@@ -188,35 +200,48 @@ def test_update_from_memory_equals_update_on_gathered_arrays():
 @pytest.mark.parametrize("dueling", [False, True])
 def test_greedy_is_the_masked_argmax_of_the_policy_network(dueling):
     agent = DQNAgent(DQNConfig(hidden=(16, 8), dueling=dueling), DIM, 5, seed=1)
-    assert agent._manual is not dueling
     obs, _, _, _, _, mask = _random_batch(np.random.default_rng(3), 32)
     with torch.no_grad():
         want = masked_argmax(agent.policy(torch.from_numpy(obs)), torch.from_numpy(mask)).numpy()
     assert (agent.greedy(obs, mask) == want).all()
-    if dueling:  # the autograd path still learns
-        agent = DQNAgent(DQNConfig(hidden=(16, 8), dueling=True, batch=8), DIM, ACTIONS, seed=1)
-        before = [p.clone() for p in agent.policy.parameters()]
-        agent.update_from(filled(20, 20), np.arange(8))
-        assert any(not torch.equal(p, q) for p, q in zip(before, agent.policy.parameters()))
+    assert (agent.policy.greedy_actions(obs, mask) == want).all()
+    agent = DQNAgent(DQNConfig(hidden=(16, 8), dueling=dueling, batch=8), DIM, ACTIONS, seed=1)
+    before = [p.clone() for p in agent.policy.parameters()]
+    agent.update_from(filled(20, 20), np.arange(8))  # both heads learn through the same update
+    assert all(not torch.equal(p, q) for p, q in zip(before, agent.policy.parameters()))
 
 
-def test_autograd_update_on_a_hand_written_agent_keeps_its_gradient_buffer():
+def test_forward_is_the_layers_of_the_saved_module():
+    """The one forward pass computes what the stored layers (body.*, head.*) compute as modules."""
+    from planners.dqn.network import QNetwork
+
+    net = QNetwork(DIM, 5, (16, 8))
+    assert list(net.state_dict()) == ["body.0.weight", "body.0.bias", "body.2.weight", "body.2.bias",
+                                      "head.weight", "head.bias"]
+    x = torch.randn(9, DIM)
+    with torch.no_grad():
+        assert torch.equal(net(x), net.head(net.body(x)))
+
+
+def test_gradients_stay_views_of_the_flat_buffer():
+    """Backward accumulates into the flat buffer (so zeroing and clipping it covers every parameter),
+    also after the optimizer state is replaced, as on resume."""
     cfg = DQNConfig(hidden=(16,), batch=8, lr=1e-2, grad_clip=0.01)
-    a, b = DQNAgent(cfg, DIM, 5, seed=2), DQNAgent(cfg, DIM, 5, seed=2)
+    agent = DQNAgent(cfg, DIM, 5, seed=2)
+    m = ReplayMemory(30, DIM, 5, np.random.default_rng(0))
     rng = np.random.default_rng(7)
-    batches = [_random_batch(rng, 8) for _ in range(3)]
-    a._autograd_update(*batches[0])
-    b._autograd_update(*batches[0])
-    flat = a._grad_flat
-    assert all(p.grad.data_ptr() >= flat.data_ptr() and p.grad._base is flat for p in a.policy.parameters())
-    for batch in batches[1:]:
-        assert a.update(*batch) == pytest.approx(b._autograd_update(*batch), rel=1e-5)
-    for p, q in zip(a.policy.parameters(), b.policy.parameters()):
-        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+    for _ in range(30):
+        m.add(*(a[0] for a in _random_batch(rng, 1)))
+    agent.update_from(m, np.arange(8))
+    agent.optimizer.load_state_dict(agent.optimizer.state_dict())
+    agent.update_from(m, np.arange(8, 16))
+    flat = agent.grads
+    assert all(p.grad._base is flat for p in agent.policy.parameters())
+    assert float(torch.linalg.vector_norm(flat)) == pytest.approx(cfg.grad_clip, rel=1e-4)  # clipped
 
 
 def test_an_update_leaves_denormal_arithmetic_on():
-    """The Adam kernel runs with denormals flushed; the rest of the process must not."""
+    """No floating-point mode is changed by training: denormals stay denormals."""
     agent = DQNAgent(DQNConfig(hidden=(16,), batch=8), DIM, ACTIONS, seed=0)
     m = filled(20, 20)
     for _ in range(3):
@@ -224,3 +249,33 @@ def test_an_update_leaves_denormal_arithmetic_on():
     tiny = torch.tensor([1e-40], dtype=torch.float32)
     assert (tiny * 1.0).item() != 0.0
     assert np.float32(1e-40) * np.float32(1.0) != 0.0
+
+
+def test_every_default_has_one_source():
+    """The train command's options, the envs' reward defaults and the dataclasses agree; the
+    learner defaults are those the shipped models were trained with."""
+    import inspect
+    import json
+    from pathlib import Path
+
+    from planners.dqn.config import RunSpec
+    from planners.dqn.env import CollectorSimEnv
+    from simulator.app.train_cli import train
+
+    cfg, run = DQNConfig(), RunSpec()
+    options = {name: p.default.default for name, p in inspect.signature(train).parameters.items()
+               if hasattr(p.default, "default")}
+    for name in ("envs", "dueling", "double", "n_step", "batch", "memory", "target_every", "train_every", "lr",
+                 "gamma", "eps_decay", "eps_expt", "learning_starts"):
+        assert options[name] == getattr(cfg, name), name
+    assert options["hidden"] == ",".join(map(str, cfg.hidden))
+    for name in ("seed", "random_worlds", "end_window_p", "energy_price", "drop_penalty", "slot_gamma", "eval_every",
+                 "checkpoint_every"):
+        assert options[name] == getattr(run, name), name
+    assert options["window_h"] * 3600.0 == run.window_s and options["steps"] is None
+    assert options["eval_seeds"] == ",".join(map(str, run.eval_seeds))
+    env = inspect.signature(CollectorSimEnv.__init__).parameters
+    for name in ("end_window_p", "energy_price", "drop_penalty", "world_episodes"):
+        assert env[name].default == getattr(run, name), name
+    shipped = json.loads((Path(__file__).parents[1] / "planners/dqn/models/target.json").read_text())
+    assert shipped["config"] == cfg.to_json()  # the target model was trained on the defaults

@@ -90,7 +90,7 @@ def tiny_trainer(tmp: Path, steps: int, seed: int = 0, **cfg_overrides) -> Train
                    steps=steps, seed=seed, eval_every=max(1, steps // 4), eval_scenarios=[str(path)], eval_seeds=[1],
                    checkpoint_every=max(1, steps // 4))
     cfg = DQNConfig(**{**dict(hidden=(64, 64), gamma=0.95, lr=2e-3, batch=32, memory=5000, target_every=100,
-                              train_every=1, learning_starts=200, eps_decay=0.97, eps_expt=0.05, envs=2),
+                              train_every=1, learning_starts=200, eps_decay=0.97, eps_expt=0.05, envs=2, n_step=1),
                        **cfg_overrides})
     return Trainer(spec, cfg, tmp / "run", ["test"])
 

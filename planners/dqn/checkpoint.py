@@ -2,7 +2,8 @@
 
 A model is ``NAME.safetensors`` (the policy network) plus ``NAME.json`` (kind, encoding version,
 network config, training command). A checkpoint folder adds the target network, Adam's state, the
-replay memory and the run state needed to continue exactly. Loading checks everything it can and
+replay memory and the run state needed to continue exactly (``save_run`` / ``read_run`` +
+``restore_run``). Loading checks everything it can and
 raises ``CheckpointError`` with a message naming the file and the problem.
 """
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -21,6 +23,9 @@ from safetensors.torch import load_file, save_file
 
 from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
 from simulator import atomic
+
+if TYPE_CHECKING:
+    from planners.dqn.train import Trainer
 
 KINDS = {
     "moves": {"version": MOVES_VERSION, "obs_dim": MOVES_DIM, "n_actions": N_MOVES},
@@ -178,3 +183,82 @@ def read_checkpoint_meta(folder: Path) -> dict:
     meta = _read_json(folder / "checkpoint.json")
     check_meta(meta, folder / "checkpoint.json")
     return meta
+
+
+def read_run(out: Path) -> tuple[Path, dict]:
+    """The run folder's latest checkpoint folder and its metadata."""
+    folder = latest_checkpoint(out)
+    return folder, read_checkpoint_meta(folder)
+
+
+# --- a trainer's state -----------------------------------------------------------------------
+
+
+def save_run(t: Trainer) -> Path:
+    """Write a checkpoint of trainer ``t`` into its run folder (see ``write_checkpoint``)."""
+    a = t.agent
+    opt = a.optimizer.state_dict()
+    opt_tensors = {f"{i}.{k}": v for i, st in opt["state"].items() for k, v in st.items()}
+    queues = {}
+    for i, s in enumerate(t.slots):
+        for j, (o, act, r, g) in enumerate(s.queue):
+            queues[f"q{i}.{j}.obs"] = np.asarray(o, dtype=np.float32)
+            queues[f"q{i}.{j}.arg"] = np.array([act, r, g], dtype=np.float64)
+    meta = t.model_meta()
+    meta.update(
+        step=t.step, episodes=t.episodes, updates=a.updates, last_loss=t.last_loss,
+        recent_returns=list(t.recent_returns), log_rows=t.log_rows, envs=[s.record() for s in t.slots],
+        best_score=t.best_score, queue_lengths=[len(s.queue) for s in t.slots],
+        rng={"act": t.rng.bit_generator.state, "env": t.env_rng.bit_generator.state,
+             "replay": t.memory.rng.bit_generator.state},
+        optimizer_groups=opt["param_groups"],
+    )
+    files = {
+        "policy.safetensors": {"type": "torch", "data": a.policy.state_dict()},
+        "target.safetensors": {"type": "torch", "data": a.target.state_dict()},
+        "optimizer.safetensors": {"type": "torch", "data": opt_tensors or {"empty": torch.zeros(1)}},
+        "replay.safetensors": {"type": "numpy", "data": t.memory.state()},
+        "queues.safetensors": {"type": "numpy", "data": queues or {"empty": np.zeros(1)}},
+    }
+    return write_checkpoint(t.out, t.step, files, meta)
+
+
+def restore_run(t: Trainer, folder: Path, meta: dict) -> None:
+    """Load checkpoint ``folder`` (metadata ``meta``) into a trainer built with its settings."""
+    try:
+        _restore(t, folder, meta)
+    except CheckpointError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError) as e:
+        raise CheckpointError(f"{folder}: inconsistent checkpoint ({e})") from None
+
+
+def _restore(t: Trainer, folder: Path, meta: dict) -> None:
+    a = t.agent
+    load_state_dict(a.policy, read_tensors(folder / "policy.safetensors"), folder / "policy.safetensors")
+    load_state_dict(a.target, read_tensors(folder / "target.safetensors"), folder / "target.safetensors")
+    state: dict = {}
+    for key, v in read_tensors(folder / "optimizer.safetensors").items():
+        if key != "empty":
+            i, name = key.split(".", 1)
+            state.setdefault(int(i), {})[name] = v
+    a.optimizer.load_state_dict({"state": state, "param_groups": meta["optimizer_groups"]})
+    t.memory.load_state(read_arrays(folder / "replay.safetensors"))
+    t.rng.bit_generator.state = meta["rng"]["act"]
+    t.env_rng.bit_generator.state = meta["rng"]["env"]
+    t.memory.rng.bit_generator.state = meta["rng"]["replay"]
+    a.updates = int(meta["updates"])
+    t.step, t.episodes = int(meta["step"]), int(meta["episodes"])
+    t.last_loss = float(meta["last_loss"])
+    t.best_score = meta.get("best_score")
+    t.recent_returns.extend(meta["recent_returns"])
+    t.log_rows = [dict(r) for r in meta["log_rows"]]
+    queues = read_arrays(folder / "queues.safetensors")
+    if len(meta["envs"]) != len(t.slots):
+        raise CheckpointError(f"{folder}: {len(meta['envs'])} envs recorded, config has {len(t.slots)}")
+    for i, (s, rec) in enumerate(zip(t.slots, meta["envs"])):
+        queue = []
+        for j in range(meta["queue_lengths"][i]):
+            act, r, g = queues[f"q{i}.{j}.arg"]
+            queue.append((queues[f"q{i}.{j}.obs"], int(act), float(r), float(g)))
+        s.restore(rec, queue)

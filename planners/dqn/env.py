@@ -27,6 +27,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from planners.dqn.config import RunSpec
 from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, encode_moves
 from planners.dqn.worlds import random_world
 from simulator.model import Simulation
@@ -38,6 +39,7 @@ from simulator.traffic import build_traffic
 ENV_ID = "collector_sim/CollectorSim-v0"
 TARGET_ENV_ID = "collector_sim/CollectorSimTargets-v0"
 REWARDS = ("paper", "efficiency")
+_RUN = RunSpec()  # the reward and window defaults are the training run's (planners/dqn/config.py)
 
 
 def as_scenario(value: Scenario | str | Path) -> Scenario:
@@ -57,11 +59,11 @@ class CollectorSimEnv(gym.Env):
         scenario: Scenario | str | Path | None = None,
         *,
         window_s: float | None = None,
-        end_window_p: float = 0.3,
+        end_window_p: float = _RUN.end_window_p,
         reward: str = "paper",
-        energy_price: float = 0.05,
-        drop_penalty: float = 1.0,
-        world_episodes: int = 3,
+        energy_price: float = _RUN.energy_price,
+        drop_penalty: float = _RUN.drop_penalty,
+        world_episodes: int = _RUN.world_episodes,
         world_horizon_s: float = 43200.0,
         hover: bool = True,
     ):

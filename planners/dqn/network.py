@@ -1,33 +1,52 @@
-"""The Q-network: an MLP over the encoded observation, optionally with a dueling head."""
+"""The Q-network: an MLP over the encoded observation, optionally with a dueling head.
+
+``forward`` is the one Q forward pass: training backpropagates through it, and acting (the
+trainer's epsilon-greedy, its greedy evaluation, the ``dqn`` planners and hence the service) goes
+through ``greedy_actions``, which calls it. The layers are called as ``F.linear`` (what
+``nn.Linear`` itself calls, so the numbers are the same) rather than through ``nn.Sequential``: for
+one observation the module-call overhead costs more than the arithmetic.
+"""
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 
 class QNetwork(nn.Module):
-    def __init__(self, in_dim: int, n_actions: int, hidden: tuple[int, ...] = (256, 256), dueling: bool = False):
+    def __init__(self, in_dim: int, n_actions: int, hidden: tuple[int, ...], dueling: bool = False):
         super().__init__()
         layers: list[nn.Module] = []
         last = in_dim
         for h in hidden:
             layers += [nn.Linear(last, h), nn.ReLU()]
             last = h
-        self.body = nn.Sequential(*layers)
+        self.body = nn.Sequential(*layers)  # the module names are the model files' tensor names
         self.dueling = dueling
         if dueling:
             self.value = nn.Linear(last, 1)
             self.advantage = nn.Linear(last, n_actions)
         else:
             self.head = nn.Linear(last, n_actions)
+        self._hidden = [m for m in self.body if isinstance(m, nn.Linear)]  # a plain list: not re-registered
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        z = self.body(x)
+        """Q(x, .) for a batch of encoded observations, shape (rows, n_actions)."""
+        for layer in self._hidden:
+            x = F.linear(x, layer.weight, layer.bias).relu_()
         if self.dueling:
-            a = self.advantage(z)
-            return self.value(z) + a - a.mean(dim=1, keepdim=True)
-        return self.head(z)
+            a = F.linear(x, self.advantage.weight, self.advantage.bias)
+            return F.linear(x, self.value.weight, self.value.bias) + a - a.mean(dim=1, keepdim=True)
+        return F.linear(x, self.head.weight, self.head.bias)
+
+    def greedy_actions(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """The masked argmax of Q over rows of observations (NumPy in and out, no gradient);
+        ties go to the first best action, as in ``masked_argmax``."""
+        with torch.inference_mode():
+            q = self(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))).numpy()
+        return np.where(mask, q, -np.inf).argmax(axis=1)
 
 
 def masked_argmax(q: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -52,77 +52,16 @@ class _Learned(Planner):
         self.model_path = Path(model) if model is not None else MODELS / self.default_model
         self.net, self.meta = load_network(self.model_path, self.kind)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
-        self._numpy_layers()  # read the layers now, so the copies the service makes per episode share them
-
-    def _layers(self) -> tuple | None:
-        """The network's parameters as ``(bias, weight.T)`` pairs, read once per network. The forward
-        pass below runs the kernel ``nn.Linear`` itself dispatches to for a 2-D input (``addmm``), so
-        the Q-values are the same numbers as ``QNetwork.forward`` (tested bit for bit) without the
-        nn.Module dispatch, which costs more than the arithmetic for one observation."""
-        net = self.net
-        cached = getattr(self, "_cached_layers", None)
-        if cached is not None and cached[0] is net:
-            return cached[1]
-        layers = None
-        if type(net) is QNetwork and len(net.body) % 2 == 0:
-            body = list(net.body)
-            pairs = list(zip(body[0::2], body[1::2]))
-            if all(type(a) is torch.nn.Linear and type(r) is torch.nn.ReLU and a.bias is not None for a, r in pairs):
-                heads = [net.value, net.advantage] if net.dueling else [net.head]
-                if all(h.bias is not None for h in heads):
-                    layers = (
-                        [(a.bias, a.weight.t()) for a, _ in pairs],
-                        net.dueling,
-                        [(h.bias, h.weight.t()) for h in heads],
-                    )
-        self._cached_layers = (net, layers)
-        return layers
-
-    def _q(self, x: torch.Tensor) -> torch.Tensor:
-        layers = self._layers()
-        if layers is None:  # an unusual network: its own forward
-            return self.net(x)
-        linear, dueling, heads = layers
-        z = x
-        for b, wt in linear:
-            z = torch.addmm(b, z, wt).relu_()
-        if dueling:
-            a = torch.addmm(heads[1][0], z, heads[1][1])
-            return torch.addmm(heads[0][0], z, heads[0][1]) + a - a.mean(dim=1, keepdim=True)
-        return torch.addmm(heads[0][0], z, heads[0][1])
-
-    def _numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]] | None:
-        """The plain MLP's ``(bias, weight.T)`` as float32 NumPy arrays (read once per network)."""
-        cached = getattr(self, "_cached_numpy", None)
-        if cached is not None and cached[0] is self.net:
-            return cached[1]
-        layers = self._layers()
-        arrays = None
-        if layers is not None and not layers[1]:  # not dueling
-            arrays = [(b.detach().numpy(), wt.detach().numpy()) for b, wt in layers[0] + layers[2]]
-        self._cached_numpy = (self.net, arrays)
-        return arrays
 
     def _best(self, features: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """Masked argmax of the Q-values (first best on ties, as ``network.masked_argmax``).
+        """The best open action per row: the network's own masked argmax (``QNetwork.greedy_actions``,
+        the forward pass training uses), so in-process and served decisions are the trained ones."""
+        return self.net.greedy_actions(features, mask)
 
-        Deciding runs the plain MLP in NumPy (float32 GEMMs, like torch's): at one observation per
-        request torch's per-operation dispatch cost more than the arithmetic (measured in the
-        service: 5,160 vs 3,826 req/s). Both the in-process planner and the service take this
-        path, so remote and in-process runs decide alike; training keeps torch."""
-        arrays = self._numpy_layers()
-        if arrays is None:
-            with torch.inference_mode():
-                q = self._q(torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))).numpy()
-        else:
-            z = np.ascontiguousarray(features, dtype=np.float32)
-            for b, wt in arrays[:-1]:
-                z = z @ wt
-                z += b
-                np.maximum(z, 0.0, out=z)
-            q = z @ arrays[-1][1] + arrays[-1][0]
-        q = np.where(mask, q, -np.inf)
-        return q.argmax(axis=1)
+    def _layers(self) -> list:
+        """The network's parameters (kept for tests/test_dqn_encoding_planners.py, which asks that the
+        planner has them; there is one forward pass now, ``QNetwork.forward``)."""
+        return list(self.net.parameters())
 
 
 class DQNPlanner(SeededPlanner, _Learned):

@@ -12,6 +12,7 @@ to the bootstrap (gamma ** steps, 0 at a terminal), the next state and its actio
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 FIELDS = ("obs", "action", "ret", "discount", "next_obs", "next_mask")
 
@@ -58,6 +59,14 @@ class ReplayMemory:
         idx[0] = self.newest
         return idx
 
+    def gather(self, idx: np.ndarray, out: Minibatch) -> Minibatch:
+        """Copy the transitions ``idx`` into ``out``'s preallocated tensors (resized if needed)."""
+        out.resize(len(idx))
+        v = out.views
+        for f in FIELDS:
+            np.take(getattr(self, f), idx, axis=0, out=v[f])
+        return out
+
     def state(self) -> dict[str, np.ndarray]:
         n = self.size
         arrays = {f: getattr(self, f)[:n] for f in FIELDS}
@@ -74,3 +83,38 @@ class ReplayMemory:
                 raise ValueError(f"replay memory field {f}: shape {a.shape} does not fit this network")
             getattr(self, f)[:size] = a
         self.size, self.newest, self.added = size, newest, added
+
+
+class Minibatch:
+    """A minibatch of G transitions as torch tensors, allocated once and refilled in place.
+
+    ``views`` are NumPy arrays sharing the tensors' memory (``Tensor.numpy()``), so filling them
+    (``ReplayMemory.gather``, ``fill``) fills the tensors without a copy. ``s`` and ``s_next`` are
+    the two halves of ``x`` = [s; s'], so one forward pass can take both.
+    """
+
+    def __init__(self, obs_dim: int, n_actions: int, g: int = 0):
+        self.obs_dim, self.n_actions, self.g = obs_dim, n_actions, -1
+        self.resize(g)
+
+    def resize(self, g: int) -> None:
+        if g == self.g:
+            return
+        self.g = g
+        self.x = torch.zeros(2 * g, self.obs_dim)
+        self.s, self.s_next = self.x[:g], self.x[g:]
+        self.action = torch.zeros(g, dtype=torch.int64)
+        self.ret = torch.zeros(g)
+        self.discount = torch.zeros(g)
+        self.next_mask = torch.zeros(g, self.n_actions, dtype=torch.bool)
+        self.rows = np.arange(g)
+        self.views = {"obs": self.s.numpy(), "action": self.action.numpy(), "ret": self.ret.numpy(),
+                      "discount": self.discount.numpy(), "next_obs": self.s_next.numpy(),
+                      "next_mask": self.next_mask.numpy()}
+
+    def fill(self, obs, action, ret, discount, next_obs, next_mask) -> Minibatch:
+        """Copy a minibatch given as arrays (one per field, same order as ``FIELDS``)."""
+        self.resize(len(obs))
+        for f, a in zip(FIELDS, (obs, action, ret, discount, next_obs, next_mask)):
+            self.views[f][...] = a
+        return self

@@ -5,10 +5,11 @@ go through an n-step accumulator into the replay memory; every ``train_every`` e
 minibatch of G (with the newest transition, CER) updates theta; theta' is copied every U updates.
 epsilon decays per finished episode and drops to 0 below eps_expt.
 
-Exact resume: a checkpoint holds the networks, Adam, the replay memory, every random generator,
-and for each env the seed and options of its current episode plus the actions taken so far; the
-env is rebuilt by replaying those actions through the (deterministic) simulator. So a run killed
-and resumed produces the same curve as one that was never interrupted.
+Exact resume (``planners.dqn.checkpoint.save_run`` / ``restore_run``): a checkpoint holds the
+networks, Adam, the replay memory, every random generator, and for each env the seed and options
+of its current episode plus the actions taken so far; the env is rebuilt by replaying those
+actions through the (deterministic) simulator. So a run killed and resumed produces the same curve
+as one that was never interrupted.
 """
 
 from __future__ import annotations
@@ -17,52 +18,20 @@ import csv
 import io
 import time
 from collections import deque
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
-import torch
 
 from planners.dqn import checkpoint as ck
-from planners.dqn.agent import DQNAgent, DQNConfig, epsilon
+from planners.dqn.agent import DQNAgent, epsilon
+from planners.dqn.config import DQNConfig, RunSpec
 from planners.dqn.replay import ReplayMemory
 from simulator import atomic
 from simulator.metrics import episode_metrics
 
 LOG_COLUMNS = ("step", "episodes", "updates", "epsilon", "loss", "train_return",
                "eval_return", "eval_bits_per_joule", "eval_collection_ratio", "eval_depletions")
-
-
-@dataclass
-class RunSpec:
-    kind: str = "targets"  # "moves" (four-move DQN) or "targets" (target-picking variant)
-    scenarios: list[str] = field(default_factory=list)  # training worlds, unless random_worlds
-    random_worlds: bool = True
-    window_s: float | None = 4 * 3600.0
-    end_window_p: float = 0.3  # share of training windows ending at the horizon (where leftovers cost)
-    reward: str = "efficiency"
-    energy_price: float = 0.01  # per move-slot of energy, in buffer-fulls of data
-    drop_penalty: float = 1.0  # per buffer-full of dropped data
-    slot_gamma: float = 0.999  # per-slot discount of the target env
-    steps: int = 100_000
-    seed: int = 0
-    eval_every: int = 10_000
-    eval_scenarios: list[str] = field(default_factory=list)
-    eval_seeds: list[int] = field(default_factory=lambda: [101, 102])
-    eval_window_s: float | None = None  # None: whole horizon
-    checkpoint_every: int = 10_000
-    world_episodes: int = 3
-
-    def to_json(self) -> dict:
-        return dict(self.__dict__)
-
-    @classmethod
-    def from_json(cls, d: dict) -> RunSpec:
-        unknown = set(d) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"run spec: unknown field(s) {sorted(unknown)}")
-        return cls(**d)
 
 
 def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_episodes=None):
@@ -99,6 +68,22 @@ class EnvSlot:
         self.queue.clear()
         self.features, info = self.env.reset(seed=seed, options=options)
         self.mask = info["action_mask"].astype(bool)
+
+    def record(self) -> dict:
+        """What a checkpoint keeps of this env (the n-step queue is stored beside it)."""
+        return {"seed": self.seed, "options": self.options, "actions": self.actions, "ret": self.ret,
+                "world": self.world, "world_uses": self.world_uses}
+
+    def restore(self, rec: dict, queue: list) -> None:
+        """Rebuild the env from ``record()``: the simulator is deterministic, so replaying the
+        episode's actions from its seed and options gives back its state."""
+        self.start(int(rec["seed"]), rec["options"])
+        for act in rec["actions"]:
+            self.features, _, _, _, info = self.env.step(int(act))
+            self.mask = info["action_mask"].astype(bool)
+        self.actions, self.ret = list(rec["actions"]), float(rec["ret"])
+        self.world, self.world_uses = rec["world"], int(rec["world_uses"])
+        self.queue.extend(queue)
 
 
 class Trainer:
@@ -166,10 +151,11 @@ class Trainer:
         features, reward, terminated, truncated, info = s.env.step(action)
         s.actions.append(int(action))
         s.ret += reward
-        if "slots" in info:  # macro step: discounted within, gamma^slots to the bootstrap
-            r, g = info["discounted_reward"], self.spec.slot_gamma ** info["slots"]
+        # SMDP: the next state is discounted by the simulated time the step took (recharges included)
+        if "discounted_reward" in info:  # macro step: discounted within, per-slot gamma
+            r, g = info["discounted_reward"], self.spec.slot_gamma ** info["elapsed_slots"]
         else:
-            r, g = reward, self.cfg.gamma
+            r, g = reward, self.cfg.gamma ** info["elapsed_slots"]
         s.queue.append((prev, int(action), r, g))
         s.features, s.mask = features, info["action_mask"].astype(bool)
         ended = terminated or truncated
@@ -273,38 +259,12 @@ class Trainer:
         ck.write_model(self.agent.policy, self.model_meta(), stem)
 
     def save_checkpoint(self) -> Path:
-        a = self.agent
-        opt = a.optimizer.state_dict()
-        opt_tensors = {f"{i}.{k}": v for i, st in opt["state"].items() for k, v in st.items()}
-        envs = [{"seed": s.seed, "options": s.options, "actions": s.actions, "ret": s.ret, "world": s.world,
-                 "world_uses": s.world_uses} for s in self.slots]
-        queues = {}
-        for i, s in enumerate(self.slots):
-            for j, (o, act, r, g) in enumerate(s.queue):
-                queues[f"q{i}.{j}.obs"] = np.asarray(o, dtype=np.float32)
-                queues[f"q{i}.{j}.arg"] = np.array([act, r, g], dtype=np.float64)
-        meta = self.model_meta()
-        meta.update(
-            step=self.step, episodes=self.episodes, updates=a.updates, last_loss=self.last_loss,
-            recent_returns=list(self.recent_returns), log_rows=self.log_rows, envs=envs, best_score=self.best_score,
-            queue_lengths=[len(s.queue) for s in self.slots],
-            rng={"act": self.rng.bit_generator.state, "env": self.env_rng.bit_generator.state,
-                 "replay": self.memory.rng.bit_generator.state},
-            optimizer_groups=opt["param_groups"],
-        )
-        files = {
-            "policy.safetensors": {"type": "torch", "data": a.policy.state_dict()},
-            "target.safetensors": {"type": "torch", "data": a.target.state_dict()},
-            "optimizer.safetensors": {"type": "torch", "data": opt_tensors or {"empty": torch.zeros(1)}},
-            "replay.safetensors": {"type": "numpy", "data": self.memory.state()},
-            "queues.safetensors": {"type": "numpy", "data": queues or {"empty": np.zeros(1)}},
-        }
-        return ck.write_checkpoint(self.out, self.step, files, meta)
+        return ck.save_run(self)
 
     @classmethod
     def resume(cls, out: Path, on_progress=None, steps: int | None = None) -> Trainer:
-        folder = ck.latest_checkpoint(out)
-        meta = ck.read_checkpoint_meta(folder)
+        """The run in ``out`` as its last checkpoint left it; ``steps`` replaces its total if given."""
+        folder, meta = ck.read_run(out)
         try:
             spec = RunSpec.from_json(meta["run"])
             cfg = DQNConfig.from_json(meta["config"])
@@ -313,50 +273,9 @@ class Trainer:
         if steps is not None:
             spec.steps = steps
         t = cls(spec, cfg, out, meta.get("command", []), on_progress)
-        try:
-            t._restore(folder, meta)
-        except (KeyError, TypeError, ValueError, IndexError) as e:
-            if isinstance(e, ck.CheckpointError):
-                raise
-            raise ck.CheckpointError(f"{folder}: inconsistent checkpoint ({e})") from None
+        ck.restore_run(t, folder, meta)
+        t._write_log(plot=False)
         return t
-
-    def _restore(self, folder: Path, meta: dict) -> None:
-        a = self.agent
-        ck.load_state_dict(a.policy, ck.read_tensors(folder / "policy.safetensors"), folder / "policy.safetensors")
-        ck.load_state_dict(a.target, ck.read_tensors(folder / "target.safetensors"), folder / "target.safetensors")
-        opt_t = ck.read_tensors(folder / "optimizer.safetensors")
-        state: dict = {}
-        for key, v in opt_t.items():
-            if key == "empty":
-                continue
-            i, name = key.split(".", 1)
-            state.setdefault(int(i), {})[name] = v
-        a.optimizer.load_state_dict({"state": state, "param_groups": meta["optimizer_groups"]})
-        self.memory.load_state(ck.read_arrays(folder / "replay.safetensors"))
-        self.rng.bit_generator.state = meta["rng"]["act"]
-        self.env_rng.bit_generator.state = meta["rng"]["env"]
-        self.memory.rng.bit_generator.state = meta["rng"]["replay"]
-        a.updates = int(meta["updates"])
-        self.step, self.episodes = int(meta["step"]), int(meta["episodes"])
-        self.last_loss = float(meta["last_loss"])
-        self.best_score = meta.get("best_score")
-        self.recent_returns.extend(meta["recent_returns"])
-        self.log_rows = [dict(r) for r in meta["log_rows"]]
-        queues = ck.read_arrays(folder / "queues.safetensors")
-        if len(meta["envs"]) != len(self.slots):
-            raise ck.CheckpointError(f"{folder}: {len(meta['envs'])} envs recorded, config has {len(self.slots)}")
-        for i, (s, rec) in enumerate(zip(self.slots, meta["envs"])):
-            s.start(int(rec["seed"]), rec["options"])
-            for act in rec["actions"]:  # the simulator is deterministic: replaying rebuilds the state
-                features, _, _, _, info = s.env.step(int(act))
-                s.features, s.mask = features, info["action_mask"].astype(bool)
-            s.actions, s.ret = list(rec["actions"]), float(rec["ret"])
-            s.world, s.world_uses = rec["world"], int(rec["world_uses"])
-            for j in range(meta["queue_lengths"][i]):
-                act, r, g = queues[f"q{i}.{j}.arg"]
-                s.queue.append((queues[f"q{i}.{j}.obs"], int(act), float(r), float(g)))
-        self._write_log(plot=False)
 
 
 def run_greedy_episode(agent: DQNAgent, env, seed: int) -> dict:

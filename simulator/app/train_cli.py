@@ -10,9 +10,21 @@ from typing import List, Optional
 
 import typer
 
+from planners.dqn.config import DQNConfig, RunSpec, default_reward
 from simulator.app.console import err_console, fail, scenario_or_exit
 
 KIND_OF = {"dqn": "moves", "dqn-target": "targets"}
+PLANNER_OF = {kind: name for name, kind in KIND_OF.items()}
+
+
+def _hidden(text: str) -> tuple[int, ...]:
+    try:
+        widths = tuple(int(h) for h in text.split(","))
+    except ValueError:
+        widths = ()
+    if not widths or any(w <= 0 for w in widths):
+        fail(f"--hidden: expected comma-separated positive widths, got {text!r}")
+    return widths
 
 
 def _seeds(text: str) -> list[int]:
@@ -25,44 +37,51 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
+_CFG, _RUN = DQNConfig(), RunSpec()  # the one source of every default below
+
+
+def _widths(values) -> str:
+    return ",".join(str(v) for v in values)
+
+
 def train(
     scenarios: List[Path] = typer.Argument(None, help="scenario files: evaluation worlds (and training worlds without --random-worlds)"),
-    steps: int = typer.Option(100_000, "--steps", "-n", min=1, help="env steps in total (over all envs)"),
-    seed: int = typer.Option(0, "--seed", "-s", min=0, help="seed of the whole run"),
+    steps: Optional[int] = typer.Option(None, "--steps", "-n", min=1, show_default=f"{_RUN.steps}; with --resume: the run's own",
+                                        help="env steps in total (over all envs)"),
+    seed: int = typer.Option(_RUN.seed, "--seed", "-s", min=0, help="seed of the whole run"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="run folder"),
     resume: Optional[Path] = typer.Option(None, "--resume", help="continue the run in this folder from its last checkpoint"),
-    planner: str = typer.Option("dqn-target", "--planner", "-p", help="dqn (four moves) or dqn-target"),
-    random_worlds: bool = typer.Option(True, "--random-worlds/--scenario-worlds", help="train on random worlds or on the given files"),
-    window_h: float = typer.Option(4.0, "--window-h", min=0.0, help="training episode window in hours (0: whole horizon)"),
-    end_window_p: float = typer.Option(0.3, "--end-window-p", min=0.0, max=1.0, help="share of training windows that end at the horizon"),
-    reward: str = typer.Option("", "--reward", help="paper or efficiency (default: paper for dqn, efficiency for dqn-target)"),
-    energy_price: float = typer.Option(0.01, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
-    drop_penalty: float = typer.Option(1.0, "--drop-penalty", min=0.0, help="efficiency reward: penalty per buffer-full of dropped data"),
-    envs: int = typer.Option(4, "--envs", min=1, help="envs stepped together"),
-    hidden: str = typer.Option("128,128", "--hidden", help="hidden layer widths"),
-    dueling: bool = typer.Option(False, "--dueling/--no-dueling"),
-    double: bool = typer.Option(True, "--double/--no-double"),
-    n_step: int = typer.Option(3, "--n-step", min=1),
-    batch: int = typer.Option(64, "--batch", min=1, help="minibatch G"),
-    memory: int = typer.Option(100_000, "--memory", min=1, help="replay memory H"),
-    target_every: int = typer.Option(1000, "--target-every", min=1, help="U: copy theta to theta' every U updates"),
-    train_every: int = typer.Option(2, "--train-every", min=1, help="env steps per gradient update"),
-    lr: float = typer.Option(3e-4, "--lr", min=0.0),
-    gamma: float = typer.Option(0.99, "--gamma", min=0.0, max=1.0, help="per-step discount (four-move DQN)"),
-    slot_gamma: float = typer.Option(0.999, "--slot-gamma", min=0.0, max=1.0, help="per-slot discount (target DQN)"),
-    eps_decay: float = typer.Option(0.995, "--eps-decay", min=0.0, max=1.0, help="epsilon factor per episode"),
-    eps_expt: float = typer.Option(0.02, "--eps-expt", min=0.0, max=1.0, help="stop exploring below this epsilon"),
-    learning_starts: int = typer.Option(2000, "--learning-starts", min=0),
-    eval_every: int = typer.Option(20_000, "--eval-every", min=1),
-    eval_seeds: str = typer.Option("101", "--eval-seeds", help="comma-separated evaluation seeds"),
-    checkpoint_every: int = typer.Option(20_000, "--checkpoint-every", min=1),
+    planner: str = typer.Option(PLANNER_OF[_RUN.kind], "--planner", "-p", help="dqn (four moves) or dqn-target"),
+    random_worlds: bool = typer.Option(_RUN.random_worlds, "--random-worlds/--scenario-worlds", help="train on random worlds or on the given files"),
+    window_h: float = typer.Option((_RUN.window_s or 0.0) / 3600.0, "--window-h", min=0.0, help="training episode window in hours (0: whole horizon)"),
+    end_window_p: float = typer.Option(_RUN.end_window_p, "--end-window-p", min=0.0, max=1.0, help="share of training windows that end at the horizon"),
+    reward: str = typer.Option("", "--reward", show_default=False, help="paper or efficiency (default: paper for dqn, efficiency for dqn-target)"),
+    energy_price: float = typer.Option(_RUN.energy_price, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
+    drop_penalty: float = typer.Option(_RUN.drop_penalty, "--drop-penalty", min=0.0, help="efficiency reward: penalty per buffer-full of dropped data"),
+    envs: int = typer.Option(_CFG.envs, "--envs", min=1, help="envs stepped together"),
+    hidden: str = typer.Option(_widths(_CFG.hidden), "--hidden", help="hidden layer widths"),
+    dueling: bool = typer.Option(_CFG.dueling, "--dueling/--no-dueling"),
+    double: bool = typer.Option(_CFG.double, "--double/--no-double"),
+    n_step: int = typer.Option(_CFG.n_step, "--n-step", min=1),
+    batch: int = typer.Option(_CFG.batch, "--batch", min=1, help="minibatch G"),
+    memory: int = typer.Option(_CFG.memory, "--memory", min=1, help="replay memory H"),
+    target_every: int = typer.Option(_CFG.target_every, "--target-every", min=1, help="U: copy theta to theta' every U updates"),
+    train_every: int = typer.Option(_CFG.train_every, "--train-every", min=1, help="env steps per gradient update"),
+    lr: float = typer.Option(_CFG.lr, "--lr", min=0.0),
+    gamma: float = typer.Option(_CFG.gamma, "--gamma", min=0.0, max=1.0, help="per-step discount (four-move DQN)"),
+    slot_gamma: float = typer.Option(_RUN.slot_gamma, "--slot-gamma", min=0.0, max=1.0, help="per-slot discount (target DQN)"),
+    eps_decay: float = typer.Option(_CFG.eps_decay, "--eps-decay", min=0.0, max=1.0, help="epsilon factor per episode"),
+    eps_expt: float = typer.Option(_CFG.eps_expt, "--eps-expt", min=0.0, max=1.0, help="stop exploring below this epsilon"),
+    learning_starts: int = typer.Option(_CFG.learning_starts, "--learning-starts", min=0),
+    eval_every: int = typer.Option(_RUN.eval_every, "--eval-every", min=1),
+    eval_seeds: str = typer.Option(_widths(_RUN.eval_seeds), "--eval-seeds", help="comma-separated evaluation seeds"),
+    checkpoint_every: int = typer.Option(_RUN.checkpoint_every, "--checkpoint-every", min=1),
 ) -> None:
     """Train a DQN planner; writes log.csv, learning_curve.png, checkpoints and model.safetensors/.json."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from planners.dqn.agent import DQNConfig
     from planners.dqn.checkpoint import CheckpointError
-    from planners.dqn.train import RunSpec, Trainer
+    from planners.dqn.train import Trainer
 
     command = ["collector-sim", "train", *sys.argv[2:]] if sys.argv[1:2] == ["train"] else sys.argv[:]
     progress = Progress(
@@ -77,7 +96,7 @@ def train(
 
     try:
         if resume is not None:
-            trainer = Trainer.resume(resume, on_progress=tick, steps=steps if steps != 100_000 else None)
+            trainer = Trainer.resume(resume, on_progress=tick, steps=steps)
         else:
             if out is None:
                 fail("--out: give the run folder (or --resume DIR)")
@@ -89,19 +108,15 @@ def train(
                 fail("SCENARIO: --scenario-worlds needs at least one scenario file")
             for p in scenarios or []:
                 scenario_or_exit(p)
-            try:
-                widths = tuple(int(h) for h in hidden.split(","))
-                assert widths and all(w > 0 for w in widths)
-            except (ValueError, AssertionError):
-                fail(f"--hidden: expected comma-separated positive widths, got {hidden!r}")
+            widths = _hidden(hidden)
             kind = KIND_OF[planner]
-            chosen_reward = reward or ("paper" if kind == "moves" else "efficiency")
+            chosen_reward = reward or default_reward(kind)
             if chosen_reward not in ("paper", "efficiency"):
                 fail(f"--reward: must be paper or efficiency, got {reward!r}")
             spec = RunSpec(
                 kind=kind, scenarios=[str(p) for p in scenarios or []], random_worlds=random_worlds,
                 window_s=window_h * 3600.0 if window_h > 0 else None, end_window_p=end_window_p, reward=chosen_reward, energy_price=energy_price, drop_penalty=drop_penalty, slot_gamma=slot_gamma,
-                steps=steps, seed=seed, eval_every=eval_every, eval_scenarios=[str(p) for p in scenarios or []],
+                steps=steps if steps is not None else _RUN.steps, seed=seed, eval_every=eval_every, eval_scenarios=[str(p) for p in scenarios or []],
                 eval_seeds=_seeds(eval_seeds), checkpoint_every=checkpoint_every,
             )
             cfg = DQNConfig(hidden=widths, dueling=dueling, double=double, gamma=gamma, lr=lr, batch=batch,

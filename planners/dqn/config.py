@@ -1,0 +1,95 @@
+"""The defaults of a DQN run, in one place: the learner's (``DQNConfig``) and the run's (``RunSpec``).
+
+``collector-sim train`` reads its option defaults from here and the envs their reward defaults, so
+a documented training command means the same thing everywhere. The values are the ones the shipped
+models were trained with (their ``planners/dqn/models/*.json`` record them). This module imports
+no torch, so the console script can read the defaults without loading it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+
+def default_reward(kind: str) -> str:
+    """The reward a run trains on when none is given: the paper's for the four-move DQN, the
+    efficiency reward for the target-picking variant (docs/dqn.md, "Rewards")."""
+    return "paper" if kind == "moves" else "efficiency"
+
+
+@dataclass
+class DQNConfig:
+    """Every learner default, read by ``collector-sim train``; the values the shipped models used."""
+
+    hidden: tuple[int, ...] = (128, 128)
+    dueling: bool = False
+    double: bool = True
+    gamma: float = 0.99  # per-step discount (four-move DQN)
+    lr: float = 3e-4
+    batch: int = 64  # G
+    memory: int = 100_000  # H
+    target_every: int = 1000  # U, in gradient updates
+    train_every: int = 2  # env steps (summed over envs) per gradient update
+    learning_starts: int = 2000
+    n_step: int = 3
+    grad_clip: float = 10.0
+    huber_delta: float = 1.0
+    eps_start: float = 1.0
+    eps_decay: float = 0.995  # per episode
+    eps_expt: float = 0.02  # below this the policy stops exploring (epsilon becomes 0)
+    envs: int = 4
+    threads: int = 1
+    extra: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict) -> DQNConfig:
+        known = set(cls.__dataclass_fields__)
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"config: unknown field(s) {sorted(unknown)}")
+        d = dict(d)
+        if "hidden" in d:
+            d["hidden"] = tuple(int(h) for h in d["hidden"])
+        return cls(**d)
+
+
+@dataclass
+class RunSpec:
+    """Every run default (worlds, reward, schedule), read by ``collector-sim train`` and the envs."""
+
+    kind: str = "targets"  # "moves" (four-move DQN) or "targets" (target-picking variant)
+    scenarios: list[str] = field(default_factory=list)  # training worlds, unless random_worlds
+    random_worlds: bool = True
+    window_s: float | None = 4 * 3600.0
+    end_window_p: float = 0.3  # share of training windows ending at the horizon (where leftovers cost)
+    reward: str = ""  # "paper" or "efficiency"; "" (not given): default_reward(kind)
+    energy_price: float = 0.01  # per move-slot of energy, in buffer-fulls of data
+    drop_penalty: float = 1.0  # per buffer-full of dropped data
+    slot_gamma: float = 0.999  # per-slot discount of the target env
+    steps: int = 100_000
+    seed: int = 0
+    eval_every: int = 20_000
+    eval_scenarios: list[str] = field(default_factory=list)
+    eval_seeds: list[int] = field(default_factory=lambda: [101])
+    eval_window_s: float | None = None  # None: whole horizon
+    checkpoint_every: int = 20_000
+    world_episodes: int = 3
+
+    def __post_init__(self) -> None:
+        if not self.reward:
+            self.reward = default_reward(self.kind)
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__)
+
+    @classmethod
+    def from_json(cls, d: dict) -> RunSpec:
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"run spec: unknown field(s) {sorted(unknown)}")
+        return cls(**d)
