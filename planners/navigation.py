@@ -11,6 +11,7 @@ is a pure function of the observation) and cheap enough to be asked every slot.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from functools import lru_cache
 
 from simulator.grid import disk_offsets
@@ -46,6 +47,12 @@ def nearest_safe_steps(x: int, y: int, obs: Observation) -> tuple[int, list[int]
     return best, cell
 
 
+# Estimated bytes of the cached geometry (measured with tracemalloc on CPython 3.11): one in-range
+# cell, one more relay in a cell's list, one memoised heading; the LRU below bounds their sum.
+CELL_BYTES, INDEX_BYTES, HEADING_BYTES, LAYOUT_BYTES = 240, 8, 460, 1024
+CACHE_BUDGET_BYTES = 64 * 2**20
+
+
 class Layout:
     """What the static planners derive from a relay layout, safe spots and range."""
 
@@ -61,10 +68,39 @@ class Layout:
         for i, (x, y) in enumerate(zip(rel.x, rel.y)):
             for dx, dy in disk:
                 self.in_range.setdefault((x + dx, y + dy), []).append(i)
+        self.nbytes = (LAYOUT_BYTES + 16 * len(self.back) + CELL_BYTES * len(self.in_range)
+                       + INDEX_BYTES * (len(rel.x) * len(disk) - len(self.in_range)))
 
 
-_layouts: dict[tuple, Layout] = {}
+_layouts: OrderedDict[tuple, Layout] = OrderedDict()  # least recently used first
+_cached_bytes = [0]
 _last: list = [None] * 5  # (x list, y list, safe list, Layout, moves list) of the previous call
+
+
+def set_cache_budget(nbytes: int) -> None:
+    """Bound the bytes of cached layout geometry (per process); drops least recently used layouts."""
+    global CACHE_BUDGET_BYTES
+    CACHE_BUDGET_BYTES = int(nbytes)
+    _evict(None)
+
+
+def cache_bytes() -> int:
+    """Estimated bytes of the layout geometry cached now."""
+    return _cached_bytes[0]
+
+
+def _evict(keep: Layout | None) -> None:
+    while _cached_bytes[0] > CACHE_BUDGET_BYTES and _layouts:
+        key, oldest = next(iter(_layouts.items()))
+        if oldest is keep:
+            if len(_layouts) == 1:
+                break
+            _layouts.move_to_end(key)
+            continue
+        del _layouts[key]
+        _cached_bytes[0] -= oldest.nbytes
+        if _last[3] is oldest:
+            _last[:] = [None] * 5
 
 
 def layout(obs: Observation) -> Layout:
@@ -77,9 +113,11 @@ def layout(obs: Observation) -> Layout:
     )
     found = _layouts.get(key)
     if found is None:
-        if len(_layouts) > 256:
-            _layouts.clear()
         found = _layouts[key] = Layout(obs)
+        _cached_bytes[0] += found.nbytes
+        _evict(found)
+    else:
+        _layouts.move_to_end(key)
     _last[:] = [rel.x, rel.y, obs.safe_spots, found, obs.allowed_moves]
     return found
 
@@ -163,13 +201,20 @@ def heading_to(obs: Observation, tx: int, ty: int, radius: float, kind: str) -> 
     """The Decision that moves toward (tx, ty) (see move_toward), memoised per layout: it only
     depends on the cell, the target and the layout's constants. Treat it as read-only."""
     x, y = obs.position
-    cache = layout(obs).heading
+    geo = layout(obs)
+    cache = geo.heading
     key = (x, y, tx, ty, radius, kind)
     found = cache.get(key)
     if found is None:
-        if len(cache) > 200_000:
+        if geo.nbytes + HEADING_BYTES > CACHE_BUDGET_BYTES:  # this layout alone fills the budget
+            _cached_bytes[0] -= HEADING_BYTES * len(cache)
+            geo.nbytes -= HEADING_BYTES * len(cache)
             cache.clear()
         found = cache[key] = decision(move_toward(obs, tx, ty, radius), [tx, ty], kind)
+        geo.nbytes += HEADING_BYTES
+        _cached_bytes[0] += HEADING_BYTES
+        if _cached_bytes[0] > CACHE_BUDGET_BYTES:
+            _evict(geo)
     return found
 
 

@@ -16,9 +16,10 @@ from __future__ import annotations
 import gc
 import logging
 import sys
+import warnings
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Header, Path, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
@@ -27,8 +28,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 
 from service.errors import error_response, json_response
-from service.guard import Guard
-from service.handlers import Service
+from service.guard import Guard, key_matches
+from service.handlers import SECRET_COOKIE, Service
 from service.metrics import CONTENT_TYPE
 from service.schemas import (
     ERROR_RESPONSES,
@@ -44,6 +45,7 @@ from service.schemas import (
     SessionStepRequest,
     SessionStepResponse,
 )
+from service.openapi_limits import document_limits
 from service.settings import BadSetting, ServiceSettings, get_settings
 
 log = logging.getLogger("collector_sim.service")
@@ -81,21 +83,31 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         description="Next move for a mobile data collector in a cluster-based IoT network. "
         "The request's observation is the simulator's Observation model.",
         lifespan=lifespan,
+        docs_url="/docs" if settings.docs else None,
+        redoc_url=None,
     )
     app.state.service = service
 
-    @app.get("/healthz", response_model=Health, tags=["health"])
+    api_key = settings.api_key.encode() if settings.api_key else None
+    health = dict(methods=["GET", "HEAD"], tags=["health"])
+
+    @app.api_route("/healthz", response_model=Health, **health)
+    @app.api_route("/v2/health/live", response_model=Health, **health)
     async def healthz() -> Response:
-        """Alive (the process answers)."""
+        """Alive (the process answers); /v2/health/live is the KServe v2 name."""
         return json_response({"status": "ok"})
 
-    @app.get("/readyz", response_model=Readiness, tags=["health"], responses={503: ERROR_RESPONSES[503]})
-    async def readyz() -> Response:
-        """Planners loaded; 'degraded' when some failed (they answer 503, the others work)."""
+    @app.api_route("/readyz", response_model=Readiness, responses={503: ERROR_RESPONSES[503]}, **health)
+    @app.api_route("/v2/health/ready", response_model=Readiness, responses={503: ERROR_RESPONSES[503]}, **health)
+    async def readyz(request: Request) -> Response:
+        """Planners loaded; 'degraded' when some failed (they answer 503, the others work). Why a
+        planner failed is shown only to a request with the API key (and in /v1/planners)."""
         if service.pool is None:
             return error_response(503, "starting: planners not loaded yet")
+        detailed = key_matches(request.scope["headers"], api_key)
         states = {
-            n: "ready" if e.planner is not None else f"unavailable: {e.error}" for n, e in service.pool.entries.items()
+            n: "ready" if e.planner is not None else (f"unavailable: {e.error}" if detailed else "unready")
+            for n, e in service.pool.entries.items()
         }
         if not service.pool.ready():
             return error_response(503, "no planner could be loaded")
@@ -112,7 +124,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         """Every planner this worker serves: description, learned or not, model version, moves."""
         return json_response({"planners": [e.info() for e in service.pool.entries.values()]})
 
-    decide_errors = {k: ERROR_RESPONSES[k] for k in (401, 404, 413, 422, 503)}
+    decide_errors = {k: ERROR_RESPONSES[k] for k in (400, 401, 404, 408, 413, 415, 422, 503)}
 
     @app.post("/v1/next-move", response_model=NextMoveResponse, tags=["planners"], responses=decide_errors,
               openapi_extra=_body_schema(NextMoveRequest))
@@ -127,30 +139,42 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         the whole batch in one forward pass."""
         return handle_next_moves(await request.body())
 
-    handle_open_session = service.endpoint("sessions", service.open_session)
+    handle_open_session = service.endpoint("sessions", lambda pair: service.open_session(*pair))
+    secret_header = Header(None, alias="X-Session-Secret", max_length=200,
+                           description="the session's owner secret (`secret` of the open-session answer; "
+                           "also accepted as the cookie the answer sets)")
+    session_path = Path(max_length=100, description="the session id (`session` of the open-session answer)")
 
     @app.post("/v1/sessions", status_code=201, response_model=SessionInfo, tags=["sessions"],
-              responses={k: ERROR_RESPONSES[k] for k in (401, 404, 413, 422, 429, 503)},
+              operation_id="open_session",
+              responses={k: ERROR_RESPONSES[k] for k in (400, 401, 404, 413, 415, 422, 429, 503)},
               openapi_extra=_body_schema(SessionRequest))
     async def open_session(request: Request) -> Response:
         """Open an episode for a planner that keeps memory between moves (``episodic`` in
-        /v1/planners); stateless planners work in sessions too."""
-        return handle_open_session(await request.body())
+        /v1/planners); stateless planners work in sessions too. The answer's ``secret`` is needed
+        to step or close the session."""
+        client = request.client.host if request.client else ""
+        return handle_open_session((await request.body(), client))
 
-    step_handler = service.endpoint("session-next-move", lambda pair: service.session_step(*pair))
+    step_handler = service.endpoint("session-next-move", lambda args: service.session_step(*args))
 
     @app.post("/v1/sessions/{session_id}/next-move", response_model=SessionStepResponse, tags=["sessions"],
-              responses={k: ERROR_RESPONSES[k] for k in (401, 404, 409, 413, 422, 503)},
+              operation_id="session_next_move",
+              responses={k: ERROR_RESPONSES[k] for k in (400, 401, 403, 404, 409, 413, 415, 422, 503)},
               openapi_extra=_body_schema(SessionStepRequest))
-    async def session_next_move(session_id: str, request: Request) -> Response:
+    async def session_next_move(request: Request, session_id: str = session_path,
+                                x_session_secret: str | None = secret_header) -> Response:
         """The next move of the session's episode; repeating a step returns the same answer."""
-        return step_handler((session_id, await request.body()))
+        secret = x_session_secret or request.cookies.get(SECRET_COOKIE)
+        return step_handler((session_id, await request.body(), secret))
 
     @app.delete("/v1/sessions/{session_id}", status_code=204, response_class=Response, tags=["sessions"],
-                responses={401: ERROR_RESPONSES[401], 404: ERROR_RESPONSES[404]})
-    async def close_session(session_id: str) -> Response:
+                operation_id="close_session",
+                responses={k: ERROR_RESPONSES[k] for k in (401, 403, 404, 422)})
+    async def close_session(request: Request, session_id: str = session_path,
+                            x_session_secret: str | None = secret_header) -> Response:
         """Close a session (idle sessions also expire)."""
-        return service.close_session(session_id)
+        return service.close_session(session_id, x_session_secret or request.cookies.get(SECRET_COOKIE))
 
     @app.get("/metrics", tags=["health"], response_class=Response,
              responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}, 401: ERROR_RESPONSES[401]})
@@ -167,7 +191,9 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
     @app.exception_handler(StarletteHTTPException)
     async def on_http_error(request: Request, exc: StarletteHTTPException) -> Response:
-        return error_response(exc.status_code, str(exc.detail))
+        response = error_response(exc.status_code, str(exc.detail))
+        response.headers.update(exc.headers or {})  # 405: Allow
+        return response
 
     @app.exception_handler(Exception)
     async def on_unexpected(request: Request, exc: Exception) -> Response:
@@ -177,13 +203,15 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
     def openapi() -> dict:
         if app.openapi_schema is None:
-            schema = get_openapi(title=app.title, version=app.version, description=app.description,
-                                 routes=app.routes)
+            with warnings.catch_warnings():  # GET+HEAD routes share an operation id; HEAD is dropped below
+                warnings.simplefilter("ignore", UserWarning)
+                schema = get_openapi(title=app.title, version=app.version, description=app.description,
+                                     routes=app.routes)
             _, defs = models_json_schema(
                 [(m, "validation") for m in REQUEST_MODELS], ref_template="#/components/schemas/{model}"
             )
             schema.setdefault("components", {}).setdefault("schemas", {}).update(defs.get("$defs", {}))
-            app.openapi_schema = schema
+            app.openapi_schema = document_limits(schema, settings, service.served())
         return app.openapi_schema
 
     app.openapi = openapi
@@ -192,7 +220,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     handle_next_moves = service.endpoint("next-moves", service.next_moves)
     fast = {("POST", "/v1/next-move"): handle_next_move, ("POST", "/v1/next-moves"): handle_next_moves}
     app.add_middleware(Guard, api_key=settings.api_key, max_body_bytes=settings.max_body_bytes, fast=fast,
-                       on_reject=service.metrics.reject)
+                       on_reject=service.metrics.reject, metrics=service.metrics)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
                            allow_headers=["Content-Type", "X-API-Key", "Authorization"])

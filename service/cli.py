@@ -4,7 +4,8 @@
 
 Written as a typer command so ``collector-sim`` can register it (``app.command()(serve)``).
 Options become the service's ``COLLECTOR_SIM_*`` environment variables, which the workers inherit;
-everything else (API key, limits) is read from the environment as usual.
+everything else (API key, limits) is read from the environment as usual. It runs uvicorn with the
+service's connection limits (service.server: header and body timeouts, a connection cap).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ def serve(
     """Serve the planners over HTTP (docs at /docs)."""
     import json
 
-    import uvicorn
+    from service.server import run
 
     if dqn_model is not None:
         if not (dqn_model.exists() or dqn_model.with_suffix(".json").exists()):
@@ -36,7 +37,7 @@ def serve(
         os.environ["COLLECTOR_SIM_DQN_MODEL_PATH"] = str(dqn_model.resolve())
     if planners:
         os.environ["COLLECTOR_SIM_PLANNERS"] = json.dumps([p.strip() for p in planners.split(",") if p.strip()])
-    uvicorn.run("service.app:app", host=host, port=port, workers=workers, log_level=log_level)
+    run("service.app:app", host=host, port=port, workers=workers, log_level=log_level)
 
 
 def main() -> None:

@@ -1,5 +1,6 @@
-"""A pure-ASGI guard in front of the app: the API key, the request body size limit, and the fast
-path of the decision endpoints.
+"""A pure-ASGI guard in front of the app: the API key, the request body's media type
+(``application/json`` only: 415 otherwise, so a browser cannot post cross-site without a CORS
+preflight) and size limit, the in-flight request count, and the fast path of the decision endpoints.
 
 It reads a request's whole body (at most ``max_body_bytes``) before the app runs and replays it,
 so an oversized body gets a clean 413 whether or not it announced its length, and the app never
@@ -16,7 +17,9 @@ import hmac
 
 import orjson
 
-OPEN_PATHS = frozenset({"/healthz", "/readyz", "/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json"})
+HEALTH_PATHS = frozenset({"/healthz", "/readyz", "/v2/health/live", "/v2/health/ready"})
+OPEN_PATHS = HEALTH_PATHS | {"/docs", "/docs/oauth2-redirect", "/openapi.json"}
+BODY_METHODS = frozenset({"POST", "PUT", "PATCH"})
 
 
 async def _send_error(send, status: int, detail: str, headers: tuple = ()) -> None:
@@ -38,10 +41,26 @@ def _key_from(headers: list[tuple[bytes, bytes]]) -> bytes | None:
     return None
 
 
+def key_matches(headers: list[tuple[bytes, bytes]], api_key: bytes | None) -> bool:
+    """The request carries ``api_key`` (constant-time compare); False when no key is configured."""
+    if api_key is None:
+        return False
+    key = _key_from(headers)
+    return key is not None and hmac.compare_digest(key, api_key)
+
+
+def _is_json(headers: list[tuple[bytes, bytes]]) -> bool:
+    for name, value in headers:
+        if name == b"content-type":
+            return value.split(b";", 1)[0].strip().lower() == b"application/json"
+    return False
+
+
 class Guard:
     def __init__(self, app, api_key: str | None, max_body_bytes: int, fast: dict | None = None,
-                 on_reject=None):
+                 on_reject=None, metrics=None):
         self.app = app
+        self.metrics = metrics  # has an ``in_flight`` count
         self.fast = fast or {}
         self.on_reject = on_reject or (lambda status: None)
         self.api_key = api_key.encode() if api_key else None
@@ -50,17 +69,29 @@ class Guard:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
+        metrics = self.metrics
+        if metrics is None:
+            return await self._handle(scope, receive, send)
+        metrics.in_flight += 1
+        try:
+            return await self._handle(scope, receive, send)
+        finally:
+            metrics.in_flight -= 1
+
+    async def _handle(self, scope, receive, send):
         headers = scope["headers"]
         if self.api_key is not None and scope["path"] not in OPEN_PATHS:
-            key = _key_from(headers)
-            if key is None or not hmac.compare_digest(key, self.api_key):
+            if not key_matches(headers, self.api_key):
                 self.on_reject(401)
                 return await _send_error(
                     send, 401, "missing or wrong API key (header X-API-Key or Authorization: Bearer)",
                     ((b"www-authenticate", b"Bearer"),),
                 )
-        if scope["method"] in ("GET", "HEAD", "OPTIONS"):
+        if scope["method"] not in BODY_METHODS:
             return await self.app(scope, receive, send)
+        if scope["path"].startswith("/v1/") and not _is_json(headers):
+            self.on_reject(415)
+            return await _send_error(send, 415, "the request body must be JSON: send Content-Type: application/json")
         limit = self.max_body_bytes
         for name, value in headers:
             if name == b"content-length":

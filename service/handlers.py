@@ -12,14 +12,19 @@ from time import perf_counter
 from pydantic import ValidationError
 from starlette.responses import Response
 
+from service import limits
 from service.errors import error_response, json_response, validation_response
 from service.metrics import ServiceMetrics
+from service.parsing import parse
 from service.planner_pool import PlannerNotFound, PlannerPool, PlannerUnavailable
 from service.schemas import NextMoveRequest, NextMovesRequest, SessionRequest, SessionStepRequest
-from service.sessions import SessionLimit, SessionNotFound, SessionStore, StepConflict
+from service.sessions import SessionLimit, SessionNotFound, SessionStore, StepConflict, WrongSecret
 from service.settings import ServiceSettings
 
 log = logging.getLogger("collector_sim.service")
+
+
+SECRET_COOKIE = "collector_sim_session_secret"
 
 
 class PlannerError(Exception):
@@ -35,15 +40,17 @@ def _decision_dict(decision, allowed, where: str) -> dict:
     return {"move": move, "target": decision.target, "target_kind": decision.target_kind}
 
 
-def _range_problem(observations, limit: float, where) -> Response | None:
-    for i, obs in enumerate(observations):
-        if obs.range_cells > limit:
-            return error_response(422, [{
-                "loc": ["body", *where(i), "range_cells"],
-                "msg": f"range_cells {obs.range_cells:g} is over this service's limit of {limit:g} cells",
-                "type": "less_than_equal",
-            }])
-    return None
+def _over_limit(observations, settings, planner: str, where) -> Response | None:
+    issue = limits.check(observations, settings, planner, where)
+    return None if issue is None else error_response(422, [issue])
+
+
+def _single(i: int) -> tuple:
+    return ("observation",)
+
+
+def _batch(i: int) -> tuple:
+    return ("observations", i)
 
 
 class Service:
@@ -51,15 +58,26 @@ class Service:
 
     def __init__(self, settings: ServiceSettings):
         self.settings = settings
-        self.metrics = ServiceMetrics()
         self.pool: PlannerPool | None = None
-        self.sessions = SessionStore(settings.max_sessions, settings.session_ttl_s)
+        self.sessions = SessionStore(settings.max_sessions, settings.session_ttl_s,
+                                     per_client=settings.max_sessions_per_client)
+        self.metrics = ServiceMetrics(open_sessions=lambda: len(self.sessions))
 
     def start(self) -> None:
         s = self.settings
         names_with_models = {"dqn", *s.planner_models}
         paths = {n: s.model_path_for(n) for n in names_with_models if s.model_path_for(n) is not None}
         self.pool = PlannerPool(paths, s.extra_planners, s.planners).load()
+        from planners import navigation
+
+        navigation.set_cache_budget(s.layout_cache_bytes)
+
+    def served(self) -> list[str]:
+        """The planners this worker answers for: the loaded ones, or (before start-up) those it will load."""
+        if self.pool is None:
+            s = self.settings
+            return PlannerPool(None, s.extra_planners, s.planners).names()
+        return sorted(self.pool.ready())
 
     def endpoint(self, label: str, decide):
         """``body -> Response`` for one decision endpoint: timed, counted, and never raising."""
@@ -90,7 +108,7 @@ class Service:
 
     def next_move(self, body: bytes) -> tuple[Response, str, int]:
         try:
-            req = NextMoveRequest.model_validate_json(body)
+            req = parse(NextMoveRequest, body)
         except ValidationError as e:
             return validation_response(e), "(invalid)", 0
         found, problem = self.lookup(req.planner, req.seed)
@@ -98,7 +116,7 @@ class Service:
             return problem, self.label(req.planner), 0
         entry, planner = found
         obs = req.observation
-        problem = _range_problem((obs,), self.settings.max_range_cells, lambda i: ("observation",))
+        problem = _over_limit((obs,), self.settings, req.planner, _single)
         if problem is not None:
             return problem, req.planner, 0
         try:
@@ -109,40 +127,50 @@ class Service:
         out["model_version"] = entry.model_version
         return json_response(out), req.planner, 1
 
-    def open_session(self, body: bytes) -> tuple[Response, str, int]:
+    def open_session(self, body: bytes, client: str = "") -> tuple[Response, str, int]:
         try:
-            req = SessionRequest.model_validate_json(body)
+            req = parse(SessionRequest, body)
         except ValidationError as e:
             return validation_response(e), "(invalid)", 0
         try:
-            session = self.sessions.open(self.pool.entry(req.planner), req.seed)
+            session = self.sessions.open(self.pool.entry(req.planner), req.seed, client)
         except PlannerNotFound as e:
             return error_response(404, str(e)), "(unknown)", 0
         except PlannerUnavailable as e:
             return error_response(503, str(e)), req.planner, 0
         except SessionLimit as e:
-            return error_response(429, str(e)), req.planner, 0
-        return json_response({
-            "session": session.id, "planner": req.planner, "model_version": session.entry.model_version,
-            "seed": req.seed, "ttl_s": self.settings.session_ttl_s,
-        }, 201), req.planner, 0
+            response = error_response(429, str(e))
+            response.headers["retry-after"] = str(e.retry_after_s)
+            return response, req.planner, 0
+        response = json_response({
+            "session": session.id, "secret": session.secret, "planner": req.planner,
+            "model_version": session.entry.model_version, "seed": req.seed, "ttl_s": self.settings.session_ttl_s,
+        }, 201)
+        # The same secret as a cookie scoped to the session's own paths, so a client with a cookie jar
+        # (httpx.Client, requests.Session) needs no code for it; SameSite keeps browsers from sending it
+        # cross-site.
+        response.set_cookie(SECRET_COOKIE, session.secret, path=f"/v1/sessions/{session.id}", httponly=True,
+                            samesite="strict")
+        return response, req.planner, 0
 
-    def session_step(self, session_id: str, body: bytes) -> tuple[Response, str, int]:
+    def session_step(self, session_id: str, body: bytes, secret: str | None) -> tuple[Response, str, int]:
         try:
-            req = SessionStepRequest.model_validate_json(body)
+            req = parse(SessionStepRequest, body)
         except ValidationError as e:
             return validation_response(e), "(invalid)", 0
         try:
-            session = self.sessions.get(session_id)
+            session = self.sessions.get(session_id, secret)
             repeat = self.sessions.check_step(session, req.step)
         except SessionNotFound as e:
             return error_response(404, str(e)), "(unknown)", 0
+        except WrongSecret as e:
+            return error_response(403, str(e)), "(forbidden)", 0
         except StepConflict as e:
             return error_response(409, str(e)), "(conflict)", 0
         name = session.entry.name
         if not repeat:
             obs = req.observation
-            problem = _range_problem((obs,), self.settings.max_range_cells, lambda i: ("observation",))
+            problem = _over_limit((obs,), self.settings, name, _single)
             if problem is not None:
                 return problem, name, 0
             try:
@@ -153,16 +181,18 @@ class Service:
             session.last_step, session.last_answer = req.step, out
         return json_response(session.last_answer), name, 0 if repeat else 1
 
-    def close_session(self, session_id: str) -> Response:
+    def close_session(self, session_id: str, secret: str | None) -> Response:
         try:
-            self.sessions.close(session_id)
+            self.sessions.close(session_id, secret)
         except SessionNotFound as e:
             return error_response(404, str(e))
+        except WrongSecret as e:
+            return error_response(403, str(e))
         return Response(status_code=204)
 
     def next_moves(self, body: bytes) -> tuple[Response, str, int]:
         try:
-            req = NextMovesRequest.model_validate_json(body)
+            req = parse(NextMovesRequest, body)
         except ValidationError as e:
             return validation_response(e), "(invalid)", 0
         n = len(req.observations)
@@ -176,7 +206,7 @@ class Service:
         if problem is not None:
             return problem, self.label(req.planner), 0
         entry, planner = found
-        problem = _range_problem(req.observations, self.settings.max_range_cells, lambda i: ("observations", i))
+        problem = _over_limit(req.observations, self.settings, req.planner, _batch)
         if problem is not None:
             return problem, req.planner, 0
         try:

@@ -1,4 +1,6 @@
-"""Prometheus metrics of one worker: requests, observations and latency per planner.
+"""Prometheus metrics of one worker: requests, observations and latency per planner; the
+process (``process_resident_memory_bytes``, ``process_open_fds``, CPU seconds, ...), open sessions,
+requests in flight and the bytes of cached planner geometry.
 
 Each app gets its own registry (several apps in one process stay independent). With several
 uvicorn workers each worker reports its own numbers; scrape them per worker or aggregate upstream.
@@ -6,7 +8,7 @@ uvicorn workers each worker reports its own numbers; scrape them per worker or a
 
 from __future__ import annotations
 
-from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, ProcessCollector, generate_latest
 from prometheus_client.exposition import CONTENT_TYPE_LATEST
 
 LATENCY_BUCKETS = (0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 1.0, 2.5)
@@ -14,9 +16,23 @@ LATENCY_BUCKETS = (0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0
 CONTENT_TYPE = CONTENT_TYPE_LATEST
 
 
+def _layout_cache_bytes() -> float:
+    from planners import navigation
+
+    return navigation.cache_bytes()
+
+
 class ServiceMetrics:
-    def __init__(self) -> None:
+    def __init__(self, open_sessions=lambda: 0) -> None:
         self.registry = CollectorRegistry(auto_describe=True)
+        self.in_flight = 0  # kept by service.guard.Guard
+        ProcessCollector(registry=self.registry)
+        Gauge("collector_sim_open_sessions", "sessions open in this worker",
+              registry=self.registry).set_function(open_sessions)
+        Gauge("collector_sim_requests_in_flight", "HTTP requests being answered by this worker (this one included)",
+              registry=self.registry).set_function(lambda: self.in_flight)
+        Gauge("collector_sim_layout_cache_bytes", "estimated bytes of per-layout planner geometry cached",
+              registry=self.registry).set_function(_layout_cache_bytes)
         self.requests = Counter(
             "collector_sim_requests",
             "planner requests by endpoint, planner and HTTP status",
@@ -38,7 +54,7 @@ class ServiceMetrics:
         )
         self.rejected = Counter(
             "collector_sim_rejected",
-            "requests refused before reaching a planner endpoint (401 API key, 413 body size, 400)",
+            "requests refused before reaching a planner endpoint (401 API key, 413 body size, 415 media type, 400)",
             ("status",),
             registry=self.registry,
         )

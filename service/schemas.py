@@ -76,6 +76,8 @@ class SessionStepResponse(NextMoveResponse):
 
 class SessionInfo(_Strict):
     session: str
+    secret: str = Field(description="the owner secret: send it as header X-Session-Secret to step or close the "
+                                    "session (returned only here)")
     planner: str
     model_version: str | None
     seed: int | None
@@ -104,7 +106,8 @@ class Health(_Strict):
 
 class Readiness(_Strict):
     status: str = Field(description="'ready', or 'degraded' when some planner failed to load")
-    planners: dict[str, str] = Field(description="planner name -> 'ready' or 'unavailable: <reason>'")
+    planners: dict[str, str] = Field(description="planner name -> 'ready' or 'unready'; with the API key, "
+                                                 "'unavailable: <reason>' instead of 'unready'")
     dqn_model_version: str | None
 
 
@@ -118,12 +121,21 @@ class ErrorResponse(BaseModel):
     detail: str | list[ValidationIssue]
 
 
+RETRY_AFTER = {"Retry-After": {"description": "seconds to wait before trying again", "schema": {"type": "string"}}}
+
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorResponse, "description": "malformed request (e.g. an invalid Content-Length)"},
     401: {"model": ErrorResponse, "description": "API key missing or wrong"},
-    404: {"model": ErrorResponse, "description": "unknown planner"},
+    403: {"model": ErrorResponse, "description": "session secret missing or wrong"},
+    404: {"model": ErrorResponse, "description": "unknown planner or session"},
+    408: {"model": ErrorResponse, "description": "the request body did not arrive in time"},
     409: {"model": ErrorResponse, "description": "session step out of order"},
     413: {"model": ErrorResponse, "description": "request body too large"},
-    422: {"model": ErrorResponse, "description": "malformed or inconsistent observation (names the field)"},
-    429: {"model": ErrorResponse, "description": "too many open sessions"},
-    503: {"model": ErrorResponse, "description": "this planner failed to load; the others keep working"},
+    415: {"model": ErrorResponse, "description": "the body is not application/json"},
+    422: {"model": ErrorResponse, "description": "malformed or inconsistent observation, or over a work limit of "
+                                                 "this service (names the field)"},
+    429: {"model": ErrorResponse, "description": "too many open sessions (in all, or of this client)",
+          "headers": RETRY_AFTER},
+    503: {"model": ErrorResponse, "description": "this planner failed to load (the others keep working), or the "
+                                                 "worker is at its connection limit"},
 }

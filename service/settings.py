@@ -8,7 +8,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict, SettingsError
 
 
@@ -32,17 +32,55 @@ class ServiceSettings(BaseSettings):
     api_key: str | None = Field(
         None, description="when set, every /v1 and /metrics request needs header X-API-Key (or Bearer)"
     )
-    max_body_bytes: int = Field(4_194_304, gt=0, description="larger request bodies get 413")
-    max_batch: int = Field(4096, gt=0, description="most observations in one /v1/next-moves request")
+    max_body_bytes: int = Field(524_288, gt=0, description="larger request bodies get 413")
+    max_batch: int = Field(256, gt=0, description="most observations in one /v1/next-moves request")
     cors_origins: list[str] = Field(
         default_factory=list, description='JSON list of allowed origins; empty (default): CORS off'
     )
+    docs: bool = Field(False, description="serve /docs (Swagger UI, loaded from a CDN by the browser); off by default")
+    # --- work per request (service.limits): over a limit is 422 at once, before any planner runs
     max_range_cells: float = Field(
         20.0, gt=0, description="observations with a larger range_cells get 422 (planner geometry grows "
         "with the square of the range or faster: a guard against requests that would stall a worker)"
     )
+    max_grid_size: int = Field(1024, ge=2, description="largest grid_size of an observation")
+    max_relays: int = Field(256, ge=0, description="most relays in one observation")
+    max_safe_spots: int = Field(64, ge=1, description="most safe spots in one observation")
+    max_layout_cells: int = Field(
+        8192, gt=0, description="relays x cells of the collection disk (pi r^2), summed over the distinct "
+        "layouts of a request: the size of the range tables a planner builds for a new layout"
+    )
+    max_request_points: int = Field(
+        4096, gt=0, description="relays plus safe spots, summed over the observations of one request"
+    )
+    max_tsp_relays: int = Field(
+        14, ge=0, description="most relays of an observation for the tsp planner (a new relay set is solved "
+        "exactly up to 20 relays, up to 0.2 s of local search above; 14 relays: under 1 ms, 16: up to 10 ms, "
+        "20: up to 0.13 s)"
+    )
+    max_tsp_tours: int = Field(2, ge=1, description="most distinct relay sets (tours to solve) in one tsp request")
+    layout_cache_bytes: int = Field(
+        64 * 2**20, gt=0, description="bytes of per-layout planner tables kept per worker (least recently used "
+        "layouts are dropped first)"
+    )
+    # --- sessions
     max_sessions: int = Field(1024, gt=0, description="most open sessions per worker (more: 429)")
+    max_sessions_per_client: int = Field(64, gt=0, description="most open sessions per client address (more: 429)")
     session_ttl_s: float = Field(600.0, gt=0, description="a session idle this long is closed")
+    # --- connections (service.server: python -m service)
+    max_connections: int = Field(
+        1000, gt=0, description="open connections per worker; more are answered 503 and closed"
+    )
+    keep_alive_s: float = Field(5.0, gt=0, description="an idle kept-alive connection is closed after this long")
+    header_timeout_s: float = Field(5.0, gt=0, description="a request's headers must arrive within this time (408)")
+    body_timeout_s: float = Field(10.0, gt=0, description="a request's body must arrive within this time (408)")
+
+    @field_validator("api_key")
+    @classmethod
+    def _key_not_empty(cls, v: str | None) -> str | None:
+        if v is not None and not v.strip():
+            raise ValueError("is empty: unset it to serve without authentication, or set a key")
+        return v
 
     def model_path_for(self, planner: str) -> Path | None:
         if planner == "dqn" and self.dqn_model_path is not None:

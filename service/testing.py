@@ -1,5 +1,6 @@
 """Run the real service for tests and benchmarks: uvicorn in a subprocess on a free loopback port,
-stopped by its own process id."""
+started as ``python -m service`` starts it (service.server: its connection limits), stopped by its
+own process id."""
 
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ class ServiceProcess:
         full_env["PYTHONPATH"] = os.pathsep.join(paths)
         self._log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty server never blocks on it
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "uvicorn", app, "--host", HOST, "--port", str(self.port), "--workers", "1",
+            [sys.executable, "-m", "service.server", app, "--host", HOST, "--port", str(self.port),
              "--no-access-log", "--log-level", "warning", "--app-dir", str(app_dir)],
             cwd=ROOT, env=full_env, stdout=subprocess.DEVNULL, stderr=self._log,
         )

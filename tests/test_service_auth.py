@@ -1,5 +1,6 @@
-"""API key on: /v1 and /metrics need it (401 without or wrong), probes and docs do not. CORS only
-for the configured origins."""
+"""API key on: /v1 and /metrics need it (401 without or wrong), probes and docs do not, and only a
+request with the key learns from /readyz why a planner failed. CORS only for the configured
+origins."""
 
 from __future__ import annotations
 
@@ -15,7 +16,9 @@ KEY = "s3cret-key"
 
 @pytest.fixture(scope="module")
 def svc():
-    env = {"COLLECTOR_SIM_PLANNERS": '["greedy"]', "COLLECTOR_SIM_API_KEY": KEY, "COLLECTOR_SIM_CORS_ORIGINS": json.dumps(["https://sim.example.org"])}
+    env = {"COLLECTOR_SIM_PLANNERS": '["greedy"]', "COLLECTOR_SIM_API_KEY": KEY,
+           "COLLECTOR_SIM_CORS_ORIGINS": json.dumps(["https://sim.example.org"]), "COLLECTOR_SIM_DOCS": "true",
+           "COLLECTOR_SIM_EXTRA_PLANNERS": json.dumps({"gone": "/srv/secret/plugins/gone:Planner"})}
     with ServiceProcess(env=env) as s:
         yield s
 
@@ -55,9 +58,20 @@ def test_refused_requests_are_counted(svc):
     assert after - before == 3
 
 
-@pytest.mark.parametrize("path", ["/healthz", "/readyz", "/openapi.json", "/docs"])
+@pytest.mark.parametrize("path", ["/healthz", "/readyz", "/v2/health/live", "/v2/health/ready", "/openapi.json",
+                                  "/docs"])
 def test_probes_and_docs_need_no_key(svc, path):
     assert httpx.get(svc.url + path).status_code == 200
+
+
+def test_readyz_tells_why_a_planner_failed_only_to_a_key_holder(svc):
+    anonymous = httpx.get(svc.url + "/readyz")
+    assert anonymous.json()["planners"] == {"gone": "unready", "greedy": "ready"}
+    assert "/srv/secret" not in anonymous.text
+    for headers in ({"X-API-Key": KEY}, {"Authorization": f"Bearer {KEY}"}):
+        detailed = httpx.get(svc.url + "/readyz", headers=headers).json()["planners"]
+        assert detailed["gone"].startswith("unavailable: ") and detailed["greedy"] == "ready"
+    assert httpx.get(svc.url + "/readyz", headers={"X-API-Key": "wrong"}).json()["planners"]["gone"] == "unready"
 
 
 def test_cors_answers_the_configured_origin_only(svc):
@@ -86,4 +100,4 @@ def test_remote_planner_sends_the_key_from_the_environment(svc, request_body, mo
 
 def test_only_the_configured_planners_are_served(svc):
     listed = httpx.get(svc.url + "/v1/planners", headers={"X-API-Key": KEY}).json()["planners"]
-    assert [p["name"] for p in listed] == ["greedy"]
+    assert [p["name"] for p in listed] == ["gone", "greedy"]

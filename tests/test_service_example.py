@@ -11,16 +11,16 @@ import sys
 
 import pytest
 
-from service.testing import ROOT, ServiceProcess
+from service.testing import ROOT
+from tests.service_support import shared_svc  # noqa: F401
 from simulator.observation import Observation
 
 EXAMPLE = ROOT / "examples" / "external_sim.py"
 
 
 @pytest.fixture(scope="module")
-def svc():
-    with ServiceProcess(env={"COLLECTOR_SIM_PLANNERS": '["greedy", "tsp"]'}) as s:
-        yield s
+def svc(shared_svc):
+    return shared_svc
 
 
 def test_the_example_imports_only_the_standard_library_and_httpx():

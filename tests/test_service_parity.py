@@ -133,14 +133,10 @@ def dqn_svc(tmp_path_factory):
     decisions are arbitrary but deterministic, which is all parity needs)."""
     from planners.registry import planner_names
 
-    if "dqn" not in planner_names():
-        pytest.skip("the dqn planner is not registered")
+    assert "dqn" in planner_names(), "the dqn planner is not registered"
     from service.testing import untrained_dqn_model
 
-    try:
-        model = untrained_dqn_model(tmp_path_factory.mktemp("dqn"))
-    except Exception as e:  # the DQN package changed its model format: its own tests say how
-        pytest.skip(f"cannot build a dqn model: {type(e).__name__}: {e}")
+    model = untrained_dqn_model(tmp_path_factory.mktemp("dqn"))  # a changed model format fails here
     env = {"COLLECTOR_SIM_PLANNERS": '["dqn"]', "COLLECTOR_SIM_DQN_MODEL_PATH": str(model)}
     with ServiceProcess(env=env) as s:
         s.model = model

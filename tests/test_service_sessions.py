@@ -4,59 +4,29 @@ limits and expiry, independence of sessions, and remote-vs-in-process parity for
 from __future__ import annotations
 
 import json
-import textwrap
 
 import httpx
 import pytest
 
 from planners.registry import planner_names
 from service.planner_pool import PlannerPool
-from service.sessions import SessionLimit, SessionNotFound, SessionStore, StepConflict
+from service.sessions import SessionLimit, SessionNotFound, SessionStore, StepConflict, WrongSecret
 from service.testing import ROOT, ServiceProcess, sample_observations
+from tests.service_support import write_test_planners
 from simulator.episode import run_episode
 from simulator.observation import Observation
 from simulator.outputs import metrics_json
 from simulator.app.remote import RemotePlanner
 from simulator.scenario import load_scenario
 
-STATEFUL = textwrap.dedent('''
-    from planners.base import Planner
-    from planners.greedy import GreedyPlanner
-    from simulator.observation import Decision
-
-    CYCLE = ["north", "east", "south", "west"]
-
-
-    class LapPlanner(Planner):
-        """Greedy, but every 7th move of an episode it takes the next move of a fixed cycle:
-        its answers depend on how many moves it has made, so only a session reproduces it."""
-
-        name = "lap"
-        description = "greedy with a move counter"
-
-        def __init__(self):
-            self.greedy = GreedyPlanner()
-            self.count = 0
-
-        def reset(self, seed=None):
-            self.count = 0
-
-        def decide(self, obs):
-            self.count += 1
-            if self.count % 7 == 0:
-                return Decision(move=CYCLE[(self.count // 7) % 4])
-            return self.greedy.decide(obs)
-''')
-
-
 @pytest.fixture(scope="module")
 def svc(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sessions")
-    (tmp / "svc_stateful.py").write_text(STATEFUL)
+    write_test_planners(tmp)
     served = ["greedy"] + (["dqn-target"] if "dqn-target" in planner_names() else [])
     env = {"COLLECTOR_SIM_PLANNERS": json.dumps(served),
-           "COLLECTOR_SIM_EXTRA_PLANNERS": json.dumps({"lap": "svc_stateful:LapPlanner"}),
-           "COLLECTOR_SIM_MAX_SESSIONS": "6"}
+           "COLLECTOR_SIM_EXTRA_PLANNERS": json.dumps({"lap": "svc_test_planners:LapPlanner"}),
+           "COLLECTOR_SIM_MAX_SESSIONS": "6", "COLLECTOR_SIM_MAX_SESSIONS_PER_CLIENT": "4"}
     with ServiceProcess(env=env, extra_pythonpath=[tmp]) as s:
         s.tmp = tmp
         yield s
@@ -67,14 +37,27 @@ def observations():
     return [o.model_dump(mode="json") for o in sample_observations(count=30, horizon_s=20000)]
 
 
+SECRETS: dict[str, str] = {}  # session id -> its owner secret, as a client keeps it
+
+
 def open_session(url: str, planner: str = "lap", seed: int | None = None) -> str:
     r = httpx.post(url + "/v1/sessions", json={"planner": planner, "seed": seed})
     assert r.status_code == 201, r.text
+    SECRETS[r.json()["session"]] = r.json()["secret"]
     return r.json()["session"]
 
 
-def step(url: str, sid: str, k: int, obs: dict) -> httpx.Response:
-    return httpx.post(f"{url}/v1/sessions/{sid}/next-move", json={"step": k, "observation": obs})
+def owner(sid: str) -> dict:
+    return {"x-session-secret": SECRETS.get(sid, "")}
+
+
+def step(url: str, sid: str, k: int, obs: dict, headers: dict | None = None) -> httpx.Response:
+    return httpx.post(f"{url}/v1/sessions/{sid}/next-move", json={"step": k, "observation": obs},
+                      headers=owner(sid) if headers is None else headers)
+
+
+def close(url: str, sid: str, headers: dict | None = None) -> httpx.Response:
+    return httpx.delete(f"{url}/v1/sessions/{sid}", headers=owner(sid) if headers is None else headers)
 
 
 def test_session_steps_repeat_and_conflict(svc, observations):
@@ -95,9 +78,9 @@ def test_session_steps_repeat_and_conflict(svc, observations):
             assert r.status_code == 409 and "send step 8" in r.json()["detail"]
         assert step(svc.url, sid, 8, observations[8]).status_code == 200
     finally:
-        assert httpx.delete(f"{svc.url}/v1/sessions/{sid}").status_code == 204
+        assert close(svc.url, sid).status_code == 204
     assert step(svc.url, sid, 9, observations[9]).status_code == 404
-    assert httpx.delete(f"{svc.url}/v1/sessions/{sid}").status_code == 404
+    assert close(svc.url, sid).status_code == 404
 
 
 def test_sessions_are_independent(svc, observations):
@@ -107,8 +90,8 @@ def test_sessions_are_independent(svc, observations):
         moves_b = [step(svc.url, b, k, observations[k]).json()["move"] for k in range(7)]
         assert moves_a == moves_b  # b's counter did not see a's moves
     finally:
-        httpx.delete(f"{svc.url}/v1/sessions/{a}")
-        httpx.delete(f"{svc.url}/v1/sessions/{b}")
+        close(svc.url, a)
+        close(svc.url, b)
 
 
 def test_stateless_requests_of_a_planner_with_memory_share_nothing(svc, observations):
@@ -119,7 +102,9 @@ def test_stateless_requests_of_a_planner_with_memory_share_nothing(svc, observat
     singles = {httpx.post(svc.url + "/v1/next-move", json={"planner": "lap", "observation": obs}).json()["move"]
                for _ in range(9)}
     batch = httpx.post(svc.url + "/v1/next-moves", json={"planner": "lap", "observations": [obs] * 9}).json()
-    first = step(svc.url, open_session(svc.url), 0, obs).json()["move"]  # a fresh planner's answer
+    sid = open_session(svc.url)
+    first = step(svc.url, sid, 0, obs).json()["move"]  # a fresh planner's answer
+    close(svc.url, sid)
     assert singles == {first}
     assert {d["move"] for d in batch["decisions"]} == {first}  # no 7th move of a shared counter
 
@@ -133,26 +118,60 @@ def test_session_errors(svc, observations):
         bad = dict(observations[0], position=[99, 99])
         r = step(svc.url, sid, 0, bad)
         assert r.status_code == 422 and ["body", "observation", "position"] in [i["loc"] for i in r.json()["detail"]]
-        r = httpx.post(f"{svc.url}/v1/sessions/{sid}/next-move", json={"step": -1, "observation": observations[0]})
+        r = step(svc.url, sid, -1, observations[0])
         assert r.status_code == 422
         assert step(svc.url, sid, 0, observations[0]).status_code == 200  # the failures did not advance it
     finally:
-        httpx.delete(f"{svc.url}/v1/sessions/{sid}")
+        close(svc.url, sid)
 
 
-def test_too_many_sessions_is_429(svc):
+def test_sessions_need_their_secret(svc, observations):
+    sid = open_session(svc.url)
+    try:
+        for headers in ({}, {"x-session-secret": "guess"}, {"x-session-secret": SECRETS[sid][:-1]}):
+            r = step(svc.url, sid, 0, observations[0], headers=headers)
+            assert r.status_code == 403 and "secret" in r.json()["detail"], r.text
+            assert close(svc.url, sid, headers=headers).status_code == 403
+        assert step(svc.url, sid, 0, observations[0]).status_code == 200  # the owner's session is intact
+        with httpx.Client(base_url=svc.url) as jar:  # a client with a cookie jar needs no header
+            r = jar.post("/v1/sessions", json={"planner": "lap"})
+            other = r.json()["session"]
+            assert jar.post(f"/v1/sessions/{other}/next-move", json={"step": 0, "observation": observations[0]}
+                            ).status_code == 200
+            assert step(svc.url, other, 1, observations[1], headers={}).status_code == 403  # not without it
+            assert jar.delete(f"/v1/sessions/{other}").status_code == 204
+    finally:
+        assert close(svc.url, sid).status_code == 204
+
+
+def open_from(url: str, address: str) -> httpx.Response:
+    with httpx.Client(transport=httpx.HTTPTransport(local_address=address)) as c:
+        return c.post(url + "/v1/sessions", json={"planner": "greedy"})
+
+
+def test_session_caps_per_client_and_in_all_answer_429_with_retry_after(svc):
     opened = []
     try:
-        while True:
-            r = httpx.post(svc.url + "/v1/sessions", json={"planner": "greedy"})
+        while True:  # one client: at most 4
+            r = open_from(svc.url, "127.0.0.1")
             if r.status_code != 201:
                 break
-            opened.append(r.json()["session"])
-            assert len(opened) <= 6
-        assert r.status_code == 429 and "sessions are open" in r.json()["detail"]
+            opened.append(r.json())
+            assert len(opened) <= 4
+        assert len(opened) == 4
+        assert r.status_code == 429 and "this client" in r.json()["detail"]
+        assert 1 <= int(r.headers["retry-after"]) <= 600
+        # another client is not locked out ...
+        for _ in range(2):
+            r = open_from(svc.url, "127.0.0.2")
+            assert r.status_code == 201, r.text
+            opened.append(r.json())
+        # ... until the worker's cap (6) is reached
+        r = open_from(svc.url, "127.0.0.3")
+        assert r.status_code == 429 and "sessions are open" in r.json()["detail"] and int(r.headers["retry-after"]) >= 1
     finally:
-        for sid in opened:
-            httpx.delete(f"{svc.url}/v1/sessions/{sid}")
+        for info in opened:
+            httpx.delete(f"{svc.url}/v1/sessions/{info['session']}", headers={"x-session-secret": info["secret"]})
     assert httpx.post(svc.url + "/v1/sessions", json={"planner": "greedy"}).status_code == 201
 
 
@@ -161,7 +180,7 @@ def test_stateful_planner_over_a_session_matches_in_process(svc, tmp_path):
 
     sys.path.insert(0, str(svc.tmp))
     try:
-        from svc_stateful import LapPlanner
+        from svc_test_planners import LapPlanner
     finally:
         sys.path.remove(str(svc.tmp))
     s = load_scenario(ROOT / "scenarios" / "static.yaml").model_copy(update={"horizon_s": 8000.0})
@@ -176,12 +195,10 @@ def test_stateful_planner_over_a_session_matches_in_process(svc, tmp_path):
 
 
 def test_dqn_target_over_a_session_matches_in_process(svc):
-    if "dqn-target" not in planner_names():
-        pytest.skip("dqn-target is not registered")
+    assert "dqn-target" in planner_names(), "dqn-target is not registered"
     pool = PlannerPool().load()
     entry = pool.entries["dqn-target"]
-    if entry.planner is None:
-        pytest.skip(f"dqn-target has no model yet: {entry.error}")
+    assert entry.planner is not None, f"the shipped dqn-target model does not load: {entry.error}"
     s = load_scenario(ROOT / "scenarios" / "diurnal.yaml").model_copy(update={"horizon_s": 8000.0})
     _, local = run_episode(s, entry.fresh(s.seed), record=False)
     with RemotePlanner.connect(svc.url, "dqn-target") as remote:
@@ -207,17 +224,38 @@ def test_store_expires_idle_sessions_and_bounds_their_number():
     a = store.open(entry, None)
     clock.now = 6
     b = store.open(entry, None)
-    with pytest.raises(SessionLimit):
+    with pytest.raises(SessionLimit) as full:
         store.open(entry, None)
+    assert full.value.retry_after_s == 4  # a expires at 10
     clock.now = 12  # a idle for 12 s: expired; b for 6 s: kept
     c = store.open(entry, None)
     with pytest.raises(SessionNotFound):
-        store.get(a.id)
-    assert store.get(b.id) is b and store.get(c.id) is c
+        store.get(a.id, a.secret)
+    assert store.get(b.id, b.secret) is b and store.get(c.id, c.secret) is c
     clock.now = 21  # b was touched at 12
-    assert store.get(b.id) is b
+    assert store.get(b.id, b.secret) is b
     assert len(store) == 2
+    with pytest.raises(WrongSecret):
+        store.get(b.id, c.secret)
+    with pytest.raises(WrongSecret):
+        store.close(b.id, None)
     assert a.planner is not entry.planner  # each session has its own planner
+    assert len({a.secret, b.secret, c.secret}) == 3 and len(a.secret) >= 32
+
+
+def test_store_caps_sessions_per_client():
+    entry = PlannerPool().load().entries["greedy"]
+    clock = Clock()
+    store = SessionStore(max_sessions=5, ttl_s=10, clock=clock, per_client=2)
+    first = store.open(entry, None, "10.0.0.1")
+    clock.now = 3
+    store.open(entry, None, "10.0.0.1")
+    with pytest.raises(SessionLimit) as full:
+        store.open(entry, None, "10.0.0.1")
+    assert full.value.retry_after_s == 7 and "this client" in str(full.value)  # the first expires at 10
+    store.open(entry, None, "10.0.0.2")
+    store.close(first.id, first.secret)
+    store.open(entry, None, "10.0.0.1")  # a closed session frees its client's place
 
 
 def test_step_rule():

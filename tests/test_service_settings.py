@@ -17,6 +17,8 @@ from service.testing import ROOT, free_port
     ("COLLECTOR_SIM_MAX_BODY_BYTES", "lots", "COLLECTOR_SIM_MAX_BODY_BYTES"),
     ("COLLECTOR_SIM_MAX_BATCH", "0", "COLLECTOR_SIM_MAX_BATCH"),
     ("COLLECTOR_SIM_PLANNERS", "greedy,tsp", "JSON"),
+    ("COLLECTOR_SIM_API_KEY", "", "COLLECTOR_SIM_API_KEY: Value error, is empty"),  # not: no authentication
+    ("COLLECTOR_SIM_API_KEY", "   ", "COLLECTOR_SIM_API_KEY"),
 ])
 def test_a_bad_setting_stops_uvicorn_with_one_clear_line(var, value, needle):
     env = {**os.environ, var: value, "PYTHONPATH": str(ROOT)}
@@ -32,7 +34,10 @@ def test_settings_read_the_environment(monkeypatch):
     monkeypatch.setenv("COLLECTOR_SIM_PLANNER_MODELS", '{"mine": "/models/mine.safetensors"}')
     monkeypatch.setenv("COLLECTOR_SIM_DQN_MODEL_PATH", "/models/dqn")
     s = ServiceSettings()
-    assert s.api_key == "k" and s.cors_origins == [] and s.max_body_bytes == 4 * 1024 * 1024
+    assert s.api_key == "k" and s.cors_origins == [] and s.max_body_bytes == 512 * 1024 and s.max_batch == 256
+    assert (s.max_grid_size, s.max_relays, s.max_safe_spots, s.max_range_cells) == (1024, 256, 64, 20)
+    assert (s.max_layout_cells, s.max_request_points, s.max_tsp_relays, s.max_connections) == (8192, 4096, 14, 1000)
+    assert not s.docs
     assert str(s.model_path_for("dqn")) == "/models/dqn" and str(s.model_path_for("mine")) == "/models/mine.safetensors"
     assert s.model_path_for("greedy") is None
     get_settings.cache_clear()
