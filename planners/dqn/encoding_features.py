@@ -36,7 +36,6 @@ def _order(primary, secondary, count: int) -> list[int]:
 SCALAR = SimpleNamespace(
     minimum=min,
     maximum=max,
-    clip=lambda v, lo, hi: min(hi, max(lo, v)),
     where=_where,
     ratio_or=_ratio_or,  # num / den where den > 0, else default
     sin=math.sin,
@@ -52,7 +51,6 @@ def _array_ratio_or(num, den, default):
 ARRAY = SimpleNamespace(
     minimum=np.minimum,
     maximum=np.maximum,
-    clip=np.clip,
     where=np.where,
     ratio_or=_array_ratio_or,
     sin=lambda v: np.fromiter(map(math.sin, v.tolist()), np.float64, len(v)),  # math's, as SCALAR, on any CPU
@@ -98,7 +96,7 @@ def global_features(ops, g: Inputs) -> list:
     k = g.relays
     return [
         g.energy / g.battery,  # battery fraction
-        ops.clip(margin / battery_slots, -1.0, 1.0),  # slots left after reaching a safe spot, in batteries
+        ops.minimum(1.0, ops.maximum(-1.0, margin / battery_slots)),  # spare slots after a safe spot, in batteries
         g.on_safe,
         (g.near_x - g.x) / g.grid,  # offset to the nearest safe spot
         (g.near_y - g.y) / g.grid,
@@ -175,6 +173,6 @@ def candidate_features(ops, is_open, fill, buffered, capacity, since_s, slot_s, 
         there == 0,
         dx / grid,
         dy / grid,
-        ops.clip(slack, -1.0, 1.0),
-        ops.clip(slack * 4, -1.0, 1.0),
+        ops.minimum(1.0, ops.maximum(-1.0, slack)),
+        ops.minimum(1.0, ops.maximum(-1.0, slack * 4)),
     )
