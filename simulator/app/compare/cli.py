@@ -93,10 +93,10 @@ def compare(
 
 
 def _warn_unavailable(names: list[str]) -> None:
-    from planners.registry import planner_names
+    from planners.registry import planner_names, split_spec
 
     known = set(planner_names())
-    missing = [n for n in names if ":" not in n and n not in known]
+    missing = [n for n in names if ":" not in n and split_spec(n)[0] not in known]
     if missing:
         err_console.print(
             f"[yellow]warning:[/] planner(s) {escape(', '.join(missing))} not available (known: {', '.join(sorted(known))}); "
