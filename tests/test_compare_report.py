@@ -232,6 +232,29 @@ def test_an_empty_chart_is_a_sentence(tmp_path):
     assert line.split(" | ")[1] == "3/3" and line.split(" | ")[6] == "–"  # no latency without deliveries: not "failed"
 
 
+def test_an_all_zero_chart_is_a_sentence(tmp_path):
+    zero = cell(0.0, 0.0, 0.0)
+    summary = [row("w", "dqn-target", {"depleted": zero}), row("w", "tsp", {"depleted": zero})]
+    with pytest.raises(figures.Empty, match="No depletion failures chart: 0 for every planner in every scenario"):
+        figures.metric_bars(summary, ["w"], ["dqn-target", "tsp"], "depleted")
+    written, md, page = write(tmp_path, summary)
+    assert written.problems == [] and not (tmp_path / "figures" / "metric-depleted.png").exists()
+    assert "No depletion failures chart: 0 for every planner in every scenario." in md
+    assert page.images == len(HEADLINE) - 1 + 2
+
+
+def test_the_star_marks_the_best_only_where_it_discriminates():
+    def summary(*means):
+        return [row("w", pl, {"depleted": cell(m)}) for pl, m in zip(("a", "b", "c"), means)]
+
+    assert stats.marked_best(summary(0.0, 0.0, 0.0), "w", "depleted") == set()  # "0/3 ★" on every row says nothing
+    assert stats.marked_best(summary(0.0, 0.0, 1 / 3), "w", "depleted") == {"a", "b"}
+    assert stats.marked_best(summary(0.1 + 0.2, 0.3, 0.5), "w", "depleted") == {"a", "b"}  # equal up to round-off
+    assert stats.marked_best(summary(0.0, None, None), "w", "depleted") == set()  # nobody to be better than
+    table = report.headline_table(summary(0.0, 0.0, 0.0), "w", ["a", "b", "c"])
+    assert [r[-1].text for r in table.rows] == ["0/3"] * 3 and not any(c.best for r in table.rows for c in r)
+
+
 def test_ci_brackets_do_not_wrap_in_report_html():
     table = report.headline_table([row("w", "a", {}), row("w", "b", {"collection_ratio": cell(0.7, 0.6, 0.8)})], "w", ["a", "b"])
     html = report.to_html([report.Block("table", table=table)])

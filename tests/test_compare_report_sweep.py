@@ -51,6 +51,13 @@ def test_a_metric_constant_across_seeds_gets_the_whole_report(constant_sweep):
     with Image.open(png) as img:
         assert img.format == "PNG" and img.size[0] > 100
     assert page.count("data:image/png;base64,") == len(list((out / "figures").glob("*.png")))
+    # No depletion, nothing dropped: those charts would be empty axes; a sentence says so instead.
+    for metric, label in (("depleted", "depletion failures"), ("data_dropped_bits", "data dropped (Mbit)")):
+        assert not (out / "figures" / f"metric-{metric}.png").exists()
+        assert f"No {label} chart: 0 for every planner in every scenario." in md
+    # Both planners have 0/3 depletions: no star in that column (it would single nobody out).
+    row = next(line for line in md.splitlines() if line.startswith(f"| {HOVER} |"))
+    assert row.split(" | ")[-1] == "0/3 |"
 
 
 def test_a_figure_that_cannot_be_drawn_costs_only_itself(constant_sweep, tmp_path, monkeypatch):

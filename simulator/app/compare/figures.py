@@ -2,8 +2,8 @@
 data over time and visits per relay per scenario. Trajectories are drawn by the workers
 (``simulator.plots.draw_trajectory``) on each scenario x planner's first seed.
 
-A chart with nothing on it (no planner with a value, no buffered data, no relay visited) is not
-drawn: the function raises ``Empty`` with the sentence the report shows instead. Any other exception is a figure that could
+A chart with nothing on it (every bar 0, no planner with a value, no buffered data, no relay
+visited) is not drawn: the function raises ``Empty`` with the sentence the report shows instead. Any other exception is a figure that could
 not be drawn; the report notes it and carries on.
 """
 
@@ -65,6 +65,8 @@ def metric_bars(summary: list[dict], scenarios: list[str], planners: list[str], 
     if not bars:
         raise Empty(f"No {display.label(metric)} chart: no planner has a value in any scenario "
                     "(no successful episode, or none with this metric).")
+    if all(v == 0 for bar in bars.values() for v in bar):
+        raise Empty(f"No {display.label(metric)} chart: 0 for every planner in every scenario.")
     colors = _colors(planners)
     width = 0.8 / max(1, len(planners))
     fig, ax = plt.subplots(figsize=(max(5.0, 1.2 + 1.3 * len(scenarios) * max(1, len(planners)) * 0.45), 3.6))

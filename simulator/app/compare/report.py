@@ -20,7 +20,7 @@ from typing import Callable
 
 from simulator import atomic as files
 from simulator.app.compare import display, figures
-from simulator.app.compare.stats import best_planners, enclose
+from simulator.app.compare.stats import enclose, marked_best
 from simulator.metrics import HEADLINE
 
 
@@ -90,7 +90,7 @@ def headline_table(summary: list[dict], scenario: str, planners: list[str], prob
     best = {}
     for m in HEADLINE:
         try:
-            best[m] = best_planners(summary, scenario, m)
+            best[m] = marked_best(summary, scenario, m)
         except Exception as e:  # noqa: BLE001 - no star in that column, the cells still show
             problems.append(f"{scenario} headline, best {display.label(m)}: {why(e)}")
             best[m] = set()
@@ -161,7 +161,8 @@ def _intro(records: list[dict], document: dict, problems: list[str]) -> list[Blo
         f"seeds: episode i of a scenario uses seed scenario.seed + i. Reproduce: `{reproduce_command(info, reference)}`."
     )), Block("p", (
         "Cells: mean over the successful episodes and, in brackets, its 95% bootstrap confidence interval "
-        "(scipy.stats.bootstrap, BCa, 9999 resamples, fixed seed). ★ marks the best mean in the scenario. "
+        "(scipy.stats.bootstrap, BCa, 9999 resamples, fixed seed). ★ marks the best mean in the scenario, where it "
+        "singles planners out (no star when every planner has the same mean). "
         "Depletion failures count episodes that ended with an empty battery away from a safe spot. "
         "Medians and interquartile means are in summary.csv / summary.json; every episode is in results.csv."
     ))]

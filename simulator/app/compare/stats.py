@@ -211,3 +211,11 @@ def best_planners(summary: list[dict], scenario: str, metric: str) -> set[str]:
     best = (max if DIRECTION[metric] > 0 else min)(means.values())
     return {p for p, v in means.items() if same(v, best)}
 
+
+def marked_best(summary: list[dict], scenario: str, metric: str) -> set[str]:
+    """The planners a report marks best: ``best_planners`` when that singles some out, nobody when
+    every planner with a value shares the best mean (a star on every row says nothing)."""
+    best = best_planners(summary, scenario, metric)
+    valued = {r["planner"] for r in summary if r["scenario"] == scenario
+              and r["metrics"][metric]["mean"] is not None and math.isfinite(r["metrics"][metric]["mean"])}
+    return best if best != valued else set()
