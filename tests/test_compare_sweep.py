@@ -169,7 +169,9 @@ def test_report_files_are_present_and_well_formed(sweep_w2):
     assert parser.errors == [] and parser.stack == []
     # Self-contained: every image is an embedded PNG that decodes.
     n_ok_planners = 3
-    assert len(parser.images) == len(HEADLINE) + 2 * (n_ok_planners + 2)
+    md = (out / "report.md").read_text()
+    n_empty = md.count(" chart: 0 for every planner in every scenario.")  # said in a sentence, not drawn
+    assert len(parser.images) == len(HEADLINE) - n_empty + 2 * (n_ok_planners + 2)
     for src in parser.images:
         assert src.startswith("data:image/png;base64,")
         img = Image.open(io.BytesIO(base64.b64decode(src.split(",", 1)[1])))
@@ -185,8 +187,8 @@ def test_report_files_are_present_and_well_formed(sweep_w2):
             means = {r["planner"]: r["metrics"][metric]["mean"] for r in doc["summary"]
                      if r["scenario"] == scenario and r["metrics"][metric]["mean"] is not None}
             best = (max if DIRECTION[metric] > 0 else min)(means.values())
-            assert marked == {p for p, v in means.items() if v == pytest.approx(best)}
-    md = (out / "report.md").read_text()
+            tied = {p for p, v in means.items() if v == pytest.approx(best)}
+            assert marked == (tied if tied != set(means) else set())  # no star where every planner ties
     for target in __import__("re").findall(r"\]\((figures/[^)]+)\)", md):
         assert (out / target).is_file(), target
     assert "Paired differences against tsp" in md
@@ -288,7 +290,9 @@ def test_resume_reruns_episodes_of_an_edited_scenario(tmp_path):
     out = tmp_path / "cmp"
     assert run_sweep(plan, out, workers=1).ran == 2
     assert run_sweep(plan, out, workers=1, resume=True).ran == 0
-    path.write_text(path.read_text().replace("buffer_bits: 2_000_000", "buffer_bits: 1_000_000"))
+    edited_text = path.read_text().replace("buffer_bits: 2000000", "buffer_bits: 1000000")
+    assert edited_text != path.read_text()
+    path.write_text(edited_text)
     edited = plan_for([path], ["greedy"], 2)
     assert run_sweep(edited, out, workers=1, resume=True).ran == 2
 
