@@ -7,10 +7,13 @@ Starts ``uvicorn service.app:app`` (one worker) on 127.0.0.1 and drives it from 
 possible) at 32 concurrent connections with real observations recorded from ``diurnal.yaml``:
 single requests for greedy, tsp and dqn (skipped with a note when the service has no dqn; measured
 with untrained weights of the default network while no trained model ships), and 256-observation
-batches for dqn. Then it starts a bare FastAPI app whose one endpoint echoes the body, and drives it
-with the same bodies: the baseline; and the same echo as a framework-less ASGI app, for reference
-(the service's decision endpoints are answered below FastAPI). Every loop is bounded in time and count.
-The last line is one JSON object; floors are reported, never asserted.
+batches for dqn. Then the same greedy traffic again while one more client sends, in a loop, the most
+expensive requests the service's default limits allow (service.settings: a new maximal relay layout
+every request, single or a full batch, for greedy, tsp and dqn): the normal traffic's p99 against the
+same traffic alone (floor: at most 3x). Then it starts a bare FastAPI app whose one endpoint echoes
+the body, and drives it with the same bodies: the baseline; and the same echo as a framework-less
+ASGI app, for reference (the service's decision endpoints are answered below FastAPI). Every loop is
+bounded in time and count. The last line is one JSON object; floors are reported, never asserted.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import random
 import subprocess
 import sys
 import time
@@ -31,7 +35,8 @@ sys.path.insert(0, str(ROOT))
 from service.testing import HOST, ServiceProcess, sample_observations, untrained_dqn_model  # noqa: E402
 
 BATCH = 256
-FLOORS = {"greedy_rps": 1500, "greedy_p99_ms": 10.0, "single_vs_echo": 0.5, "dqn_batch_obs_per_s": 20000}
+FLOORS = {"greedy_rps": 1500, "greedy_p99_ms": 10.0, "single_vs_echo": 0.5, "dqn_batch_obs_per_s": 20000,
+          "p99_under_attack_vs_alone": 3.0}
 
 try:  # the echo baseline app: `uvicorn service_load:echo_app --app-dir bench`
     from fastapi import FastAPI, Request
@@ -77,6 +82,55 @@ def batch_body(planner: str, observations: list[bytes]) -> bytes:
     return b'{"planner":' + orjson.dumps(planner) + b',"observations":[' + b",".join(observations) + b"]}"
 
 
+def _layout(obs: dict, rng: random.Random, relays: int, grid: int, range_cells: float, spots: int) -> dict:
+    d = json.loads(json.dumps(obs))
+    d.update(grid_size=grid, range_cells=range_cells, position=[rng.randrange(grid), rng.randrange(grid)])
+    d["relays"] = {"id": list(range(relays)), "x": [rng.randrange(grid) for _ in range(relays)],
+                   "y": [rng.randrange(grid) for _ in range(relays)],
+                   "buffered_bits": [float(rng.randrange(1, 10**6)) for _ in range(relays)],
+                   "capacity_bits": [2e6] * relays, "collected_bits": [0.0] * relays,
+                   "last_collected_s": [None] * relays, "last_visited_s": [float(i) for i in range(relays)]}
+    d["safe_spots"] = [[rng.randrange(grid), rng.randrange(grid)] for _ in range(spots)]
+    return d
+
+
+def hostile_requests(kind: str, obs: dict, count: int = 48) -> list[bytes]:
+    """``count`` distinct requests (each a new layout: no cache helps) at the default limits."""
+    from service.limits import disk_cells
+    from service.settings import ServiceSettings
+
+    s = ServiceSettings()
+    rng = random.Random(kind)
+    grid, spots = s.max_grid_size, s.max_safe_spots
+    out = []
+    for _ in range(count):
+        if kind == "greedy-single":  # the biggest range table: relays x disk cells at the limit
+            relays = max(1, s.max_layout_cells // disk_cells(s.max_range_cells))
+            body = single_body("greedy", orjson.dumps(_layout(obs, rng, relays, grid, s.max_range_cells, spots)))
+            out.append(http_request("/v1/next-move", body))
+            continue
+        n = s.max_batch
+        per = s.max_request_points // n  # relays + safe spots per observation
+        relays, few = per - 2, 2
+        if kind == "tsp-batch":  # as many new tours as allowed, each as big as allowed
+            relays = min(relays, s.max_tsp_relays)
+            layouts = [_layout(obs, rng, relays, grid, 0.0, few) for _ in range(s.max_tsp_tours)]
+        elif kind == "greedy-batch":  # one new layout as big as allowed, every observation elsewhere
+            radius = next(r for r in range(int(s.max_range_cells), -1, -1) if relays * disk_cells(r) <= s.max_layout_cells)
+            layouts = [_layout(obs, rng, relays, grid, float(radius), few)]
+        else:  # dqn-batch: the biggest encoder tables allowed (grid^2 x (relays + 1) cells)
+            g = min(grid, int((s.max_learned_table_cells / (relays + 1)) ** 0.5))
+            layouts = [_layout(obs, rng, relays, g, 0.0, few)]
+        planner = kind.split("-")[0]
+        batch = []
+        for i in range(n):
+            o = dict(layouts[i % len(layouts)])
+            o["position"] = [rng.randrange(o["grid_size"]), rng.randrange(o["grid_size"])]
+            batch.append(orjson.dumps(o))
+        out.append(http_request("/v1/next-moves", batch_body(planner, batch)))
+    return out
+
+
 def http_request(path: str, body: bytes) -> bytes:
     head = f"POST {path} HTTP/1.1\r\nHost: {HOST}\r\nContent-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
     return head.encode() + body
@@ -108,32 +162,41 @@ async def _connection(port: int, requests: list[bytes], offset: int, deadline: f
         writer.close()
 
 
+def _pct(latencies: list[float], q: float) -> float | None:
+    return round(1000 * latencies[min(len(latencies) - 1, int(q * len(latencies)))], 3) if latencies else None
+
+
 async def _drive(port: int, requests: list[bytes], connections: int, seconds: float, limit: int,
-                 warmup_s: float) -> dict:
+                 warmup_s: float, attack: list[bytes] | None = None) -> dict:
     if warmup_s > 0:
         await asyncio.gather(*(
             _connection(port, requests, c, time.perf_counter() + warmup_s, limit, [], {}) for c in range(connections)
         ))
     latencies: list[float] = []
     statuses: dict = {}
+    attack_latencies: list[float] = []
+    attack_statuses: dict = {}
     t0 = time.perf_counter()
-    await asyncio.gather(*(
-        _connection(port, requests, c * 7, t0 + seconds, limit, latencies, statuses) for c in range(connections)
-    ))
+    tasks = [_connection(port, requests, c * 7, t0 + seconds, limit, latencies, statuses) for c in range(connections)]
+    if attack:  # one more client, sending the expensive requests back to back
+        tasks.append(_connection(port, attack, 0, t0 + seconds, limit, attack_latencies, attack_statuses))
+    await asyncio.gather(*tasks)
     elapsed = time.perf_counter() - t0
     latencies.sort()
-
-    def pct(q: float) -> float:
-        return round(1000 * latencies[min(len(latencies) - 1, int(q * len(latencies)))], 3) if latencies else None
-
-    return {
+    out = {
         "requests": len(latencies),
         "rps": round(len(latencies) / elapsed, 1),
-        "p50_ms": pct(0.50),
-        "p99_ms": pct(0.99),
+        "p50_ms": _pct(latencies, 0.50),
+        "p99_ms": _pct(latencies, 0.99),
         "statuses": {str(k): v for k, v in statuses.items()},
         "connections": connections,
     }
+    if attack:
+        attack_latencies.sort()
+        out["attack"] = {"requests": len(attack_latencies), "p50_ms": _pct(attack_latencies, 0.5),
+                         "max_ms": _pct(attack_latencies, 1.0),
+                         "statuses": {str(k): v for k, v in attack_statuses.items()}}
+    return out
 
 
 def driver_main(spec_path: str) -> None:
@@ -145,17 +208,18 @@ def driver_main(spec_path: str) -> None:
         uvloop.install()
     except ImportError:
         pass
+    attack = [bytes.fromhex(r) for r in spec.get("attack", [])]
     result = asyncio.run(_drive(spec["port"], requests, spec["connections"], spec["seconds"], spec["limit"],
-                                spec["warmup_s"]))
+                                spec["warmup_s"], attack))
     sys.stdout.write(json.dumps(result) + "\n")
 
 
 def drive(port: int, requests: list[bytes], connections: int, seconds: float, tmp: Path, name: str,
-          warmup_s: float = 1.0, limit: int = 2_000_000) -> dict:
+          warmup_s: float = 1.0, limit: int = 2_000_000, attack: list[bytes] | None = None) -> dict:
     spec = tmp / f"{name}.json"
     spec.write_text(json.dumps({
         "port": port, "requests": [r.hex() for r in requests], "connections": connections,
-        "seconds": seconds, "limit": limit, "warmup_s": warmup_s,
+        "seconds": seconds, "limit": limit, "warmup_s": warmup_s, "attack": [r.hex() for r in attack or []],
     }))
     out = subprocess.run([sys.executable, __file__, "--driver", str(spec)], capture_output=True, text=True,
                          timeout=seconds + warmup_s + 60)
@@ -165,6 +229,27 @@ def drive(port: int, requests: list[bytes], connections: int, seconds: float, tm
 
 
 # --- servers -------------------------------------------------------------------------------------
+
+
+def attack_cases(svc, observations: list[bytes], args, tmp: Path, results: dict, notes: list[str]) -> None:
+    """Normal greedy traffic with one client sending the most expensive requests allowed, per kind."""
+    normal = [http_request("/v1/next-move", single_body("greedy", o)) for o in observations]
+    alone = results["greedy"]["p99_ms"]
+    base = orjson.loads(observations[0])
+    results["under_attack"] = {}
+    for kind in ("greedy-single", "greedy-batch", "tsp-batch", "dqn-batch"):
+        planner = kind.split("-")[0]
+        if planner not in results and planner != "greedy":
+            notes.append(f"attack {kind}: skipped ({planner} not measured)")
+            continue
+        attack = hostile_requests(kind, base)
+        r = drive(svc.port, normal, args.connections, args.seconds, tmp, f"attack-{kind}", attack=attack)
+        r["p99_vs_alone"] = round(r["p99_ms"] / alone, 2) if alone else None
+        results["under_attack"][kind] = r
+        a = r["attack"]
+        print(f"greedy under {kind:>13} attack: {r['rps']:>8.0f} req/s  p99 {r['p99_ms']:.2f} ms "
+              f"({r['p99_vs_alone']:.2f}x alone); attacker {a['requests']} requests of {len(attack[0]) // 1024} KiB, "
+              f"p50 {a['p50_ms']} ms, statuses {a['statuses']}", flush=True)
 
 
 def get_json(url: str) -> dict:
@@ -219,6 +304,8 @@ def main() -> None:
             results["dqn_batch"] = r
             print(f"dqn batch {BATCH}: {r['obs_per_s']:>8.0f} obs/s  ({r['rps']:.1f} req/s, p50 {r['p50_ms']:.1f} ms, "
                   f"{args.batch_connections} connections) statuses {r['statuses']}", flush=True)
+        if "greedy" in results:
+            attack_cases(svc, observations, args, tmp, results, notes)
 
     with ServiceProcess("service_load:echo_app", app_dir=ROOT / "bench") as echo_srv:
         reqs = [http_request("/echo", single_body("greedy", o)) for o in observations]
@@ -242,6 +329,9 @@ def main() -> None:
     }
     if "dqn_batch" in results:
         floors["dqn_batch"] = results["dqn_batch"]["obs_per_s"] >= FLOORS["dqn_batch_obs_per_s"]
+    attacked = {k: v["p99_vs_alone"] for k, v in results.get("under_attack", {}).items()}
+    if attacked:
+        floors["p99_under_attack"] = max(attacked.values()) <= FLOORS["p99_under_attack_vs_alone"]
     for k, v in ratios.items():
         print(f"{k}: {v:.2f} (floor {FLOORS['single_vs_echo']})")
     for k, v in raw_ratios.items():
@@ -254,6 +344,8 @@ def main() -> None:
         "raw_echo": {k: results["raw_echo"][k] for k in ("rps", "p50_ms", "p99_ms")},
         "ratios": ratios,
         "ratios_vs_raw_echo": raw_ratios,
+        "p99_under_attack_vs_alone": attacked,
+        "attack_requests_ms": {k: v["attack"]["p50_ms"] for k, v in results.get("under_attack", {}).items()},
         "floors_met": floors,
         "connections": args.connections,
         "notes": notes,

@@ -74,6 +74,7 @@ class Layout:
 
 _layouts: OrderedDict[tuple, Layout] = OrderedDict()  # least recently used first
 _cached_bytes = [0]
+_built = [0]  # layouts built so far (cache misses)
 _last: list = [None] * 5  # (x list, y list, safe list, Layout, moves list) of the previous call
 
 
@@ -87,6 +88,12 @@ def set_cache_budget(nbytes: int) -> None:
 def cache_bytes() -> int:
     """Estimated bytes of the layout geometry cached now."""
     return _cached_bytes[0]
+
+
+def layouts_built() -> int:
+    """How many layouts were built (cache misses) in this process: a server can tell when its
+    long-lived heap grew (e.g. to move the new tables out of the garbage collector's way)."""
+    return _built[0]
 
 
 def _evict(keep: Layout | None) -> None:
@@ -114,6 +121,7 @@ def layout(obs: Observation) -> Layout:
     found = _layouts.get(key)
     if found is None:
         found = _layouts[key] = Layout(obs)
+        _built[0] += 1
         _cached_bytes[0] += found.nbytes
         _evict(found)
     else:

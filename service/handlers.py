@@ -6,12 +6,14 @@ ASGI fast path (service.guard) both call these handlers.
 
 from __future__ import annotations
 
+import gc
 import logging
 from time import perf_counter
 
 from pydantic import ValidationError
 from starlette.responses import Response
 
+from planners import navigation
 from service import limits
 from service.errors import error_response, json_response, validation_response
 from service.metrics import ServiceMetrics
@@ -40,8 +42,8 @@ def _decision_dict(decision, allowed, where: str) -> dict:
     return {"move": move, "target": decision.target, "target_kind": decision.target_kind}
 
 
-def _over_limit(observations, settings, planner: str, where) -> Response | None:
-    issue = limits.check(observations, settings, planner, where)
+def _over_limit(observations, settings, planner: str, where, learned: bool) -> Response | None:
+    issue = limits.check(observations, settings, planner, where, learned)
     return None if issue is None else error_response(422, [issue])
 
 
@@ -68,8 +70,6 @@ class Service:
         names_with_models = {"dqn", *s.planner_models}
         paths = {n: s.model_path_for(n) for n in names_with_models if s.model_path_for(n) is not None}
         self.pool = PlannerPool(paths, s.extra_planners, s.planners).load()
-        from planners import navigation
-
         navigation.set_cache_budget(s.layout_cache_bytes)
 
     def served(self) -> list[str]:
@@ -82,6 +82,8 @@ class Service:
     def endpoint(self, label: str, decide):
         """``body -> Response`` for one decision endpoint: timed, counted, and never raising."""
         record = self.metrics.record
+        built = navigation.layouts_built
+        seen = [built()]
 
         def handle(body: bytes) -> Response:
             t0 = perf_counter()
@@ -90,6 +92,14 @@ class Service:
             except Exception as e:  # a bug of ours must still not become a 500
                 log.exception("%s failed", label)
                 response, planner, count = error_response(503, f"the service could not answer: {type(e).__name__}: {e}"), "(error)", 0
+            if built() != seen[0]:
+                # New layout tables (up to the cache's byte budget, many small objects): out of the
+                # collector's way, or every full collection would scan them all (100-200 ms pauses
+                # for a full cache). Young cycles are collected first, so only live objects are
+                # frozen; frozen ones are still freed when the cache drops them.
+                seen[0] = built()
+                gc.collect(1)
+                gc.freeze()
             record(label, planner, response.status_code, perf_counter() - t0, count)
             return response
 
@@ -116,7 +126,7 @@ class Service:
             return problem, self.label(req.planner), 0
         entry, planner = found
         obs = req.observation
-        problem = _over_limit((obs,), self.settings, req.planner, _single)
+        problem = _over_limit((obs,), self.settings, req.planner, _single, entry.learned)
         if problem is not None:
             return problem, req.planner, 0
         try:
@@ -170,7 +180,7 @@ class Service:
         name = session.entry.name
         if not repeat:
             obs = req.observation
-            problem = _over_limit((obs,), self.settings, name, _single)
+            problem = _over_limit((obs,), self.settings, name, _single, session.entry.learned)
             if problem is not None:
                 return problem, name, 0
             try:
@@ -206,7 +216,7 @@ class Service:
         if problem is not None:
             return problem, self.label(req.planner), 0
         entry, planner = found
-        problem = _over_limit(req.observations, self.settings, req.planner, _batch)
+        problem = _over_limit(req.observations, self.settings, req.planner, _batch, entry.learned)
         if problem is not None:
             return problem, req.planner, 0
         try:

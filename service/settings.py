@@ -47,16 +47,20 @@ class ServiceSettings(BaseSettings):
     max_relays: int = Field(256, ge=0, description="most relays in one observation")
     max_safe_spots: int = Field(64, ge=1, description="most safe spots in one observation")
     max_layout_cells: int = Field(
-        8192, gt=0, description="relays x cells of the collection disk (pi r^2), summed over the distinct "
+        4096, gt=0, description="relays x cells of the collection disk (pi r^2), summed over the distinct "
         "layouts of a request: the size of the range tables a planner builds for a new layout"
     )
     max_request_points: int = Field(
-        4096, gt=0, description="relays plus safe spots, summed over the observations of one request"
+        2048, gt=0, description="relays plus safe spots, summed over the observations of one request"
     )
     max_tsp_relays: int = Field(
         14, ge=0, description="most relays of an observation for the tsp planner (a new relay set is solved "
         "exactly up to 20 relays, up to 0.2 s of local search above; 14 relays: under 1 ms, 16: up to 10 ms, "
         "20: up to 0.13 s)"
+    )
+    max_learned_table_cells: int = Field(
+        65_536, gt=0, description="grid_size^2 x (relays + 1) of an observation for a learned planner (dqn): the "
+        "size of the tables its encoder builds for a new layout (a million cells: about a second)"
     )
     max_tsp_tours: int = Field(2, ge=1, description="most distinct relay sets (tours to solve) in one tsp request")
     layout_cache_bytes: int = Field(

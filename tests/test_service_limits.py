@@ -51,6 +51,7 @@ def timed_post(client, path: str, payload: dict) -> tuple[httpx.Response, float]
     ("tsp", 6000, 1000, 0.0, 2, ["relays", "id"]),            # a tour per new relay set: 15 s, 2 GB before
     ("tsp", 15, 1000, 0.0, 2, ["relays", "id"]),              # above the exact solver's cheap range
     ("random", 1000, 1000, 20.0, 2, ["relays", "id"]),
+    ("ckpt_ok", 10, 100, 0.0, 2, ["grid_size"]),              # a learned planner: 100^2 x 11 encoder cells
 ])
 def test_work_over_the_limits_is_422_at_once(client, base, planner, relays, grid, range_cells, spots, loc):
     rss = metric(client, "process_resident_memory_bytes")
@@ -65,14 +66,14 @@ def test_work_over_the_limits_is_422_at_once(client, base, planner, relays, grid
 
 
 def test_batches_are_bounded_in_layouts_relays_and_tours(client, base):
-    big = [layout(base, 6, 1000, 20.0, seed=i) for i in range(3)]  # each near the limit, three distinct
+    big = [layout(base, 3, 1000, 20.0, seed=i) for i in range(3)]  # each near the limit, three distinct
     r = client.post("/v1/next-moves", json={"planner": "greedy", "observations": big})
     assert ["body", "observations", 1] in issue_locs(r) and "layouts" in r.json()["detail"][0]["msg"]
-    same = [layout(base, 6, 1000, 20.0, seed=0)] * 3  # one layout, asked three times: fine
+    same = [layout(base, 3, 1000, 20.0, seed=0)] * 3  # one layout, asked three times: fine
     assert client.post("/v1/next-moves", json={"planner": "greedy", "observations": same}).status_code == 200
-    many = [layout(base, 85, 1000, 0.0, seed=i % 2) for i in range(48)]  # 48 x 87 relays and safe spots
+    many = [layout(base, 85, 1000, 0.0, seed=i % 2) for i in range(48)]  # 87 relays and safe spots each
     r = client.post("/v1/next-moves", json={"planner": "greedy", "observations": many})
-    assert ["body", "observations", 47] in issue_locs(r) and "4096" in r.json()["detail"][0]["msg"]
+    assert ["body", "observations", 2048 // 87] in issue_locs(r) and "2048" in r.json()["detail"][0]["msg"]
     tours = [layout(base, 14, 1000, 0.0, seed=i) for i in range(3)]
     r = client.post("/v1/next-moves", json={"planner": "tsp", "observations": tours})
     assert ["body", "observations", 2] in issue_locs(r) and "tsp tours" in r.json()["detail"][0]["msg"]
@@ -84,8 +85,8 @@ def test_many_layouts_at_the_limit_keep_memory_bounded(client, base):
     new maximal layout every request cannot grow the worker past it (before: +310 MB each, up to
     256 of them)."""
     rss = metric(client, "process_resident_memory_bytes")
-    for i in range(60):  # 60 x ~1.8 MB of tables
-        obs = layout(base, 6, 1000, 20.0, seed=1000 + i)
+    for i in range(100):  # 100 x ~0.9 MB of tables
+        obs = layout(base, 3, 1000, 20.0, seed=1000 + i)
         r, seconds = timed_post(client, "/v1/next-move", {"planner": "greedy", "observation": obs})
         assert r.status_code == 200 and seconds < 2.0, r.text
     assert metric(client, "collector_sim_layout_cache_bytes") <= 64 * 2**20

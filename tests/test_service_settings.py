@@ -36,7 +36,7 @@ def test_settings_read_the_environment(monkeypatch):
     s = ServiceSettings()
     assert s.api_key == "k" and s.cors_origins == [] and s.max_body_bytes == 512 * 1024 and s.max_batch == 256
     assert (s.max_grid_size, s.max_relays, s.max_safe_spots, s.max_range_cells) == (1024, 256, 64, 20)
-    assert (s.max_layout_cells, s.max_request_points, s.max_tsp_relays, s.max_connections) == (8192, 4096, 14, 1000)
+    assert (s.max_layout_cells, s.max_request_points, s.max_tsp_relays, s.max_connections) == (4096, 2048, 14, 1000)
     assert not s.docs
     assert str(s.model_path_for("dqn")) == "/models/dqn" and str(s.model_path_for("mine")) == "/models/mine.safetensors"
     assert s.model_path_for("greedy") is None
