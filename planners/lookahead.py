@@ -1,39 +1,50 @@
 """Lookahead: receding-horizon choice of the next few stops, for expected bits per joule.
 
-At every decision the planner scores short plans and follows the first step of the best one:
+At every decision the planner scores short plans and follows the first step of the best one.
+Parameters (constructor, all with defaults) are in parentheses.
 
 - **Inflow.** Each relay's inflow is estimated from the observation alone, as the DQN encoder does
   (``planners.dqn.encoding.relay_columns``): buffered bits / time since its last collection (since
   the episode start if never collected), at least one slot. A buffer starts again from (nearly)
-  empty after a collection, so this is its recent mean rate and needs no history.
-- **Candidates.** Relays are ranked by the bits expected in them on arrival (after the longest
-  wait considered) per slot of the round trip here -> relay -> safe spot; the best ``candidates``
-  (default 8) enter the enumeration, relays with nothing expected never do.
-- **Plans.** Every ordered sequence of 1..``depth`` (default 3) distinct candidates, started either
-  *now* from here, or from the nearest safe spot after going there and parking ``w`` slots
-  (``waits``, default 1, 4, 16 and 64 slots; also 0 when the node is not on a safe spot). A stop's
-  expected bits on arrival are ``min(capacity, buffered + inflow * arrival_time)`` (nothing after the
-  horizon), collected at the link rate over the slots that takes; its energy is the travel (move
-  energy per slot, steps into range as ``planners.navigation`` counts them), the dwell slots, the
-  reception energy, and after the last stop the way back to a safe spot (``Layout.back``); parked
-  slots cost the pad's ``park_energy_j`` (a move per slot when hovering is not allowed). Overflow
-  is charged against the plan: with the inflow raised by ``inflow_margin`` (default 0.5, so an
-  underestimated rate does not overflow a buffer), the bits a candidate would drop before it is
-  served, or before the plan ends if the plan skips it, cost ``drop_weight`` (default 2) bits each.
-- **Score.** ``(bits - drop_weight * dropped) / joules``: expected bits per joule net of expected
-  losses (a plan that loses more than it collects is ranked by its net loss, below every plan
-  that does not). Plans that would not fit the energy left (the worst-case slot energy of
-  ``planners.navigation.slot_energy``; a full battery after the recharge a safe spot gives) are
-  dropped.
+  empty after a collection, so this is its recent mean rate and needs no history. For the overflow
+  risk only, the rate is at least the relay's long-run mean ((collected + buffered) / time) and is
+  raised by ``inflow_margin`` (0.5), so a quiet spell or a burst does not fill a buffer unseen.
+- **Candidates.** Relays are ranked by the bits expected in them on arrival after the longest wait
+  considered, plus the weighted bits they would drop by then (see Losses), per slot of the round
+  trip here -> relay -> safe spot; the best ``candidates`` (8) enter the enumeration, relays with
+  nothing expected never do.
+- **Plans.** Every ordered sequence of 1..``depth`` (3) distinct candidates, started either *now*
+  from here, or from the nearest safe spot after going there and parking ``w`` slots (``waits``:
+  1, 4, 16, 64; also 0 when the node is not on a safe spot). A stop's expected bits on arrival are
+  ``min(capacity, buffered + inflow * arrival_time)`` (nothing after the horizon), collected at the
+  link rate over the slots that takes; its energy is the travel (move energy per slot, steps into
+  range as ``planners.navigation`` counts them), the dwell slots, the reception energy, and after
+  the last stop the way back to a safe spot (``Layout.back``). All plans are costed over the same
+  stretch of time (until the latest one ends): slots a plan does not fly are spent parked, at the
+  pad's ``park_energy_j`` (a move per slot when hovering is not allowed), so waiting is cheap but
+  not free, and with no hover (every slot a move) the score is simply about bits.
+- **Losses.** Bits a candidate would drop (above ``fill_limit`` (1.0) of its capacity, at the risk
+  rate) before it is served, or before the plan ends if the plan skips it, count against the plan.
+  So do the bits every skipped relay (all relays, not only candidates) will hold at the horizon, in
+  the share that no tour after the plan can still fetch: a tour over them is estimated as
+  ``tour_factor`` (1.4, about the ratio of a random tour to its nearest-neighbour bound) times the
+  sum of each one's shortest edge to another relay or a safe spot, plus the way out of a safe spot.
+- **Score.** ``(bits - drop_weight * lost) / joules`` (``drop_weight``: 2): expected bits per joule
+  net of expected losses; a plan that loses more than it collects is ranked by its net loss, below
+  every plan that does not. Plans that would not fit the energy left (the worst-case slot energy
+  of ``planners.navigation.slot_energy``; a full battery after a recharge when they start from a
+  safe spot) are dropped.
 - **Move.** If the best plan starts now, head for its first stop (``head_for_relay``; the relay in
   range through ``dwell_or_none``); if it waits, go to / stay parked at the nearest safe spot
   (``go_recharge``). The first stop must pass greedy's guard (``affordable`` for the trip there and
   back to a safe spot), so the planner is exactly as energy-safe as greedy.
 
 Waiting on the pad costs almost nothing while buffers fill, so the planner leaves when waiting
-longer would start losing data (or run into the horizon): few trips, full buffers, no overflow.
-The planner keeps no state and draws nothing at random: its answer depends on the observation
-only, and the per-layout geometry it caches is a pure function of the observation.
+longer would start losing data (or run into the horizon): few trips, full buffers, little overflow,
+and a last sweep before the end. The planner keeps no state and draws nothing at random: its answer
+depends on the observation only, and what it caches per relay layout is a pure function of it.
+Cost: one decision scores (1 + len(waits)) x (N + N(N-1) + N(N-1)(N-2)) plans in NumPy (2,400 for
+the defaults), independent of K but for O(K) set-up.
 """
 
 from __future__ import annotations
@@ -129,6 +140,8 @@ class LookaheadPlanner(Planner):
         waits: tuple[int, ...] = (1, 4, 16, 64),
         drop_weight: float = 2.0,
         inflow_margin: float = 0.5,
+        fill_limit: float = 1.0,
+        tour_factor: float = 1.4,
     ):
         if candidates < 1 or depth < 1:
             raise ValueError("candidates and depth must be at least 1")
@@ -139,6 +152,10 @@ class LookaheadPlanner(Planner):
         self.waits = tuple(sorted({int(w) for w in waits}))
         self.drop_weight = float(drop_weight)
         self.inflow_margin = float(inflow_margin)
+        if not 0 < fill_limit <= 1:
+            raise ValueError("fill_limit must be in (0, 1]")
+        self.fill_limit = float(fill_limit)
+        self.tour_factor = float(tour_factor)
 
     # --- the pieces ----------------------------------------------------------------------------
 
@@ -168,6 +185,8 @@ class LookaheadPlanner(Planner):
         cap = np.asarray(rel.capacity_bits, dtype=np.float64)
         since = np.array([now if t is None else now - t for t in rel.last_collected_s], dtype=np.float64)
         rate = buf / np.maximum(since, slot)
+        # the long-run mean (everything collected or buffered so far), a floor for the overflow risk
+        mean = (np.asarray(rel.collected_bits, dtype=np.float64) + buf) / max(now, slot)
 
         here = np.maximum(1, _steps(x, y, rx, ry, r))
         h, spot = nearest_safe_steps(x, y, obs)
@@ -176,7 +195,9 @@ class LookaheadPlanner(Planner):
         # rank: bits expected on arrival after the longest wait, per slot of the round trip
         horizon_t = np.minimum((here + self.waits[-1]) * slot, left)
         expect = np.minimum(cap, buf + rate * horizon_t)
-        score = expect / (here + back_all)
+        risk = np.maximum(rate, mean) * (1.0 + self.inflow_margin)
+        overflow = np.maximum(0.0, buf + risk * horizon_t - self.fill_limit * cap)
+        score = (expect + self.drop_weight * overflow) / (here + back_all)
         order = np.lexsort((np.arange(k), -score))
         cand = order[: self.candidates]
         cand = cand[score[cand] > 0]
@@ -203,7 +224,8 @@ class LookaheadPlanner(Planner):
         cap_slots[1:] = (refill - 1e-6 * obs.battery_j) / per_slot if per_slot > 0 else np.inf
 
         cb, cc, crate = buf[cand], cap[cand], rate[cand]
-        hi = crate * (1.0 + self.inflow_margin)
+        hi = risk[cand]
+        room = cc * self.fill_limit
         cx, cy = rx[cand], ry[cand]
         pair = np.maximum(1, _steps(cx[:, None], cy[:, None], cx[None, :], cy[None, :], r))
         back = back_all[cand]
@@ -226,8 +248,8 @@ class LookaheadPlanner(Planner):
             latest = float(arrive.max())
             if latest > left + 1e-9:
                 got = np.where(arrive <= left + 1e-9, got, 0.0)
-            if (cb + hi * min(latest, left) > cc).any():  # some stop may overflow before it is served
-                drops = drops + np.maximum(0.0, cb[stop] + hi[stop] * np.minimum(arrive, left) - cc[stop])
+            if (cb + hi * min(latest, left) > room).any():  # some stop may overflow before it is served
+                drops = drops + np.maximum(0.0, cb[stop] + hi[stop] * np.minimum(arrive, left) - room[stop])
             dwell = np.maximum(0.0, np.ceil(got / budget - 1e-9) - 1.0)
             t = arrive + dwell * slot
             energy = energy + travel * move_j + dwell * dwell_j + got * rx_j
@@ -240,9 +262,9 @@ class LookaheadPlanner(Planner):
 
         # skipped candidates overflowing before the plan ends
         clipped = np.minimum(end, left)
-        risky = np.flatnonzero(cb + hi * float(clipped.max()) > cc)
+        risky = np.flatnonzero(cb + hi * float(clipped.max()) > room)
         if len(risky):
-            over = np.maximum(0.0, cb[risky] + hi[risky] * clipped[:, :, None] - cc[risky])
+            over = np.maximum(0.0, cb[risky] + hi[risky] * clipped[:, :, None] - room[risky])
             drops = drops + (over * ~visited[:, risky]).sum(axis=2)
         # Relays a plan skips (all of them, not only the candidates) still hold their data at the
         # horizon unless trips after the plan fetch it. A tour from a safe spot over them takes at
@@ -252,8 +274,8 @@ class LookaheadPlanner(Planner):
         held = at_end > 0
         edge = _nearest_edges(obs, rx, ry, back_all) * held
         edge_sum = edge.sum() + (back_all[held].min() if held.any() else 0)
-        if float(end.max()) + edge_sum * slot > left:
-            tour = (edge_sum - visited @ edge[cand]) * slot
+        if float(end.max()) + self.tour_factor * edge_sum * slot > left:
+            tour = self.tour_factor * (edge_sum - visited @ edge[cand]) * slot
             unfetched = 1.0 - np.clip((left - end) / np.maximum(tour, slot), 0.0, 1.0)
             drops = drops + unfetched * (at_end.sum() - visited @ at_end[cand])
         # Every plan is scored over the same stretch of time, parked after its own end: the slots a

@@ -26,7 +26,7 @@ MOVES = ["north", "east", "south", "west", "hover"]
 
 def observation(relays, position=(5, 5), *, energy=360_000.0, time=3600.0, horizon=86_400.0, size=12,
                 spots=((5, 5),), range_cells=1.0, moves=MOVES, rate=250_000.0) -> Observation:
-    """A UAV-like observation; relays are (x, y, buffered, capacity, last_collected_s)."""
+    """A UAV-like observation; relays are (x, y, buffered, capacity, last_collected_s[, collected])."""
     return Observation.model_validate({
         "grid_size": size, "cell_m": 100.0, "time_s": time, "horizon_s": horizon, "slot_s": 10.0,
         "position": list(position), "energy_j": energy, "battery_j": 360_000.0,
@@ -35,7 +35,8 @@ def observation(relays, position=(5, 5), *, energy=360_000.0, time=3600.0, horiz
         "relays": {
             "id": list(range(len(relays))), "x": [r[0] for r in relays], "y": [r[1] for r in relays],
             "buffered_bits": [float(r[2]) for r in relays], "capacity_bits": [float(r[3]) for r in relays],
-            "collected_bits": [0.0] * len(relays), "last_collected_s": [r[4] for r in relays],
+            "collected_bits": [float(r[5]) if len(r) > 5 else 0.0 for r in relays],
+            "last_collected_s": [r[4] for r in relays],
             "last_visited_s": [r[4] for r in relays],
         },
         "safe_spots": [list(s) for s in spots], "allowed_moves": list(moves),
@@ -45,7 +46,7 @@ def observation(relays, position=(5, 5), *, energy=360_000.0, time=3600.0, horiz
 # --- an independent brute force of the documented objective ----------------------------------------
 
 
-def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin: float):
+def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin: float, fill: float, factor: float):
     """Score every start (now, or parked w slots at the nearest safe spot) and every ordered
     sequence of 1..depth relays with something expected, one plan at a time; the best plan's
     (first stop, starts now, score) or (None, False, -inf)."""
@@ -65,6 +66,7 @@ def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin:
         since = now if rel.last_collected_s[i] is None else now - rel.last_collected_s[i]
         rate.append(rel.buffered_bits[i] / max(since, slot))
     buf, cap = rel.buffered_bits, rel.capacity_bits
+    risk = [max(rate[i], (rel.collected_bits[i] + buf[i]) / max(now, slot)) * (1 + margin) for i in range(k)]
     h, spot = nearest_safe_steps(x, y, obs)
 
     def steps(a, b, i):
@@ -96,7 +98,7 @@ def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin:
                     arrive = t + travel * slot
                     got = min(cap[i], buf[i] + rate[i] * arrive) if arrive <= left + 1e-9 else 0.0
                     dwell = max(0, math.ceil(got / budget - 1e-9) - 1)
-                    drops += max(0.0, buf[i] + rate[i] * (1 + margin) * min(arrive, left) - cap[i])
+                    drops += max(0.0, buf[i] + risk[i] * min(arrive, left) - fill * cap[i])
                     t = arrive + dwell * slot
                     energy += travel * obs.move_energy_j + dwell * dwell_j + got * obs.rx_j_per_bit
                     slots += travel + dwell
@@ -107,10 +109,10 @@ def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin:
                 end = t + back[seq[-1]] * slot
                 for i in useful:
                     if i not in seq:
-                        drops += max(0.0, buf[i] + rate[i] * (1 + margin) * min(end, left) - cap[i])
+                        drops += max(0.0, buf[i] + risk[i] * min(end, left) - fill * cap[i])
                 rest = [i for i in held if i not in seq]
                 if rest:
-                    tour = (sum(edge[i] for i in rest) + min(back[i] for i in held)) * slot
+                    tour = factor * (sum(edge[i] for i in rest) + min(back[i] for i in held)) * slot
                     unfetched = 1.0 - min(1.0, max(0.0, (left - end) / max(tour, slot)))
                     drops += unfetched * sum(at_end[i] for i in rest)
                 ok = bits > 0 and slots * per_slot <= allowance + 1e-9 * obs.battery_j
@@ -130,7 +132,8 @@ def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin:
 
 def check_against_brute_force(obs: Observation, planner: LookaheadPlanner) -> None:
     stop, now, value = planner.plan(obs)
-    b_stop, b_now, b_value = brute_force(obs, planner.depth, planner.waits, planner.drop_weight, planner.inflow_margin)
+    b_stop, b_now, b_value = brute_force(obs, planner.depth, planner.waits, planner.drop_weight, planner.inflow_margin,
+                                         planner.fill_limit, planner.tour_factor)
     if b_stop is None:
         assert stop is None
         return
@@ -167,17 +170,19 @@ def test_plan_equals_brute_force_on_hand_made_worlds(name, depth):
 
 
 relay = st.tuples(st.integers(0, 7), st.integers(0, 7), st.floats(0, 2.5e6), st.sampled_from([5e5, 2e6, 4e6]),
-                  st.one_of(st.none(), st.floats(0, 3000.0)))
+                  st.one_of(st.none(), st.floats(0, 3000.0)), st.sampled_from([0.0, 1e6, 2e7]))
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(relays=st.lists(relay, min_size=1, max_size=4), pos=st.tuples(st.integers(0, 7), st.integers(0, 7)),
        energy=st.floats(2_000.0, 360_000.0), time=st.floats(3000.0, 5000.0), horizon=st.sampled_from([5200.0, 86_400.0]),
-       range_cells=st.sampled_from([0.0, 1.0, 1.5]), hover=st.booleans(), depth=st.integers(1, 3))
-def test_plan_equals_brute_force_on_random_observations(relays, pos, energy, time, horizon, range_cells, hover, depth):
+       range_cells=st.sampled_from([0.0, 1.0, 1.5]), hover=st.booleans(), depth=st.integers(1, 3),
+       fill=st.sampled_from([1.0, 0.8]), factor=st.sampled_from([1.0, 1.4]))
+def test_plan_equals_brute_force_on_random_observations(relays, pos, energy, time, horizon, range_cells, hover, depth,
+                                                        fill, factor):
     obs = observation(relays, pos, energy=energy, time=time, horizon=horizon, size=8, spots=((0, 0), (7, 4)),
                       range_cells=range_cells, moves=MOVES if hover else MOVES[:4])
-    check_against_brute_force(obs, LookaheadPlanner(depth=depth, waits=(1, 5, 30)))
+    check_against_brute_force(obs, LookaheadPlanner(depth=depth, waits=(1, 5, 30), fill_limit=fill, tour_factor=factor))
 
 
 def test_parks_when_nothing_is_worth_the_energy_and_goes_before_a_buffer_overflows():
