@@ -1,0 +1,221 @@
+"""A learning peer for our DQN: MaskablePPO (sb3-contrib) trained at the same budget, on the same env,
+worlds and seeds, and both evaluated through our planner classes.
+
+    python bench/learning_peer.py --steps 100000 --seed 2 --worlds 20 --out runs/peer
+
+1. Trains ``dqn-target`` with ``planners.dqn.train.Trainer`` (RunSpec/DQNConfig as the shipped
+   model's command: efficiency reward, energy price 0.01, drop penalty 3, 4 h windows, half ending
+   at the horizon, DQNConfig defaults) and MaskablePPO with ``planners.ppo.train`` (same env
+   settings). Both run on random training worlds with hover drawn per world (``hover=None``), from
+   the same episode generator (``SeedSequence(seed).spawn(3)[2]``, see planners/ppo/train.py), for
+   ``--steps`` env steps (macros) each, one after the other, each in a fresh process (its wall
+   time and peak RSS are reported). The final model of each is used (no selection).
+2. Evaluates, whole horizon, through ``DQNTargetPlanner(model=...)`` and
+   ``PPOTargetPlanner(model=...)`` with ``simulator.episode.run_episode(record=False)``: the first
+   ``--worlds`` worlds of ``world_family("validation")`` and the shipped scenario files on
+   ``--file-seeds``; greedy and the shipped ``dqn-target`` model are the references.
+3. Prints one JSON line: per learner the mean bits/J, the mean collection ratio, depletions and the
+   geometric mean of the per-world bits/J ratio to greedy, on the validation family and per file,
+   and ours/PPO ratios of those means.
+
+``--dqn-model`` / ``--ppo-model`` skip the training of that learner and evaluate the given model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import resource
+import sys
+import tempfile
+import time
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+FILES = ["diurnal", "migration", "burst", "static", "paper", "large"]
+SHIPPED_DQN = ROOT / "planners" / "dqn" / "models" / "target"
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _train_dqn(steps: int, seed: int, out: str, queue) -> None:
+    from planners.dqn.agent import DQNConfig
+    from planners.dqn.train import RunSpec, Trainer
+
+    spec = RunSpec(kind="targets", random_worlds=True, window_s=4 * 3600.0, end_window_p=0.5, reward="efficiency",
+                   energy_price=0.01, drop_penalty=3.0, slot_gamma=0.999, steps=steps, seed=seed,
+                   eval_every=steps + 1, eval_scenarios=[], checkpoint_every=steps + 1)
+    hover_in_spec = "hover" in RunSpec.__dataclass_fields__
+    if hover_in_spec:
+        spec.hover = None
+    command = ["python", "bench/learning_peer.py", "--steps", str(steps), "--seed", str(seed)]
+    t0 = time.perf_counter()
+    trainer = Trainer(spec, DQNConfig(), Path(out), command)
+    if not hover_in_spec:  # the trainer's envs are built with the env default (hover always allowed)
+        for s in trainer.slots:
+            s.env.hover = None
+    trainer.run()
+    queue.put({"wall_s": round(time.perf_counter() - t0, 1), "peak_rss_mb": round(_peak_rss_mb(), 1),
+               "model": str(Path(out) / "model")})
+
+
+def _train_ppo(steps: int, seed: int, out: str, queue) -> None:
+    from planners.ppo.train import PPOSpec, train
+
+    spec = PPOSpec(steps=steps, seed=seed)
+    command = ["python", "bench/learning_peer.py", "--steps", str(steps), "--seed", str(seed)]
+    model = train(spec, Path(out), command)
+    queue.put({"wall_s": round(model.wall_s, 1), "peak_rss_mb": round(_peak_rss_mb(), 1),
+               "model": str(Path(out) / "model"), "slots_per_macro": round(model.slots_per_macro, 2)})
+
+
+def _in_child(fn, *args) -> dict:
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    p = ctx.Process(target=fn, args=(*args, queue))
+    p.start()
+    result = queue.get()
+    p.join()
+    if p.exitcode != 0:
+        raise RuntimeError(f"{fn.__name__} failed (exit {p.exitcode})")
+    result["steps_per_s"] = round(args[0] / result["wall_s"], 1) if result["wall_s"] else None
+    return result
+
+
+# --- evaluation (one task = one planner on one scenario) ------------------------------------------
+
+@lru_cache(maxsize=4)
+def _family(n: int):
+    from planners.dqn.worlds import world_family
+
+    return world_family("validation", n)
+
+
+@lru_cache(maxsize=16)
+def _planner_cls(kind: str):
+    if kind == "greedy":
+        from planners.greedy import GreedyPlanner
+
+        return GreedyPlanner
+    if kind == "dqn":
+        from planners.dqn.planner import DQNTargetPlanner
+
+        return DQNTargetPlanner
+    from planners.ppo.planner import PPOTargetPlanner
+
+    return PPOTargetPlanner
+
+
+def _episode(task: tuple) -> tuple:
+    label, kind, model, where, n, seed = task
+    import torch
+
+    torch.set_num_threads(1)
+    from simulator.episode import run_episode
+    from simulator.scenario import load_scenario
+
+    cls = _planner_cls(kind)
+    planner = cls() if model is None else cls(model=model)
+    if where == "validation":
+        scenario = _family(n)[seed]
+    else:
+        scenario = load_scenario(ROOT / "scenarios" / f"{where}.yaml").with_seed(seed)
+    _, m = run_episode(scenario, planner, record=False)
+    return label, where, seed, m["bits_per_joule"], m["collection_ratio"], bool(m["depleted"])
+
+
+def _summary(rows: list[tuple], greedy: dict) -> dict:
+    bpj = np.array([r[3] for r in rows])
+    ratio = np.array([r[4] for r in rows])
+    rel = [r[3] / greedy[(r[1], r[2])] for r in rows if greedy.get((r[1], r[2]), 0) > 0 and r[3] > 0]
+    return {"bits_per_joule": round(float(bpj.mean()), 3), "collection_ratio": round(float(ratio.mean()), 4),
+            "depletions": int(sum(r[5] for r in rows)), "n": len(rows),
+            "bpj_vs_greedy_geomean": round(float(np.exp(np.mean(np.log(rel)))), 3) if rel else None}
+
+
+def evaluate(models: dict[str, tuple[str, str | None]], worlds: int, files: list[str], seeds: list[int],
+             workers: int) -> dict:
+    tasks = []
+    for label, (kind, model) in models.items():
+        tasks += [(label, kind, model, "validation", worlds, i) for i in range(worlds)]
+        tasks += [(label, kind, model, f, 0, s) for f in files for s in seeds]
+    if workers > 1:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            rows = pool.map(_episode, tasks, chunksize=1)
+    else:
+        rows = [_episode(t) for t in tasks]
+    greedy = {(r[1], r[2]): r[3] for r in rows if r[0] == "greedy"}
+    out: dict = {"validation": {}, "files": {f: {} for f in files}}
+    for label in models:
+        mine = [r for r in rows if r[0] == label]
+        out["validation"][label] = _summary([r for r in mine if r[1] == "validation"], greedy)
+        for f in files:
+            out["files"][f][label] = _summary([r for r in mine if r[1] == f], greedy)
+    return out
+
+
+def _ratio(a, b):
+    return round(a / b, 3) if a is not None and b else None
+
+
+def _seeds(text: str) -> list[int]:
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += list(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=100_000, help="env steps (macros) per learner")
+    ap.add_argument("--seed", type=int, default=2)
+    ap.add_argument("--worlds", type=int, default=20, help="first N worlds of the validation family")
+    ap.add_argument("--files", default=",".join(FILES), help="shipped scenario names ('' for none)")
+    ap.add_argument("--file-seeds", default="1-5")
+    ap.add_argument("--workers", type=int, default=2, help="evaluation processes")
+    ap.add_argument("--out", type=Path, default=None, help="run folder (default: a temporary one)")
+    ap.add_argument("--dqn-model", default=None, help="evaluate this dqn-target model instead of training one")
+    ap.add_argument("--ppo-model", default=None, help="evaluate this ppo-target model instead of training one")
+    args = ap.parse_args(argv)
+    out = args.out or Path(tempfile.mkdtemp(prefix="learning-peer-"))
+    files = [f for f in args.files.split(",") if f]
+    seeds = _seeds(args.file_seeds)
+    t0 = time.perf_counter()
+    train = {}
+    if args.dqn_model is None:
+        train["dqn"] = _in_child(_train_dqn, args.steps, args.seed, str(out / "dqn"))
+    if args.ppo_model is None:
+        train["ppo"] = _in_child(_train_ppo, args.steps, args.seed, str(out / "ppo"))
+    dqn_model = args.dqn_model or train["dqn"]["model"]
+    ppo_model = args.ppo_model or train["ppo"]["model"]
+    t1 = time.perf_counter()
+    models = {"greedy": ("greedy", None), "dqn": ("dqn", dqn_model), "ppo": ("ppo", ppo_model),
+              "dqn-target-shipped": ("dqn", str(SHIPPED_DQN))}
+    ev = evaluate(models, args.worlds, files, seeds, args.workers)
+    v = ev["validation"]
+    result = {
+        "bench": "learning_peer", "steps": args.steps, "seed": args.seed, "worlds": args.worlds,
+        "file_seeds": seeds, "out": str(out), "train": train, "eval_wall_s": round(time.perf_counter() - t1, 1),
+        "wall_s": round(time.perf_counter() - t0, 1), **ev,
+        "ratio_ours_over_ppo": {
+            "validation_bits_per_joule": _ratio(v["dqn"]["bits_per_joule"], v["ppo"]["bits_per_joule"]),
+            "validation_collection_ratio": _ratio(v["dqn"]["collection_ratio"], v["ppo"]["collection_ratio"]),
+            "validation_bpj_vs_greedy": _ratio(v["dqn"]["bpj_vs_greedy_geomean"], v["ppo"]["bpj_vs_greedy_geomean"]),
+            "files_bits_per_joule": {f: _ratio(ev["files"][f]["dqn"]["bits_per_joule"],
+                                               ev["files"][f]["ppo"]["bits_per_joule"]) for f in files},
+        },
+    }
+    print(json.dumps(result, separators=(",", ":")), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Shipped PPO actor models (safetensors weights + JSON metadata), included as package data."""

@@ -1,0 +1,124 @@
+"""The PPO actor as served: an MLP (``hidden`` layers with one activation) and a linear action
+head, in plain torch, plus its model files (``NAME.safetensors`` + ``NAME.json``).
+
+It is the policy half of a MaskablePPO ``MlpPolicy``: ``mlp_extractor.policy_net`` (Linear,
+activation, ...) followed by ``action_net``. The observation goes in unchanged (SB3's flatten
+extractor of a 1-D Box is the identity) and the logits come out; acting greedily is the argmax of
+the logits over the open actions, which is what ``MaskablePPO.predict(..., deterministic=True)``
+returns (its masked categorical sets closed logits to -1e8 and takes the argmax of the
+probabilities). Nothing here imports stable_baselines3 or gymnasium: ``planners.ppo.export``
+(training side) writes these files from an SB3 zip.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from planners.dqn.checkpoint import CheckpointError, read_tensors, save_tensors
+from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
+from simulator import atomic
+
+FORMAT = "collector-sim-ppo/1"
+ACTIVATIONS = {"tanh": torch.tanh, "relu": F.relu}
+
+
+class ActorMLP(nn.Module):
+    def __init__(self, in_dim: int, n_actions: int, hidden: tuple[int, ...], activation: str = "tanh"):
+        super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation: must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+        self.activation = activation
+        self._act = ACTIVATIONS[activation]
+        widths = [in_dim, *hidden]
+        self.hidden = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:]))
+        self.head = nn.Linear(widths[-1], n_actions)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The policy logits for a batch of encoded observations, shape (rows, n_actions)."""
+        for layer in self.hidden:
+            x = self._act(F.linear(x, layer.weight, layer.bias))
+        return F.linear(x, self.head.weight, self.head.bias)
+
+    def greedy_actions(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """The masked argmax of the logits per row (ties to the first best), NumPy in and out."""
+        with torch.inference_mode():
+            logits = self(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))).numpy()
+        return np.where(mask, logits, -np.inf).argmax(axis=1)
+
+
+def actor_meta(hidden: tuple[int, ...], activation: str, command: list[str], extra: dict | None = None) -> dict:
+    return {
+        "format": FORMAT,
+        "kind": "targets",
+        "algorithm": "MaskablePPO (sb3-contrib), actor only",
+        "encoding_version": TARGETS_VERSION,
+        "obs_dim": TARGETS_DIM,
+        "n_actions": N_TARGET_ACTIONS,
+        "hidden": list(hidden),
+        "activation": activation,
+        "command": command,
+        **(extra or {}),
+    }
+
+
+def write_actor(net: ActorMLP, meta: dict, stem: Path) -> tuple[Path, Path]:
+    """``stem.safetensors`` then ``stem.json`` (last, so a reader that sees the JSON sees a whole model)."""
+    weights, info = Path(stem).with_suffix(".safetensors"), Path(stem).with_suffix(".json")
+    save_tensors(net.state_dict(), weights)
+    atomic.write_text(info, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    return weights, info
+
+
+def _meta(info: Path) -> dict:
+    if not info.is_file():
+        raise CheckpointError(f"{info}: missing")
+    try:
+        meta = json.loads(info.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"{info}: not valid JSON ({e})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        got = meta.get("format") if isinstance(meta, dict) else None
+        raise CheckpointError(f"{info}: not a collector-sim PPO model (format {got!r}, expected {FORMAT!r})")
+    if meta.get("encoding_version") != TARGETS_VERSION:
+        raise CheckpointError(f"{info}: encoding_version {meta.get('encoding_version')!r} does not match this "
+                              f"code's {TARGETS_VERSION!r}; retrain the model")
+    for key, want in (("obs_dim", TARGETS_DIM), ("n_actions", N_TARGET_ACTIONS)):
+        if meta.get(key) != want:
+            raise CheckpointError(f"{info}: {key} {meta.get(key)!r}, this code expects {want}")
+    if meta.get("activation") not in ACTIVATIONS:
+        raise CheckpointError(f"{info}: activation {meta.get('activation')!r} is not one of {sorted(ACTIVATIONS)}")
+    try:
+        meta["hidden"] = [int(h) for h in meta["hidden"]]
+        assert all(h > 0 for h in meta["hidden"])
+    except (KeyError, TypeError, ValueError, AssertionError):
+        raise CheckpointError(f"{info}: hidden must be a list of positive layer widths") from None
+    return meta
+
+
+def read_actor(path: str | Path) -> tuple[ActorMLP, dict, Path]:
+    """The actor of a model given its .safetensors or .json path (or the stem): (net, meta, stem)."""
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
+    info, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
+    if not weights.is_file() and not info.is_file():
+        raise CheckpointError(f"{p}: no model there (expected {weights.name} and {info.name})")
+    meta = _meta(info)
+    net = ActorMLP(meta["obs_dim"], meta["n_actions"], tuple(meta["hidden"]), meta["activation"])
+    tensors = read_tensors(weights)
+    want = net.state_dict()
+    missing = sorted(set(want) - set(tensors))
+    if missing:
+        raise CheckpointError(f"{weights}: missing tensor(s) {missing[:4]}")
+    for k, v in want.items():
+        if tensors[k].shape != v.shape:
+            raise CheckpointError(f"{weights}: tensor {k} has shape {tuple(tensors[k].shape)}, "
+                                  f"the network needs {tuple(v.shape)}")
+    net.load_state_dict({k: tensors[k] for k in want})
+    net.eval()
+    return net, meta, stem
