@@ -48,7 +48,7 @@ class Limits:
     @property
     def trace_cells(self) -> float:
         return 20 * self.max_slots if self.max_trace_cells is None else self.max_trace_cells
-    max_range_cells: float = 5e6
+    max_range_cells: float = 5e5  # relays x cells in range: the model's table and the planners' layout (~240 B each)
 
 
 DEFAULT_LIMITS = Limits()

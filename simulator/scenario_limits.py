@@ -27,7 +27,7 @@ MAX_GRID = 500  # M: M x M cells; relay placement lists the free cells (250,000)
 MIN_CELL_M, MAX_CELL_M = 0.1, 10_000.0  # a cell smaller than the vehicle, or bigger than 10 km
 MAX_RADIUS_M = 100_000.0  # cluster disk
 MAX_ALTITUDE_M = 10_000.0
-MAX_RANGE_CELLS = 750.0  # beyond the diagonal of the largest grid (707 cells) nothing changes
+MAX_RANGE_CELLS = 20.0  # the planners' range geometry costs ~r^4 (navigation.reduction_table); the service takes <= 20
 
 # --- counts -----------------------------------------------------------------------------------
 MAX_CLUSTER_ENTRIES = 1_000  # entries in `clusters`

@@ -161,7 +161,8 @@ class UAV(Strict):
     def power_w(self, v: float) -> float:
         blade = self.p0_w * (1 + 3 * v * v / self.u_tip_mps**2)
         v0 = self.v0_mps
-        induced = self.pi_w * math.sqrt(math.sqrt(1 + v**4 / (4 * v0**4)) - v * v / (2 * v0 * v0))
+        # max(0, .): the difference is >= 0 exactly, but rounding at extreme speeds must not make it negative
+        induced = self.pi_w * math.sqrt(max(0.0, math.sqrt(1 + v**4 / (4 * v0**4)) - v * v / (2 * v0 * v0)))
         parasite = 0.5 * self.d0 * self.rho_kg_m3 * self.solidity * self.rotor_area_m2 * v**3
         return blade + induced + parasite
 

@@ -1,15 +1,15 @@
-# expect: link.range_cells
+# expect: table cells
 name: hostile
 seed: 1
 horizon_s: 600
 grid: {size: 500, cell_m: 100}
 clusters:
-- count: 100
+- count: 400
   nodes: 1
   radius_m: 100
   traffic: {profile: constant, rate: 0.0}
 relays: {buffer_bits: 100000}
-link: {rate_bps: 250000, range_cells: 700.0}
+link: {rate_bps: 250000, range_cells: 20.0}
 mobile:
   platform: {type: uav, speed_mps: 10}
   battery_j: 360000

@@ -122,7 +122,7 @@ CASES: dict[str, tuple[str, str]] = {
     "budget_packets_bursty_peak": ("--max-packets", dump(big_world(horizon_s=86400, clusters__0__nodes=50_000, clusters__0__traffic={**BURSTY, "burst_rate": 5.0}))),
     "budget_switches": ("switch", dump(big_world(horizon_s=86400, clusters__0__traffic={**BURSTY, "mean_on_s": 0.001, "mean_off_s": 0.001}))),
     "budget_migration": ("migration.rate_per_node_per_h", dump(big_world(horizon_s=86400, grid__size=40, clusters__0={"count": 500, "nodes": 100, "radius_m": 100, "traffic": {"profile": "constant", "rate": 0.0}}, migration={"rate_per_node_per_h": 100.0}))),
-    "budget_range": ("link.range_cells", dump(big_world(grid__size=500, clusters__0={"count": 100, "nodes": 1, "radius_m": 100, "traffic": {"profile": "constant", "rate": 0.0}}, link__range_cells=700.0))),
+    "budget_range": ("table cells", dump(big_world(grid__size=500, clusters__0={"count": 400, "nodes": 1, "radius_m": 100, "traffic": {"profile": "constant", "rate": 0.0}}, link__range_cells=20.0))),
     "budget_slots": ("--max-slots", dump(big_world(horizon_s=86400, grid__cell_m=0.1, mobile__platform__speed_mps=100.0))),
     "budget_trace": ("trace cells", dump(big_world(horizon_s=4e6, grid__size=20, clusters__0={"count": 100, "nodes": 0, "radius_m": 100, "traffic": {"profile": "constant", "rate": 0.0}}))),
     # --- types
