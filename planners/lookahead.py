@@ -12,7 +12,7 @@ Parameters (constructor, all with defaults) are in parentheses.
 - **Candidates.** Relays are ranked by the bits expected in them on arrival after the longest wait
   considered, plus the weighted bits they would drop by then (see Losses), per slot of the round
   trip here -> relay -> safe spot; the best ``candidates`` (8) enter the enumeration, relays with
-  nothing expected never do.
+  neither bits nor a risk of overflow by then never do.
 - **Plans.** Every ordered sequence of 1..``depth`` (3) distinct candidates, started either *now*
   from here, or from the nearest safe spot after going there and parking ``w`` slots (``waits``:
   1, 4, 16, 64; also 0 when the node is not on a safe spot). A stop's expected bits on arrival are

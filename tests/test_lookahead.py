@@ -48,8 +48,9 @@ def observation(relays, position=(5, 5), *, energy=360_000.0, time=3600.0, horiz
 
 def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin: float, fill: float, factor: float):
     """Score every start (now, or parked w slots at the nearest safe spot) and every ordered
-    sequence of 1..depth relays with something expected, one plan at a time; the best plan's
-    (first stop, starts now, score) or (None, False, -inf)."""
+    sequence of 1..depth relays with something expected, one plan at a time: the best plan's
+    (first stop, starts now, score, every (first stop, starts now) that ties for the best), or
+    (None, False, -inf, set())."""
     rel = obs.relays
     slot, now, left = obs.slot_s, obs.time_s, obs.horizon_s - obs.time_s
     x, y = obs.position
@@ -73,10 +74,13 @@ def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin:
         return max(1, steps_into_range(a, b, rel.x[i], rel.y[i], r))
 
     longest = max(waits)
+    def by_then(i):  # how long a candidate is looked at: reaching it after the longest wait
+        return min((steps(x, y, i) + longest) * slot, left)
+
     useful = [i for i in range(k)
-              if min(cap[i], buf[i] + rate[i] * min((steps(x, y, i) + longest) * slot, left)) > 0]
+              if min(cap[i], buf[i] + rate[i] * by_then(i)) > 0 or buf[i] + risk[i] * by_then(i) > fill * cap[i]]
     if not useful:
-        return None, False, -math.inf
+        return None, False, -math.inf, set()
     at_end = [min(cap[i], buf[i] + rate[i] * left) for i in range(k)]
     held = [i for i in range(k) if at_end[i] > 0]
     edge = {i: min([back[i]] + [steps(rel.x[i], rel.y[i], j) for j in range(k) if j != i]) for i in held}
@@ -120,25 +124,29 @@ def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin:
                     ok = False
                 plans.append((ok, seq[0], is_now, energy, end, bits, drops))
     window = min(max(p[4] for p in plans), left)
-    best = (None, False, -math.inf)
+    scored = []
     for ok, lead, is_now, energy, end, bits, drops in plans:
         energy += max(0.0, window - end) / slot * park
         net = bits - drop_weight * drops
-        value = net / energy if net >= 0 else net
-        if ok and value > best[2]:
-            best = (lead, is_now, value)
-    return best
+        if ok:
+            scored.append((net / energy if net >= 0 else net, lead, is_now))
+    if not scored:
+        return None, False, -math.inf, set()
+    value = max(v for v, _, _ in scored)
+    ties = {(lead, is_now) for v, lead, is_now in scored if math.isclose(v, value, rel_tol=1e-12, abs_tol=1e-15)}
+    return min(ties)[0], min(ties)[1], value, ties
 
 
 def check_against_brute_force(obs: Observation, planner: LookaheadPlanner) -> None:
     stop, now, value = planner.plan(obs)
-    b_stop, b_now, b_value = brute_force(obs, planner.depth, planner.waits, planner.drop_weight, planner.inflow_margin,
-                                         planner.fill_limit, planner.tour_factor)
+    b_stop, b_now, b_value, ties = brute_force(obs, planner.depth, planner.waits, planner.drop_weight,
+                                               planner.inflow_margin, planner.fill_limit, planner.tour_factor)
     if b_stop is None:
         assert stop is None
         return
     assert value == pytest.approx(b_value, rel=1e-9, abs=1e-9)
-    assert (stop, now) == (b_stop, b_now)
+    assert (stop, now) in ties
+    return len(ties)
 
 
 HAND_MADE = {
@@ -166,10 +174,12 @@ HAND_MADE = {
 @pytest.mark.parametrize("name", HAND_MADE)
 @pytest.mark.parametrize("depth", [1, 2, 3])
 def test_plan_equals_brute_force_on_hand_made_worlds(name, depth):
-    check_against_brute_force(HAND_MADE[name], LookaheadPlanner(depth=depth))
+    assert check_against_brute_force(HAND_MADE[name], LookaheadPlanner(depth=depth)) in (None, 1)  # no ties here
 
 
-relay = st.tuples(st.integers(0, 7), st.integers(0, 7), st.floats(0, 2.5e6), st.sampled_from([5e5, 2e6, 4e6]),
+# bits are whole numbers in the simulator: no subnormal buffers
+relay = st.tuples(st.integers(0, 7), st.integers(0, 7), st.one_of(st.just(0.0), st.floats(1.0, 2.5e6)),
+                  st.sampled_from([5e5, 2e6, 4e6]),
                   st.one_of(st.none(), st.floats(0, 3000.0)), st.sampled_from([0.0, 1e6, 2e7]))
 
 
