@@ -39,7 +39,7 @@ class Limits:
     """Budget per scenario; raise one deliberately (``collector-sim run --max-packets``)."""
 
     max_packets: float = 5e6  # ~550 MB at ~110 bytes a draw; large.yaml draws 0.8e6, training worlds <= 2.5e6
-    max_nodes: int = 1_000_000
+    max_nodes: int = 250_000  # ~150 bytes of per-node state and a Python step each; large.yaml has 1,000
     max_switches: float = 2e6
     max_migration_work: float = 2e7
     max_slots: float = 5e5  # ~1 min and ~400 MB of trace at 20 relays; the shipped files have <= 8,640
