@@ -79,7 +79,7 @@ class DQNAgent:
 
     def td_target(self, b: Minibatch) -> torch.Tensor:
         """T = R + discount * Q(s', a*; theta'), a* the best open action by theta (double) or theta'."""
-        with torch.no_grad():
+        with torch.inference_mode():
             q_next_target = self.target(b.s_next).numpy()
             chooser = self.policy(b.s_next).numpy() if self.cfg.double else q_next_target
         # The rest is a handful of elementwise operations on G x actions numbers, done in NumPy on
@@ -87,11 +87,13 @@ class DQNAgent:
         # (A next state always has an open action; at a terminal the discount is 0 anyway.)
         v = b.views
         best = np.where(v["next_mask"], chooser, -np.inf).argmax(axis=1)
-        return torch.from_numpy(v["ret"] + v["discount"] * q_next_target[b.rows, best])
+        return torch.from_numpy(v["ret"] + v["discount"] * q_next_target[b.rows, best])[:, None]  # (G, 1)
 
     def learn(self, b: Minibatch) -> float:
+        """One gradient step on the minibatch: Huber(Q(s, a; theta), T), clipped, Adam; theta' copied
+        every ``target_every`` updates."""
         target = self.td_target(b)
-        chosen = self.policy(b.s).gather(1, b.action[:, None]).squeeze(1)
+        chosen = self.policy(b.s).gather(1, b.action[:, None])  # Q(s, a; theta), (G, 1)
         loss = F.huber_loss(chosen, target, delta=self.cfg.huber_delta)
         self.grads.zero_()  # optimizer.zero_grad(set_to_none=False), on the flat buffer
         loss.backward()
