@@ -220,7 +220,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     handle_next_moves = service.endpoint("next-moves", service.next_moves)
     fast = {("POST", "/v1/next-move"): handle_next_move, ("POST", "/v1/next-moves"): handle_next_moves}
     app.add_middleware(Guard, api_key=settings.api_key, max_body_bytes=settings.max_body_bytes, fast=fast,
-                       on_reject=service.metrics.reject, metrics=service.metrics)
+                       on_reject=service.metrics.reject, metrics=service.metrics,
+                       fair_share=settings.fair_share)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
                            allow_headers=["Content-Type", "X-API-Key", "Authorization"])

@@ -9,17 +9,26 @@ sees half a body. Health, readiness and the API docs need no key (probes and bro
 ``fast`` maps ``(method, path)`` to a handler ``body -> Response``: those requests are answered
 here, without FastAPI's routing and middleware stack (they are the hot path; the FastAPI routes of
 the same paths call the same handlers and document them in OpenAPI). A handler must not raise.
+
+Fair share: the planners run on the event loop, so a client sending expensive requests back to
+back (a full batch, a new layout each time) would hold the loop nearly all the time. After a
+decision that took ``c`` seconds (more than FAIR_THRESHOLD_S), the same connection's next decision
+waits ``c * (1 / fair_share - 1)``: one connection gets at most ``fair_share`` of the worker when
+its requests are expensive, and cheap requests are never delayed.
 """
 
 from __future__ import annotations
 
+import asyncio
 import hmac
+from time import monotonic
 
 import orjson
 
 HEALTH_PATHS = frozenset({"/healthz", "/readyz", "/v2/health/live", "/v2/health/ready"})
 OPEN_PATHS = HEALTH_PATHS | {"/docs", "/docs/oauth2-redirect", "/openapi.json"}
 BODY_METHODS = frozenset({"POST", "PUT", "PATCH"})
+FAIR_THRESHOLD_S = 0.002  # decisions cheaper than this are never delayed
 
 
 async def _send_error(send, status: int, detail: str, headers: tuple = ()) -> None:
@@ -58,9 +67,11 @@ def _is_json(headers: list[tuple[bytes, bytes]]) -> bool:
 
 class Guard:
     def __init__(self, app, api_key: str | None, max_body_bytes: int, fast: dict | None = None,
-                 on_reject=None, metrics=None):
+                 on_reject=None, metrics=None, fair_share: float = 1.0):
         self.app = app
         self.metrics = metrics  # has an ``in_flight`` count
+        self.fair_share = fair_share
+        self._debt: dict = {}  # connection (client host, port) -> when its next decision may start
         self.fast = fast or {}
         self.on_reject = on_reject or (lambda status: None)
         self.api_key = api_key.encode() if api_key else None
@@ -120,7 +131,18 @@ class Guard:
         body = chunks[0] if len(chunks) == 1 else b"".join(chunks)
         handler = self.fast.get((scope["method"], scope["path"]))
         if handler is not None:
+            connection = scope.get("client")
+            if self._debt:
+                wait = self._debt.pop(connection, 0.0) - monotonic()
+                if wait > 0:  # this connection's last request was expensive: the others go first
+                    await asyncio.sleep(wait)
+            t0 = monotonic()
             response = handler(body)
+            cost = monotonic() - t0
+            if cost > FAIR_THRESHOLD_S and self.fair_share < 1:
+                if len(self._debt) > 10_000:  # closed connections leave entries behind
+                    self._debt.clear()
+                self._debt[connection] = monotonic() + cost * (1 / self.fair_share - 1)
             await send({"type": "http.response.start", "status": response.status_code, "headers": response.raw_headers})
             await send({"type": "http.response.body", "body": response.body})
             return

@@ -59,10 +59,14 @@ class ServiceSettings(BaseSettings):
         "20: up to 0.13 s)"
     )
     max_learned_table_cells: int = Field(
-        65_536, gt=0, description="grid_size^2 x (relays + 1) of an observation for a learned planner (dqn): the "
+        32_768, gt=0, description="grid_size^2 x (relays + 1) of an observation for a learned planner (dqn): the "
         "size of the tables its encoder builds for a new layout (a million cells: about a second)"
     )
     max_tsp_tours: int = Field(2, ge=1, description="most distinct relay sets (tours to solve) in one tsp request")
+    fair_share: float = Field(
+        0.25, gt=0, le=1, description="most of a worker's time one connection's expensive decisions (over 2 ms) "
+        "may take: after one that took c seconds, its next waits c x (1/fair_share - 1); 1: off"
+    )
     layout_cache_bytes: int = Field(
         64 * 2**20, gt=0, description="bytes of per-layout planner tables kept per worker (least recently used "
         "layouts are dropped first)"

@@ -194,3 +194,50 @@ def test_stalled_connections_do_not_hold_up_other_clients(shared_svc, client, ba
     finally:
         for s in idle:
             s.close()
+
+
+def test_an_expensive_connection_waits_its_turn_and_cheap_ones_never_do():
+    """The guard's fair share: after a decision that took c seconds, that connection's next one
+    waits c x (1/share - 1); a cheap decision leaves no wait behind."""
+    import asyncio
+
+    from starlette.responses import Response
+
+    from service.guard import Guard
+
+    def expensive(body):
+        time.sleep(0.02)
+        return Response(b"{}", media_type="application/json")
+
+    def cheap(body):
+        return Response(b"{}", media_type="application/json")
+
+    guard = Guard(None, api_key=None, max_body_bytes=1000, fast={("POST", "/x"): expensive, ("POST", "/y"): cheap},
+                  fair_share=0.25)
+    sent = []
+
+    async def send(message):
+        sent.append(message)
+
+    def scope(path, port):
+        return {"type": "http", "method": "POST", "path": path, "client": ("127.0.0.1", port),
+                "headers": [(b"content-type", b"application/json")]}
+
+    async def receive():
+        return {"type": "http.request", "body": b"{}", "more_body": False}
+
+    async def scenario():
+        await guard(scope("/y", 1), receive, send)
+        assert guard._debt == {}
+        await guard(scope("/x", 2), receive, send)
+        wait = guard._debt[("127.0.0.1", 2)] - time.monotonic()
+        assert 0.04 < wait < 1.0  # 3 x the (at least) 20 ms it took
+        t0 = time.monotonic()
+        await guard(scope("/y", 1), receive, send)  # another connection: not delayed
+        assert time.monotonic() - t0 < 0.03
+        t0 = time.monotonic()
+        await guard(scope("/y", 2), receive, send)  # the expensive one: waits its turn first
+        assert time.monotonic() - t0 >= 0.035
+
+    asyncio.run(scenario())
+    assert [m["status"] for m in sent if m["type"] == "http.response.start"] == [200] * 4
