@@ -1,4 +1,5 @@
-"""An episode's files: metrics.json, trace.csv and the two pictures, each written atomically."""
+"""An episode's files: metrics.json, trace.csv, scenario.json, the two pictures and replay.html, each
+written atomically."""
 
 from __future__ import annotations
 
@@ -31,11 +32,13 @@ def write_episode(sim: Simulation, metrics: dict, out: Path, plots: bool = True)
     out.mkdir(parents=True, exist_ok=True)
     atomic.write_text(out / "metrics.json", metrics_text)
     atomic.write_text(out / "trace.csv", trace_csv(sim))
-    written = [out / "metrics.json", out / "trace.csv"]
+    atomic.write_text(out / "scenario.json", sim.scenario.model_dump_json(indent=2) + "\n")  # replay reads it
+    written = [out / "metrics.json", out / "trace.csv", out / "scenario.json"]
     if plots:
         from simulator.plots import plot_timeline, plot_trajectory
+        from simulator.replay import write_replay
 
         plot_trajectory(sim, out / "trajectory.png")
         plot_timeline(sim, out / "timeline.png")
-        written += [out / "trajectory.png", out / "timeline.png"]
+        written += [out / "trajectory.png", out / "timeline.png", write_replay(out, sim=sim)]
     return written

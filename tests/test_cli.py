@@ -16,7 +16,7 @@ import yaml
 from typer.testing import CliRunner
 
 from simulator.app.cli import app
-from simulator.scenario import Scenario
+from simulator.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 BAD = sorted((Path(__file__).parent / "data" / "bad_scenarios").glob("*.yaml"))
@@ -53,6 +53,9 @@ def test_run_writes_every_output(tmp_path):
     for png in ("trajectory.png", "timeline.png"):
         img = matplotlib.image.imread(out / png)
         assert img.shape[0] > 200 and img.shape[1] > 200
+    assert load_scenario(scen).with_seed(4) == Scenario.model_validate_json((out / "scenario.json").read_text())
+    page = (out / "replay.html").read_text()
+    assert page.startswith("<!DOCTYPE html>") and "http://" not in page and "https://" not in page  # self-contained
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
 
 

@@ -17,7 +17,9 @@ from service.cli import serve
 from simulator.app.compare.cli import compare
 from simulator.app.console import console, err_console, fail, scenario_or_exit
 from simulator.app.floor import floor
+from simulator.app.replay_cli import replay
 from simulator.app.train_cli import train
+from simulator.app.worlds_cli import worlds
 from simulator.budget import DEFAULT_LIMITS, Limits, limits_with
 from simulator.scenario import Scenario
 
@@ -67,7 +69,7 @@ def run(
     planner: str = typer.Option(DEFAULT_PLANNER, "--planner", "-p", help="planner name"),
     seed: Optional[int] = typer.Option(None, "--seed", "-s", help="override the scenario's seed"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="output folder (default runs/<scenario>-<planner>-<seed>)"),
-    no_plots: bool = typer.Option(False, "--no-plots", help="skip trajectory.png and timeline.png"),
+    no_plots: bool = typer.Option(False, "--no-plots", help="skip trajectory.png, timeline.png and replay.html"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar or summary table"),
     planner_url: Optional[str] = typer.Option(
         None, "--planner-url", help="ask the planner service at this URL (http://HOST:PORT) for every move"
@@ -76,7 +78,7 @@ def run(
     max_packets: Optional[float] = typer.Option(None, "--max-packets", help=MAX_PACKETS_HELP),
     max_slots: Optional[float] = typer.Option(None, "--max-slots", help=MAX_SLOTS_HELP),
 ) -> None:
-    """Run one episode and write metrics.json, trace.csv, trajectory.png and timeline.png."""
+    """Run one episode and write metrics.json, trace.csv, scenario.json, trajectory.png, timeline.png and replay.html."""
     from planners.registry import UnknownPlannerError, make_planner
     from simulator.episode import run_episode
 
@@ -121,8 +123,12 @@ def run(
         fail(f"{scenario}: the episode ran out of memory; lower the scenario's work (docs/model.md, Limits)")
     from simulator.outputs import write_episode
 
+    from simulator.replay import ReplayError
+
     try:
         written = write_episode(sim, metrics, out, plots=not no_plots)
+    except ReplayError as e:  # a bug, not bad input: say so plainly (the other files are written)
+        fail(f"--out {out}: the replay page could not be written: {e}", 1)
     except OSError as e:
         fail(f"--out {out}: cannot write the results: {e}")
     except ValueError as e:  # a non-finite number: strict JSON refuses it rather than write "NaN"
@@ -174,6 +180,8 @@ def planners() -> None:
 app.command("train")(train)
 app.command()(compare)
 app.command()(floor)
+app.command()(worlds)
+app.command()(replay)
 app.command()(serve)
 
 

@@ -23,7 +23,6 @@ from typing import Optional
 
 import typer
 
-from simulator.app.compare.stats import DIRECTION, ok_values, paired_difference
 from simulator.app.console import console, fail
 
 DEFAULT_STATIC = ("greedy", "tsp", "lookahead")
@@ -73,6 +72,8 @@ def _mean(summary: dict, metric: str) -> float | None:
 
 def verdicts(document: dict, records: list[dict], candidates: list[str], static: list[str],
              gap_points: float = DEFAULT_GAP_POINTS) -> list[Verdict]:
+    from simulator.app.compare.stats import DIRECTION, ok_values, paired_difference
+
     rows = {(s["scenario"], s["planner"]): s for s in document["summary"]}
     scenarios = [s["name"] for s in document["sweep"]["scenarios"]]
     present = {p for _, p in rows}
@@ -108,6 +109,8 @@ def _relative(candidate: dict, static: dict) -> tuple[dict, dict]:
 def pooled_verdicts(document: dict, records: list[dict], candidates: list[str], static: list[str],
                     gap_points: float = DEFAULT_GAP_POINTS) -> list[Verdict]:
     """One verdict per candidate over all scenarios of the sweep taken as one family."""
+    from simulator.app.compare.stats import DIRECTION, ok_values, paired_difference
+
     scenarios = [s["name"] for s in document["sweep"]["scenarios"]]
 
     def values(planner: str, metric: str) -> dict:
