@@ -14,7 +14,8 @@ Fair share: the planners run on the event loop, so a client sending expensive re
 back (a full batch, a new layout each time) would hold the loop nearly all the time. After a
 decision that took ``c`` seconds (more than FAIR_THRESHOLD_S), the same connection's next decision
 waits ``c * (1 / fair_share - 1)``: one connection gets at most ``fair_share`` of the worker when
-its requests are expensive, and cheap requests are never delayed.
+its requests are expensive, and cheap requests are never delayed. It only waits when another
+connection asked for a decision within the last second, so a lone client is served at once.
 """
 
 from __future__ import annotations
@@ -72,10 +73,23 @@ class Guard:
         self.metrics = metrics  # has an ``in_flight`` count
         self.fair_share = fair_share
         self._debt: dict = {}  # connection (client host, port) -> when its next decision may start
+        self._recent = [(None, -1e9), (None, -1e9)]  # the last two connections asking, and when
         self.fast = fast or {}
         self.on_reject = on_reject or (lambda status: None)
         self.api_key = api_key.encode() if api_key else None
         self.max_body_bytes = max_body_bytes
+
+    def _others_active(self, connection, now: float) -> bool:
+        """Did another connection ask for a decision within the last second? (With nobody else to
+        serve, an expensive connection need not wait.)"""
+        return any(c != connection and now - t < 1.0 for c, t in self._recent)
+
+    def _seen(self, connection, now: float) -> None:
+        last = self._recent[-1]
+        if last[0] == connection:
+            self._recent[-1] = (connection, now)
+        else:
+            self._recent = [last, (connection, now)]
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -132,10 +146,12 @@ class Guard:
         handler = self.fast.get((scope["method"], scope["path"]))
         if handler is not None:
             connection = scope.get("client")
+            now = monotonic()
             if self._debt:
-                wait = self._debt.pop(connection, 0.0) - monotonic()
-                if wait > 0:  # this connection's last request was expensive: the others go first
+                wait = self._debt.pop(connection, 0.0) - now
+                if wait > 0 and self._others_active(connection, now):  # its last one was expensive: others first
                     await asyncio.sleep(wait)
+            self._seen(connection, now)
             t0 = monotonic()
             response = handler(body)
             cost = monotonic() - t0

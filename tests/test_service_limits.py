@@ -239,5 +239,15 @@ def test_an_expensive_connection_waits_its_turn_and_cheap_ones_never_do():
         await guard(scope("/y", 2), receive, send)  # the expensive one: waits its turn first
         assert time.monotonic() - t0 >= 0.035
 
+    alone = Guard(None, api_key=None, max_body_bytes=1000, fast={("POST", "/x"): expensive, ("POST", "/y"): cheap},
+                  fair_share=0.25)
+
+    async def idle_worker():
+        await alone(scope("/x", 3), receive, send)
+        t0 = time.monotonic()
+        await alone(scope("/y", 3), receive, send)  # in debt, but no other connection to yield to
+        assert time.monotonic() - t0 < 0.03
+
     asyncio.run(scenario())
-    assert [m["status"] for m in sent if m["type"] == "http.response.start"] == [200] * 4
+    asyncio.run(idle_worker())
+    assert [m["status"] for m in sent if m["type"] == "http.response.start"] == [200] * 6
