@@ -58,11 +58,6 @@ class _Learned(Planner):
         the forward pass training uses), so in-process and served decisions are the trained ones."""
         return self.net.greedy_actions(features, mask)
 
-    def _layers(self) -> list:
-        """The network's parameters (kept for tests/test_dqn_encoding_planners.py, which asks that the
-        planner has them; there is one forward pass now, ``QNetwork.forward``)."""
-        return list(self.net.parameters())
-
 
 class DQNPlanner(SeededPlanner, _Learned):
     """The four-move DQN, acting epsilon-greedily (``epsilon``; 0 is purely greedy).
