@@ -37,7 +37,8 @@ Parameters (constructor, all with defaults) are in parentheses.
 - **Move.** If the best plan starts now, head for its first stop (``head_for_relay``; the relay in
   range through ``dwell_or_none``); if it waits, go to / stay parked at the nearest safe spot
   (``go_recharge``). The first stop must pass greedy's guard (``affordable`` for the trip there and
-  back to a safe spot), so the planner is exactly as energy-safe as greedy.
+  back to a safe spot), and the cell the move ends on must keep a way to a safe spot (greedy's
+  dwell guard misses a dwell step out of range when hovering is not allowed).
 
 Waiting on the pad costs almost nothing while buffers fill, so the planner leaves when waiting
 longer would start losing data (or run into the horizon): few trips, full buffers, little overflow,
@@ -298,11 +299,22 @@ class LookaheadPlanner(Planner):
         stop, now, _ = self.plan(obs)
         if stop is None or not now:
             return go_recharge(obs)
+        chosen = None
         if stop == relay_in_range(obs):
-            stay = dwell_or_none(obs)
-            if stay is not None:
-                return stay
-        there, back = trip_slots(obs, stop)
-        if not affordable(obs, there + back):
+            chosen = dwell_or_none(obs)
+        if chosen is None:
+            there, back = trip_slots(obs, stop)
+            if not affordable(obs, there + back):
+                return go_recharge(obs)
+            chosen = head_for_relay(obs, stop)
+        # Greedy's guard bounds the way home from anywhere in the relay's range; a dwell slot
+        # without hover can step out of it (range 0: every other slot off the relay), so also
+        # check that the cell this move ends on still has a way to a safe spot.
+        x, y = obs.position
+        dx, dy = chosen.move.delta
+        nx, ny = x + dx, y + dy
+        if not (0 <= nx < obs.grid_size and 0 <= ny < obs.grid_size):
+            nx, ny = x, y
+        if not affordable(obs, 1 + nearest_safe_steps(nx, ny, obs)[0]):
             return go_recharge(obs)
-        return head_for_relay(obs, stop)
+        return chosen

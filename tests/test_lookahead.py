@@ -247,6 +247,23 @@ def test_never_depletes_with_small_batteries(data, depth):
     assert sim.energy_j >= 0.0 and min(sim.trace.energy_j) >= 0.0
 
 
+def test_dwelling_without_hover_keeps_a_way_home():
+    """Found by the test above: a UGV without hover dwelling on a range-0 relay steps off it every
+    other slot, which greedy's dwell guard does not count; the one-step check catches it."""
+    data = deep_update(TINY, {
+        "seed": 0, "horizon_s": 2400.0, "grid": {"size": 4, "cell_m": 100.0},
+        "clusters": [{"nodes": 1, "radius_m": 60.0, "traffic": {"profile": "constant", "rate": 0.0}},
+                     {"nodes": 2, "radius_m": 60.0, "traffic": {"profile": "constant", "rate": 0.25}, "active_from_s": 300.0}],
+        "relays": {"buffer_bits": 50_000}, "link": {"rate_bps": 2000.0, "range_cells": 0.0},
+        "mobile": {"battery_j": 12_000.0, "start": [0, 0], "recharge_power_w": 200.0,
+                   "platform": {"type": "ugv", "speed_mps": 5.0}},
+        "safe_spots": [[0, 0]], "moves": MOVES[:4],
+    })
+    sim, m = run_episode(parse_scenario(data), LookaheadPlanner(depth=1))
+    assert not m["depleted"] and min(sim.trace.energy_j) >= 0.0
+    assert m["data_collected_bits"] > 0
+
+
 def test_same_seed_gives_identical_metrics_bytes(tmp_path):
     scenario = random_world(np.random.default_rng(11), horizon_s=14_400.0)
     for out in ("a", "b"):
@@ -268,3 +285,9 @@ def test_served_by_name_and_stateless():
     # the service sends a validated copy of the same observation: same answer
     copies = [Observation.model_validate_json(o.model_dump_json()) for o in observations]
     assert [planner.decide(o) for o in copies] == first
+    # the service's pool loads it as a stateless (not episodic) planner that answers the same
+    from service.planner_pool import PlannerPool
+
+    entry = PlannerPool(only=["lookahead"]).load().entry("lookahead")
+    assert not entry.episodic and not entry.learned and entry.description == LookaheadPlanner.description
+    assert entry.planner.decide_batch(copies) == first
