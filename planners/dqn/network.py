@@ -2,9 +2,9 @@
 
 ``forward`` is the one Q forward pass: training backpropagates through it, and acting (the
 trainer's epsilon-greedy, its greedy evaluation, the ``dqn`` planners and hence the service) goes
-through ``greedy_actions``, which calls it. The layers are called as ``F.linear`` (what
-``nn.Linear`` itself calls, so the numbers are the same) rather than through ``nn.Sequential``: for
-one observation the module-call overhead costs more than the arithmetic.
+through ``greedy_actions``, which calls it. The layers are called as the ``addmm`` that
+``nn.Linear`` itself runs for 2-D input (so the numbers are the same) rather than through
+``nn.Sequential``: for one observation the module-call overhead costs more than the arithmetic.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch import nn
-from torch.nn import functional as F
 
 
 class QNetwork(nn.Module):
@@ -35,11 +34,11 @@ class QNetwork(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Q(x, .) for a batch of encoded observations, shape (rows, n_actions)."""
         for layer in self._hidden:
-            x = F.linear(x, layer.weight, layer.bias).relu_()
+            x = _linear(x, layer).relu_()
         if self.dueling:
-            a = F.linear(x, self.advantage.weight, self.advantage.bias)
-            return F.linear(x, self.value.weight, self.value.bias) + a - a.mean(dim=1, keepdim=True)
-        return F.linear(x, self.head.weight, self.head.bias)
+            a = _linear(x, self.advantage)
+            return _linear(x, self.value) + a - a.mean(dim=1, keepdim=True)
+        return _linear(x, self.head)
 
     def greedy_actions(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """The masked argmax of Q over rows of observations (NumPy in and out, no gradient);
@@ -47,6 +46,12 @@ class QNetwork(nn.Module):
         with torch.inference_mode():
             q = self(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))).numpy()
         return np.where(mask, q, -np.inf).argmax(axis=1)
+
+
+def _linear(x: torch.Tensor, layer: nn.Linear) -> torch.Tensor:
+    """``nn.Linear`` on a batch of rows: the ``addmm`` its ``F.linear`` runs for 2-D input, called
+    directly (one dispatch fewer per layer)."""
+    return torch.addmm(layer.bias, x, layer.weight.t())
 
 
 def masked_argmax(q: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
