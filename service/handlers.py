@@ -216,6 +216,13 @@ class Service:
         if problem is not None:
             return problem, self.label(req.planner), 0
         entry, planner = found
+        cap = self.settings.planner_max_batch.get(req.planner)
+        if cap is not None and n > cap:
+            return error_response(422, [{
+                "loc": ["body", "observations"],
+                "msg": f"{n} observations; at most {cap} per request for planner {req.planner!r}",
+                "type": "too_long",
+            }]), req.planner, 0
         problem = _over_limit(req.observations, self.settings, req.planner, _batch, entry.learned)
         if problem is not None:
             return problem, req.planner, 0

@@ -22,7 +22,9 @@ def _limits_text(s) -> str:
             f"<= {s.max_layout_cells} (summed over the distinct layouts of a request), at most "
             f"{s.max_request_points} relays plus safe spots per request, for tsp at most {s.max_tsp_relays} relays and "
             f"{s.max_tsp_tours} distinct relay sets per request, for learned planners grid_size^2 x (relays + 1) <= "
-            f"{s.max_learned_table_cells}; every number finite. Over a limit: 422.")
+            f"{s.max_learned_table_cells}; batches of at most {s.max_batch} observations"
+            + "".join(f", {n} for {p}" for p, n in sorted(s.planner_max_batch.items()))
+            + f"; every number finite. Over a limit: 422.")
 
 
 def document_limits(schema: dict, s, planners: list[str] | None = None) -> dict:

@@ -34,6 +34,11 @@ class ServiceSettings(BaseSettings):
     )
     max_body_bytes: int = Field(524_288, gt=0, description="larger request bodies get 413")
     max_batch: int = Field(256, gt=0, description="most observations in one /v1/next-moves request")
+    planner_max_batch: dict[str, int] = Field(
+        default_factory=lambda: {"lookahead": 32},
+        description='JSON {"planner": n}: smaller batch limits for planners that decide one observation at a '
+        "time at a high cost (lookahead: about 0.1 ms per observation against 0.01-0.05 for the others)",
+    )
     cors_origins: list[str] = Field(
         default_factory=list, description='JSON list of allowed origins; empty (default): CORS off'
     )

@@ -80,6 +80,14 @@ def test_batches_are_bounded_in_layouts_relays_and_tours(client, base):
     assert client.post("/v1/next-moves", json={"planner": "tsp", "observations": tours[:2]}).status_code == 200
 
 
+def test_costly_planners_have_smaller_batches(client, shared_observations):
+    batch = [o.model_dump(mode="json") for o in shared_observations[:33]]
+    r = client.post("/v1/next-moves", json={"planner": "lookahead", "observations": batch})
+    assert ["body", "observations"] in issue_locs(r) and "lookahead" in r.json()["detail"][0]["msg"]
+    r = client.post("/v1/next-moves", json={"planner": "lookahead", "observations": batch[:32]})
+    assert r.status_code == 200 and len(r.json()["decisions"]) == 32
+
+
 def test_many_layouts_at_the_limit_keep_memory_bounded(client, base):
     """The per-layout tables are an LRU bounded in bytes (64 MiB by default): a client sending a
     new maximal layout every request cannot grow the worker past it (before: +310 MB each, up to
