@@ -17,6 +17,10 @@ every 3 episodes, as in training), so neither draws cheaper worlds to build or s
 
 The last line printed is a JSON object: ours_sps, sb3_sps, ratio, ms_per_update (double DQN), the
 same for plain DQN (``*_plain``) and the mean update times.
+
+``--clock cpu`` times with the process's CPU time instead of the wall clock (both trainers run
+single-threaded in this process): on a machine shared with other jobs the wall-clock ratio moves
+with their load between the three runs, the CPU-time ratio much less.
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+clock = time.perf_counter  # --clock cpu: time.process_time
 
 
 class SameWorlds:
@@ -72,19 +78,19 @@ def ours(steps: int, ratio: int, starts: int, double: bool = True) -> tuple[floa
         t = Trainer(spec, cfg, Path(tmp), ["bench"])
         t.export_model = lambda stem: None  # not part of the timing
         t._write_log = lambda plot=True: None
-        t0 = time.perf_counter()
+        t0 = clock()
         with SameWorlds():
             t.run()
-        sps = steps / (time.perf_counter() - t0)
+        sps = steps / (clock() - t0)
         m = t.memory
         for _ in range(20):  # warm-up
             t.agent.update_from(m, m.sample_indices(128))
         times = []
         for _ in range(500):
             i = m.sample_indices(128)
-            t1 = time.perf_counter()
+            t1 = clock()
             t.agent.update_from(m, i)  # as in training: gathering the minibatch is included
-            times.append(time.perf_counter() - t1)
+            times.append(clock() - t1)
     return sps, float(np.median(times)) * 1000, float(np.mean(times)) * 1000
 
 
@@ -99,10 +105,10 @@ def sb3(steps: int, ratio: int, starts: int) -> float:
                 learning_starts=starts, train_freq=max(1, ratio // 4), gradient_steps=1,
                 target_update_interval=1000 * ratio,  # env steps: every 1000 gradient updates, as ours
                 device="cpu", seed=0, verbose=0)
-    t0 = time.perf_counter()
+    t0 = clock()
     with SameWorlds():
         model.learn(total_timesteps=steps)
-    sps = steps / (time.perf_counter() - t0)
+    sps = steps / (clock() - t0)
     assert torch.get_num_threads() == 1, torch.get_num_threads()
     return sps
 
@@ -113,7 +119,10 @@ def main() -> None:
     ap.add_argument("--ratio", type=int, default=4, help="env steps per gradient update (a multiple of 4)")
     ap.add_argument("--learning-starts", type=int, default=1000)
     ap.add_argument("--no-double", action="store_true", help="ignored: double and plain DQN are both always run")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall", help="time by the wall clock or by CPU time")
     a = ap.parse_args()
+    global clock
+    clock = time.process_time if a.clock == "cpu" else time.perf_counter
     torch.set_num_threads(1)
     res = {}
     for name, double in (("double", True), ("sb3", None), ("plain", False)):
