@@ -3,8 +3,10 @@ and in little memory, or runs and writes strict JSON (issue #10).
 
 The corpus is tests/data/hostile/*.yaml (regenerate with its make_corpus.py); the first line of
 each file says what the error must contain (``# expect: TEXT``) or ``# expect: ok``. Most cases
-run in-process through typer's CliRunner; a handful run as real processes, whose peak RSS is read
-from ``os.wait4`` (per child), to show nothing is allocated before the refusal.
+run in-process through typer's CliRunner; a handful run as real processes, which report their own
+peak RSS (VmHWM of /proc/self/status at exit), to show nothing is allocated before the refusal.
+(``ru_maxrss`` of the child is no measure: Linux carries the parent's high-water mark across
+vfork and exec, so a child of a large pytest worker reports the worker's size.)
 """
 
 from __future__ import annotations
@@ -34,6 +36,18 @@ RUNS = [p for p in CORPUS if p not in REFUSED]
 # Run as real processes: the cases that used to eat gigabytes or print a 1,100-line traceback.
 IN_A_PROCESS = ["nodes_1e9", "deep_flow_list", "billion_laughs"]
 RSS_BUDGET_MB = 300  # the interpreter with the CLI imported is ~120 MB
+PEAK_REPORTING_CLI = """\
+import atexit, os, sys
+def report_peak():
+    with open("/proc/self/status") as f:
+        kb = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+    with open(os.environ["PEAK_RSS_FILE"], "w") as out:
+        out.write(str(kb))
+atexit.register(report_peak)
+sys.argv = ["collector-sim", *sys.argv[1:]]
+from simulator.app.cli import main
+main()
+"""
 runner = CliRunner()
 
 
@@ -86,22 +100,23 @@ def test_unusual_but_valid_file_runs_and_writes_strict_json(path, tmp_path):
 
 
 def test_hostile_files_in_a_real_process_exit_2_quickly_in_little_memory(tmp_path):
-    exe = Path(sys.executable).with_name("collector-sim")
     procs = []
     for stem in IN_A_PROCESS:
         log = tempfile.TemporaryFile(dir=tmp_path)
-        cmd = [str(exe), "run", str(HOSTILE / f"{stem}.yaml"), "-p", "greedy", "--no-plots", "-q", "-o", str(tmp_path / stem)]
-        procs.append((stem, subprocess.Popen(cmd, stdout=log, stderr=log), log))
+        env = {**os.environ, "PEAK_RSS_FILE": str(tmp_path / f"{stem}.peak")}
+        cmd = [sys.executable, "-c", PEAK_REPORTING_CLI, "run", str(HOSTILE / f"{stem}.yaml"), "-p", "greedy",
+               "--no-plots", "-q", "-o", str(tmp_path / stem)]
+        procs.append((stem, subprocess.Popen(cmd, stdout=log, stderr=log, env=env, cwd=ROOT), log))
     try:
         for stem, proc, log in procs:
-            _, status, usage = os.wait4(proc.pid, 0)  # this child's own rusage
-            proc.returncode = os.waitstatus_to_exitcode(status)
+            proc.wait(timeout=120)
             log.seek(0)
             output = log.read().decode()
             assert proc.returncode == 2, (stem, output)
             assert expectation(HOSTILE / f"{stem}.yaml") in output
             assert "Traceback" not in output and output.startswith("error:")
-            assert usage.ru_maxrss / 1024 < RSS_BUDGET_MB, (stem, usage.ru_maxrss)
+            peak_mb = int((tmp_path / f"{stem}.peak").read_text()) / 1024
+            assert 30 < peak_mb < RSS_BUDGET_MB, (stem, peak_mb)  # above 30: the interpreter itself was measured
             assert not (tmp_path / stem).exists()
     finally:
         for _, proc, log in procs:
