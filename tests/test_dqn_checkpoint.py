@@ -160,3 +160,27 @@ def test_cli_reports_bad_model_and_bad_resume_without_traceback(saved_model, tmp
     r = subprocess.run(CLI + ["run", "scenarios/paper.yaml", "-p", "greedy", "--model", str(stem), "-q"],
                        cwd=ROOT, env=env, capture_output=True, text=True)
     assert r.returncode == 2 and "does not take a model" in r.stderr
+
+
+def test_resume_keeps_the_runs_steps_unless_given(saved_model, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(saved_model.out, run)
+    assert Trainer.resume(run).spec.steps == 200  # not given: the run's own total
+    t = Trainer.resume(run, steps=260)  # given (any value, 100000 included): the new total
+    assert (t.spec.steps, t.step) == (260, 200)
+    t.run()
+    assert t.step == 260 and json.loads((run / "latest.json").read_text())["checkpoint"] == "checkpoint-000000260"
+
+
+@pytest.mark.parametrize("hidden", ["64,0", "64,x", ","])
+def test_train_cli_rejects_bad_hidden_widths(tmp_path, hidden):
+    from typer.testing import CliRunner
+
+    from simulator.app.cli import app
+
+    r = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "run"), "--hidden", hidden])
+    assert r.exit_code == 2 and "--hidden: expected comma-separated positive widths" in r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit)
+    assert not (tmp_path / "run").exists()
