@@ -28,7 +28,8 @@ Parameters (constructor, all with defaults) are in parentheses.
   So do the bits every skipped relay (all relays, not only candidates) will hold at the horizon, in
   the share that no tour after the plan can still fetch: a tour over them is estimated as
   ``tour_factor`` (1.4, about the ratio of a random tour to its nearest-neighbour bound) times the
-  sum of each one's shortest edge to another relay or a safe spot, plus the way out of a safe spot.
+  sum of each one's shortest edge to another relay or a safe spot, plus the way out of a safe spot,
+  plus the slots the link needs to carry their data (recharging time is not in the observation).
 - **Score.** ``(bits - drop_weight * lost) / joules`` (``drop_weight``: 2): expected bits per joule
   net of expected losses; a plan that loses more than it collects is ranked by its net loss, below
   every plan that does not. Plans that would not fit the energy left (the worst-case slot energy
@@ -275,10 +276,12 @@ class LookaheadPlanner(Planner):
         held = at_end > 0
         edge = _nearest_edges(obs, rx, ry, back_all) * held
         edge_sum = edge.sum() + (back_all[held].min() if held.any() else 0)
-        if float(end.max()) + self.tour_factor * edge_sum * slot > left:
-            tour = self.tour_factor * (edge_sum - visited @ edge[cand]) * slot
+        late_sum = at_end.sum()
+        if float(end.max()) + (self.tour_factor * edge_sum + late_sum / budget) * slot > left:
+            late = late_sum - visited @ at_end[cand]
+            tour = (self.tour_factor * (edge_sum - visited @ edge[cand]) + late / budget) * slot
             unfetched = 1.0 - np.clip((left - end) / np.maximum(tour, slot), 0.0, 1.0)
-            drops = drops + unfetched * (at_end.sum() - visited @ at_end[cand])
+            drops = drops + unfetched * late
         # Every plan is scored over the same stretch of time, parked after its own end: the slots a
         # plan does not fly are spent waiting anyway, so waiting is cheap, not free.
         window = min(float(end.max()), left)

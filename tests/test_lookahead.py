@@ -116,7 +116,8 @@ def brute_force(obs: Observation, depth: int, waits, drop_weight: float, margin:
                         drops += max(0.0, buf[i] + risk[i] * min(end, left) - fill * cap[i])
                 rest = [i for i in held if i not in seq]
                 if rest:
-                    tour = factor * (sum(edge[i] for i in rest) + min(back[i] for i in held)) * slot
+                    tour = (factor * (sum(edge[i] for i in rest) + min(back[i] for i in held))
+                            + sum(at_end[i] for i in rest) / budget) * slot
                     unfetched = 1.0 - min(1.0, max(0.0, (left - end) / max(tour, slot)))
                     drops += unfetched * sum(at_end[i] for i in rest)
                 ok = bits > 0 and slots * per_slot <= allowance + 1e-9 * obs.battery_j
