@@ -109,19 +109,20 @@ def hostile_requests(kind: str, obs: dict, count: int = 48) -> list[bytes]:
             body = single_body("greedy", orjson.dumps(_layout(obs, rng, relays, grid, s.max_range_cells, spots)))
             out.append(http_request("/v1/next-move", body))
             continue
-        n = s.max_batch
-        per = s.max_request_points // n  # relays + safe spots per observation
+        planner = kind.split("-")[0]
+        n = min(s.max_batch, s.planner_max_batch.get(planner, s.max_batch))
+        points = min(s.max_request_points, s.planner_max_points.get(planner, s.max_request_points))
+        per = min(s.max_relays + 2, points // n)  # relays + safe spots per observation
         relays, few = per - 2, 2
         if kind == "tsp-batch":  # as many new tours as allowed, each as big as allowed
             relays = min(relays, s.max_tsp_relays)
             layouts = [_layout(obs, rng, relays, grid, 0.0, few) for _ in range(s.max_tsp_tours)]
-        elif kind == "greedy-batch":  # one new layout as big as allowed, every observation elsewhere
+        elif kind in ("greedy-batch", "lookahead-batch"):  # one new layout as big as allowed, observations spread
             radius = next(r for r in range(int(s.max_range_cells), -1, -1) if relays * disk_cells(r) <= s.max_layout_cells)
             layouts = [_layout(obs, rng, relays, grid, float(radius), few)]
         else:  # dqn-batch: the biggest encoder tables allowed (grid^2 x (relays + 1) cells)
             g = min(grid, int((s.max_learned_table_cells / (relays + 1)) ** 0.5))
             layouts = [_layout(obs, rng, relays, g, 0.0, few)]
-        planner = kind.split("-")[0]
         batch = []
         for i in range(n):
             o = dict(layouts[i % len(layouts)])
@@ -237,9 +238,9 @@ def attack_cases(svc, observations: list[bytes], args, tmp: Path, results: dict,
     alone = results["greedy"]["p99_ms"]
     base = orjson.loads(observations[0])
     results["under_attack"] = {}
-    for kind in ("greedy-single", "greedy-batch", "tsp-batch", "dqn-batch"):
+    for kind in ("greedy-single", "greedy-batch", "tsp-batch", "dqn-batch", "lookahead-batch"):
         planner = kind.split("-")[0]
-        if planner not in results and planner != "greedy":
+        if planner not in results and planner not in ("greedy", "lookahead"):
             notes.append(f"attack {kind}: skipped ({planner} not measured)")
             continue
         attack = hostile_requests(kind, base)

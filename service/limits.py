@@ -85,13 +85,14 @@ def check(observations, s, planner: str, where, learned: bool = False) -> dict |
         layouts: dict[tuple, int] = {}
         tours: set[tuple] = set()
         points = 0
+        most = min(s.max_request_points, s.planner_max_points.get(planner, s.max_request_points))
         for i, obs in enumerate(observations):
             cells = _one(obs, s, planner, list(where(i)), learned)
             rel = obs.relays
             points += len(rel.id) + len(obs.safe_spots)
-            if points > s.max_request_points:
+            if points > most:
                 raise OverLimit(list(where(i)), f"{points} relays and safe spots over the first {i + 1} observations; "
-                                f"this service takes at most {s.max_request_points} per request", "too_long")
+                                f"this service takes at most {most} per request for {planner!r}", "too_long")
             key = (obs.range_cells, tuple(rel.x), tuple(rel.y))
             if key not in layouts:
                 layouts[key] = cells

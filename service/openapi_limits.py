@@ -24,6 +24,8 @@ def _limits_text(s) -> str:
             f"{s.max_tsp_tours} distinct relay sets per request, for learned planners grid_size^2 x (relays + 1) <= "
             f"{s.max_learned_table_cells}; batches of at most {s.max_batch} observations"
             + "".join(f", {n} for {p}" for p, n in sorted(s.planner_max_batch.items()))
+            + "; relays plus safe spots per request" + "".join(
+                f", at most {n} for {p}" for p, n in sorted(s.planner_max_points.items()))
             + f"; every number finite. Over a limit: 422.")
 
 

@@ -81,11 +81,15 @@ def test_batches_are_bounded_in_layouts_relays_and_tours(client, base):
 
 
 def test_costly_planners_have_smaller_batches(client, shared_observations):
-    batch = [o.model_dump(mode="json") for o in shared_observations[:33]]
+    batch = [o.model_dump(mode="json") for o in shared_observations[:9]]
     r = client.post("/v1/next-moves", json={"planner": "lookahead", "observations": batch})
     assert ["body", "observations"] in issue_locs(r) and "lookahead" in r.json()["detail"][0]["msg"]
-    r = client.post("/v1/next-moves", json={"planner": "lookahead", "observations": batch[:32]})
-    assert r.status_code == 200 and len(r.json()["decisions"]) == 32
+    r = client.post("/v1/next-moves", json={"planner": "lookahead", "observations": batch[:8]})
+    assert r.status_code == 200 and len(r.json()["decisions"]) == 8
+    wide = [layout(batch[0], 126, 100, 0.0, seed=1)] * 5  # 5 x 128 relays and safe spots: over 512
+    r = client.post("/v1/next-moves", json={"planner": "lookahead", "observations": wide})
+    assert ["body", "observations", 4] in issue_locs(r) and "512" in r.json()["detail"][0]["msg"]
+    assert client.post("/v1/next-moves", json={"planner": "greedy", "observations": wide}).status_code == 200
 
 
 def test_many_layouts_at_the_limit_keep_memory_bounded(client, base):
