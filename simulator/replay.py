@@ -202,7 +202,8 @@ def recharge_sessions(actions: list[str], refused: list[bool]) -> list[int]:
 
 
 def replay_data(run_dir: Path, scenario: Scenario, trace: dict[str, list], metrics: dict,
-                plan: TrafficPlan | None = None, max_frames: int | None = None, end_time_s: float | None = None) -> dict:
+                plan: TrafficPlan | None = None, max_frames: int | None = None, end_time_s: float | None = None,
+                title: str | None = None) -> dict:
     """Everything the page shows, as plain JSON-able columns.
 
     ``end_time_s`` is the model's exact end (with a trace of exact times); without it the times
@@ -238,7 +239,7 @@ def replay_data(run_dir: Path, scenario: Scenario, trace: dict[str, list], metri
     frames = len(t)
     data = {
         "version": 1,
-        "title": run_dir.resolve().name,
+        "title": title or run_dir.resolve().name,
         "scenario": scenario.name,
         "seed": scenario.seed,
         "grid": scenario.grid.size,
@@ -313,6 +314,13 @@ def trace_columns(trace: Trace) -> dict[str, list]:
     cols = {name: getattr(trace, name) for name in ("time_s", "x", "y", "action", "refused", "energy_j", "bits", "relay")}
     cols["refused"] = [bool(r) for r in cols["refused"]]
     return cols
+
+
+def episode_page(sim: Simulation, metrics: dict, title: str, max_frames: int | None = None) -> str:
+    """The replay page of an episode just run, from memory (compare's showcase episodes)."""
+    end = sim.end_time_s if sim.end_time_s is not None else sim.env.now
+    return render_page(replay_data(Path("."), sim.scenario, trace_columns(sim.trace), metrics, sim.plan,
+                                   max_frames, float(end), title=title))
 
 
 def write_replay(run_dir: str | Path, scenario: Scenario | None = None, *, sim: Simulation | None = None,

@@ -219,6 +219,9 @@ def _scenario(sc: str, records: list[dict], document: dict, trajectories: dict, 
         b.append(Block("images", images=shown))
     if missing:
         b.append(Block("p", f"No trajectory for {', '.join(missing)}: the episode on seed {seed0} failed."))
+    links = " · ".join(f"[{r['planner']}](episodes/{r['replay']})" for r in records if r["scenario"] == sc and r.get("replay"))
+    if links:  # records come in the plan's order: planners as in the tables
+        b.append(Block("p", f"Replays of seed {seed0} (open in a browser): {links}"))
     b.append(Block("h3", "Buffered data over time"))
     b.append(Block("images", images=[_figure(problems, f"buffered-{safe}.png", f"{sc}: buffered data over time",
                                              lambda: figures.buffered_over_time(records, sc, planners))]))
@@ -319,11 +322,13 @@ th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}td.best{font
 .imgs{display:flex;flex-wrap:wrap;gap:1em}.imgs img{max-width:100%;height:auto}code{background:#f5f5f5;padding:0 .2em}"""
 
 _BRACKET = re.compile(r"\[[^\[\]]*\]")
+_LINK = re.compile(r"\[([^\]]+)\]\(([^)\s]+)\)")
 
 
 def _inline(text: str) -> str:
+    """`code` and [text](relative link) of the markdown, in HTML (escaped first: nothing injects)."""
     parts = html.escape(text).split("`")
-    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+    return "".join(f"<code>{p}</code>" if i % 2 else _LINK.sub(r'<a href="\2">\1</a>', p) for i, p in enumerate(parts))
 
 
 def _td(c: Cell) -> str:

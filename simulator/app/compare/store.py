@@ -1,6 +1,6 @@
 """Finished episodes on disk: ``DIR/episodes/<scenario>__<planner>__<seed>.json``, one file each,
 written atomically the moment the episode is back, so a killed sweep loses at most the episodes
-that were running. The showcase trajectory PNG is written (atomically) before its JSON."""
+that were running. The showcase trajectory PNG and replay page are written (atomically) before its JSON."""
 
 from __future__ import annotations
 
@@ -40,6 +40,10 @@ class EpisodeStore:
         if png is not None:
             files.write_bytes(self.trajectory_path(spec), png)
             record["trajectory"] = self.trajectory_path(spec).name
+        page = record.pop("replay_html", None)
+        if page is not None:
+            files.write_text(self.root / f"{spec.key}.replay.html", page)
+            record["replay"] = f"{spec.key}.replay.html"
         files.write_text(self.path(spec), json.dumps(record, indent=1, sort_keys=True) + "\n")
         return record
 

@@ -118,6 +118,12 @@ def run_spec(spec: EpisodeSpec) -> dict:
             record["trajectory_png"] = _trajectory_png(sim, f"{spec.scenario_name} / {spec.planner} / seed {spec.seed}")
         except Exception as e:  # a picture must not fail the episode
             record["trajectory_error"] = _error_text(e)
+        try:
+            from simulator.replay import episode_page
+
+            record["replay_html"] = episode_page(sim, metrics, f"{spec.scenario_name} / {spec.planner} / seed {spec.seed}")
+        except Exception as e:  # nor a replay page
+            record["replay_error"] = _error_text(e)
     record.update(wall_s=round(time.perf_counter() - t0, 4), cpu_s=round(time.process_time() - c0, 4))
     return record
 
