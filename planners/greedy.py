@@ -24,7 +24,9 @@ def dwell_or_none(obs: Observation) -> Decision | None:
     here = relay_in_range(obs, geo)
     if here is None or obs.relays.buffered_bits[here] <= 0:
         return None
-    if not affordable(obs, 1 + geo.back[here]):
+    # Without hover a dwell slot is a move: it may end one step further from home than the relay.
+    step_off = 0 if "hover" in obs.allowed_moves else 1
+    if not affordable(obs, 1 + step_off + geo.back[here]):
         return None
     return head_for_relay(obs, here)
 
@@ -48,16 +50,15 @@ class GreedyPlanner(Planner):
         big, table = reduction_table(obs.range_cells)
         per_slot = slot_energy(obs)
         spare = obs.energy_j - 1e-6 * obs.battery_j  # as in navigation.affordable
+        fewest = 1 if "hover" in obs.allowed_moves else 2  # without hover, collecting again means off and back
         best, best_value = None, 0.0
         for i, (buffered, rx, ry, back) in enumerate(zip(rel.buffered_bits, rel.x, rel.y, layout(obs).back)):
             if buffered <= 0:
                 continue
             dx, dy = abs(x - rx), abs(y - ry)
             there = dx + dy - table[dx if dx < big else big][dy if dy < big else big]
-            if there < 1:
-                there = 1
-            value = buffered / there
-            if value > best_value and (there + back) * per_slot < spare:
+            value = buffered / (there if there > 1 else 1)
+            if value > best_value and ((there if there > fewest else fewest) + back) * per_slot < spare:
                 best, best_value = i, value
         if best is None:
             return go_recharge(obs)

@@ -19,7 +19,7 @@ from simulator.scenario import load_scenario
 SCENARIOS = sorted((Path(__file__).parent.parent / "scenarios").glob("*.yaml"))
 
 
-@pytest.mark.parametrize("planner", ["greedy", "tsp"])
+@pytest.mark.parametrize("planner", ["greedy", "tsp", "lookahead"])
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
 def test_static_planners_finish_every_shipped_scenario(path, planner):
     s = load_scenario(path)
@@ -102,3 +102,26 @@ def test_third_party_planners_are_found_through_entry_points(tmp_path, monkeypat
     assert "stay" in planner_names()
     assert planner_class("stay").description == "always hovers"
     sys.modules.pop("myplanner", None)
+
+
+NO_HOVER_RANGE_0 = {  # a ground robot that must move every slot and collect on the relay's own cell
+    "name": "no-hover", "seed": 2, "horizon_s": 900.0, "grid": {"size": 6, "cell_m": 100.0},
+    "clusters": [{"nodes": 6, "radius_m": 60.0, "traffic": {"profile": "constant", "rate": 0.2417}}],
+    "relays": {"buffer_bits": 50000}, "link": {"rate_bps": 2000.0, "range_cells": 0.0},
+    "mobile": {"platform": {"type": "ugv", "speed_mps": 5.0}, "battery_j": 25000.0, "start": [0, 0],
+               "recharge_power_w": 2000.0},
+    "safe_spots": [[0, 0]], "moves": ["north", "east", "south", "west"],
+    "reward": {"data_threshold_bits": 1000.0, "energy_threshold_j": 1300.0},
+}
+
+
+@pytest.mark.parametrize("planner", ["greedy", "tsp", "lookahead"])
+@pytest.mark.parametrize("seed", range(2, 8))
+def test_no_depletion_when_collecting_again_means_stepping_off_and_back(planner, seed):
+    """Without hover a dwell slot is a move away from the relay: the energy guard must count it
+    (greedy and tsp depleted on this world before it did)."""
+    from simulator.scenario import parse_scenario
+
+    s = parse_scenario(NO_HOVER_RANGE_0, "no-hover").with_seed(seed)
+    sim, m = run_episode(s, make_planner(planner), record=False)
+    assert not m["depleted"] and m["data_collected_bits"] > 0
