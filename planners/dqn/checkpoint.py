@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -23,9 +22,6 @@ from safetensors.torch import load_file, save_file
 
 from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
 from simulator import atomic
-
-if TYPE_CHECKING:
-    from planners.dqn.train import Trainer
 
 KINDS = {
     "moves": {"version": MOVES_VERSION, "obs_dim": MOVES_DIM, "n_actions": N_MOVES},
@@ -194,8 +190,10 @@ def read_run(out: Path) -> tuple[Path, dict]:
 # --- a trainer's state -----------------------------------------------------------------------
 
 
-def save_run(t: Trainer) -> Path:
-    """Write a checkpoint of trainer ``t`` into its run folder (see ``write_checkpoint``)."""
+def save_run(t) -> Path:
+    """Write a checkpoint of trainer ``t`` (a ``planners.dqn.train.Trainer``: this module reads its
+    attributes and does not import it, so the file format stays below the training loop) into its run
+    folder (see ``write_checkpoint``)."""
     a = t.agent
     opt = a.optimizer.state_dict()
     opt_tensors = {f"{i}.{k}": v for i, st in opt["state"].items() for k, v in st.items()}
@@ -223,7 +221,7 @@ def save_run(t: Trainer) -> Path:
     return write_checkpoint(t.out, t.step, files, meta)
 
 
-def restore_run(t: Trainer, folder: Path, meta: dict) -> None:
+def restore_run(t, folder: Path, meta: dict) -> None:
     """Load checkpoint ``folder`` (metadata ``meta``) into a trainer built with its settings."""
     try:
         _restore(t, folder, meta)
@@ -233,7 +231,7 @@ def restore_run(t: Trainer, folder: Path, meta: dict) -> None:
         raise CheckpointError(f"{folder}: inconsistent checkpoint ({e})") from None
 
 
-def _restore(t: Trainer, folder: Path, meta: dict) -> None:
+def _restore(t, folder: Path, meta: dict) -> None:
     a = t.agent
     load_state_dict(a.policy, read_tensors(folder / "policy.safetensors"), folder / "policy.safetensors")
     load_state_dict(a.target, read_tensors(folder / "target.safetensors"), folder / "target.safetensors")
