@@ -279,3 +279,20 @@ def test_every_default_has_one_source():
         assert env[name].default == getattr(run, name), name
     shipped = json.loads((Path(__file__).parents[1] / "planners/dqn/models/target.json").read_text())
     assert shipped["config"] == cfg.to_json()  # the target model was trained on the defaults
+
+
+def test_adam_moments_never_become_denormal():
+    """A feature that stops varying leaves its weights' first moments decaying by beta1 per update;
+    they are zeroed below 1e-30, before they reach the (slow) float32 denormals."""
+    agent = DQNAgent(DQNConfig(hidden=(8,), batch=8, lr=1e-2), DIM, ACTIONS, seed=0)
+    rng = np.random.default_rng(1)
+    for u in range(980):
+        obs, action, ret, disc, nxt, mask = _random_batch(rng, 8, actions=ACTIONS)
+        if u >= 100:  # feature 0 is 0 from now on: its column of the first layer gets no gradient
+            obs[:, 0] = 0.0
+        agent.update(obs, action, ret, disc, nxt, mask)
+    first = agent.optimizer.state[agent.params[0]]["exp_avg"][:, 0]
+    assert bool((first == 0).all())  # decayed and flushed (without the flush: denormals here)
+    for state in agent.optimizer.state.values():
+        for m in (state["exp_avg"], state["exp_avg_sq"]):
+            assert not bool(((m != 0) & (m.abs() < 1.1754944e-38)).any())

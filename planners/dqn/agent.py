@@ -26,6 +26,9 @@ from planners.dqn.replay import Minibatch, ReplayMemory
 
 __all__ = ["DQNAgent", "DQNConfig", "epsilon"]
 
+TINY = 1e-30  # Adam moments below this are set to 0 (see DQNAgent.flush_tiny_moments)
+FLUSH_EVERY = 64  # updates
+
 
 def epsilon(cfg: DQNConfig, episodes: int) -> float:
     """epsilon after ``episodes`` finished episodes: geometric decay, 0 once below eps_expt."""
@@ -100,9 +103,29 @@ class DQNAgent:
         self.clip_gradient()
         self.optimizer.step()
         self.updates += 1
+        if self.updates % FLUSH_EVERY == 0:
+            self.flush_tiny_moments()
         if self.updates % self.cfg.target_every == 0:
             self.sync_target()
         return loss.item()
+
+    def flush_tiny_moments(self) -> None:
+        """Set Adam's moments below ``TINY`` to 0, so that none decays into a float32 denormal.
+
+        A parameter whose gradient stays exactly 0 (an input feature that is 0 in every sampled
+        state, a dead ReLU) has its first moment multiplied by beta1 every update, down through
+        the denormals below 1.2e-38, where every operation on it costs a microcode assist on x86:
+        that made the Adam step several times slower in training (measured). A moment below 1e-30
+        moves its weight by at most lr * 1e-30 / eps per step, far below a float32 ulp of any
+        weight, and one needs more than 170 updates at beta1 = 0.9 to get from 1e-30 to 1.2e-38,
+        so zeroing them every FLUSH_EVERY updates changes no weight and keeps every denormal out.
+        (Plain tensor operations on the optimizer's state; no floating-point mode is changed.)
+        """
+        with torch.no_grad():
+            for state in self.optimizer.state.values():
+                for key in ("exp_avg", "exp_avg_sq"):
+                    m = state[key]
+                    m.masked_fill_(m.abs() < TINY, 0.0)
 
     def clip_gradient(self) -> None:
         """``nn.utils.clip_grad_norm_(params, grad_clip)`` on the flat buffer: scale the gradient by
