@@ -45,16 +45,17 @@ def save_arrays(arrays: dict[str, np.ndarray], path: Path) -> None:
         save_np({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(tmp))
 
 
-def _read_json(path: Path) -> dict:
+def read_json(path: Path, fmt: str = FORMAT, what: str = "collector-sim DQN file") -> dict:
+    """A model or checkpoint JSON file whose ``format`` is ``fmt``, else CheckpointError naming it."""
     if not path.is_file():
         raise CheckpointError(f"{path}: missing")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise CheckpointError(f"{path}: not valid JSON ({e})") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not a collector-sim DQN file (format {data.get('format')!r}, expected {FORMAT!r})"
-                              if isinstance(data, dict) else f"{path}: not a collector-sim DQN file")
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        got = data.get("format") if isinstance(data, dict) else None
+        raise CheckpointError(f"{path}: not a {what} (format {got!r}, expected {fmt!r})")
     return data
 
 
@@ -130,7 +131,7 @@ def read_model(path: str | Path) -> tuple[dict, dict[str, torch.Tensor], Path]:
     info, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
     if not weights.is_file() and not info.is_file():
         raise CheckpointError(f"{p}: no model there (expected {weights.name} and {info.name})")
-    meta = _read_json(info)
+    meta = read_json(info)
     check_meta(meta, info)
     return meta, read_tensors(weights), stem
 
@@ -168,7 +169,7 @@ def latest_checkpoint(out: Path) -> Path:
         raise CheckpointError(f"{out}: no such run folder")
     if not pointer.is_file():
         raise CheckpointError(f"{out}: no checkpoint to resume from (latest.json is missing)")
-    data = _read_json(pointer)
+    data = read_json(pointer)
     folder = out / str(data.get("checkpoint", ""))
     if not folder.is_dir() or folder.parent != out:
         raise CheckpointError(f"{pointer}: names checkpoint {data.get('checkpoint')!r}, which does not exist")
@@ -176,7 +177,7 @@ def latest_checkpoint(out: Path) -> Path:
 
 
 def read_checkpoint_meta(folder: Path) -> dict:
-    meta = _read_json(folder / "checkpoint.json")
+    meta = read_json(folder / "checkpoint.json")
     check_meta(meta, folder / "checkpoint.json")
     return meta
 

@@ -20,7 +20,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from planners.dqn.checkpoint import CheckpointError, read_tensors, save_tensors
+from planners.dqn.checkpoint import CheckpointError, read_json, read_tensors, save_tensors
 from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
 from simulator import atomic
 
@@ -76,15 +76,7 @@ def write_actor(net: ActorMLP, meta: dict, stem: Path) -> tuple[Path, Path]:
 
 
 def _meta(info: Path) -> dict:
-    if not info.is_file():
-        raise CheckpointError(f"{info}: missing")
-    try:
-        meta = json.loads(info.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise CheckpointError(f"{info}: not valid JSON ({e})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        got = meta.get("format") if isinstance(meta, dict) else None
-        raise CheckpointError(f"{info}: not a collector-sim PPO model (format {got!r}, expected {FORMAT!r})")
+    meta = read_json(info, FORMAT, "collector-sim PPO model")
     if meta.get("encoding_version") != TARGETS_VERSION:
         raise CheckpointError(f"{info}: encoding_version {meta.get('encoding_version')!r} does not match this "
                               f"code's {TARGETS_VERSION!r}; retrain the model")
@@ -95,9 +87,10 @@ def _meta(info: Path) -> dict:
         raise CheckpointError(f"{info}: activation {meta.get('activation')!r} is not one of {sorted(ACTIVATIONS)}")
     try:
         meta["hidden"] = [int(h) for h in meta["hidden"]]
-        assert all(h > 0 for h in meta["hidden"])
-    except (KeyError, TypeError, ValueError, AssertionError):
-        raise CheckpointError(f"{info}: hidden must be a list of positive layer widths") from None
+    except (KeyError, TypeError, ValueError):
+        meta["hidden"] = []
+    if not meta["hidden"] or min(meta["hidden"]) <= 0:
+        raise CheckpointError(f"{info}: hidden must be a list of positive layer widths")
     return meta
 
 
