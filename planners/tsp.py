@@ -229,8 +229,11 @@ class TSPPlanner(Planner):
         """Column index of the relay the tour heads to next.
 
         Relays are taken least recently visited first and, among equals (never visited), in tour
-        order after the relay visited last. Cycling the tour gives exactly that order, and a relay
-        passed by on the way is deferred rather than skipped.
+        order after the relay visited first. Cycling the tour gives exactly that order, and a relay
+        passed by on the way is deferred rather than skipped. (The anchor is the first relay
+        visited, which never moves: anchored at the relay visited last, a relay passed by on the
+        way could turn the tour round, and on large.yaml seed 9 the node flew back and forth
+        between two such relays all day.)
         """
         rel = obs.relays
         visited = [(t, i) for i, t in enumerate(rel.last_visited_s) if t is not None]
@@ -239,7 +242,7 @@ class TSPPlanner(Planner):
             return min(range(len(rel.id)), key=lambda i: (abs(rel.x[i] - x) + abs(rel.y[i] - y), i))
         pos = self.tour_positions(obs)
         n = len(rel.id)
-        anchor = pos[rel.id[max(visited)[1]]]
+        anchor = pos[rel.id[min(visited)[1]]]
         last = rel.last_visited_s
         return min(
             range(n),

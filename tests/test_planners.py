@@ -125,3 +125,12 @@ def test_no_depletion_when_collecting_again_means_stepping_off_and_back(planner,
     s = parse_scenario(NO_HOVER_RANGE_0, "no-hover").with_seed(seed)
     sim, m = run_episode(s, make_planner(planner), record=False)
     assert not m["depleted"] and m["data_collected_bits"] > 0
+
+
+def test_tsp_follows_its_tour_instead_of_turning_round_on_relays_passed_by():
+    """Regression: with the anchor at the relay visited last, passing a relay could turn the
+    tour round; on large.yaml seed 9 the node flew between two such relays all day (6% collected,
+    450 recharges)."""
+    s = load_scenario(Path(__file__).parent.parent / "scenarios" / "large.yaml").with_seed(9)
+    _, m = run_episode(s, make_planner("tsp"), record=False)
+    assert m["collection_ratio"] > 0.9 and m["recharges"] < 60
