@@ -145,7 +145,7 @@ def pooled_verdicts(document: dict, records: list[dict], candidates: list[str], 
 
 def floor(
     sweep: Path = typer.Argument(..., help="a finished `collector-sim compare` output folder"),
-    candidates: str = typer.Option("dqn-target", "--candidates", "-c", help="comma-separated planners to judge (NAME or NAME@MODEL, as in the sweep)"),
+    candidates: str = typer.Option("ppo-target,dqn-target", "--candidates", "-c", help="comma-separated planners to judge (NAME or NAME@MODEL, as in the sweep)"),
     static: str = typer.Option(",".join(DEFAULT_STATIC), "--static", help="the static planners to beat (those present in the sweep)"),
     gap: float = typer.Option(DEFAULT_GAP_POINTS, "--gap", min=0.0, help="collection ratio points a candidate may lose to the best static planner"),
     pooled: bool = typer.Option(False, "--pooled", help="judge all scenarios of the sweep as one family (relative paired differences)"),
