@@ -240,10 +240,14 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
     c_time = t0[c_member] + pkt_rng.uniform(size=len(c_member)) * span[c_member]
     u = pkt_rng.uniform(size=len(c_member)) * seg_max[c_member]
     c_relay = seq_cluster_a[c_member]
-    # Kept arrivals, relay by relay, each relay's in time order.
+    # Kept arrivals, relay by relay, each relay's in time order. Candidates are grouped by relay in
+    # one stable sort (each group in index order, as a scan per relay would give it), so the cost
+    # does not grow with K at a fixed number of candidates.
+    by_relay = np.argsort(c_relay, kind="stable")
+    bounds = np.searchsorted(c_relay[by_relay], np.arange(len(relays) + 1))
     parts = []
     for k, r in enumerate(relays):
-        sel = np.flatnonzero(c_relay == k)
+        sel = by_relay[bounds[k]:bounds[k + 1]]
         sel = sel[u[sel] < r.rate(c_time[sel])]
         parts.append(sel[np.argsort(c_time[sel], kind="stable")])
     kept = np.concatenate(parts)
