@@ -20,7 +20,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from planners.dqn.checkpoint import CheckpointError, read_json, read_tensors, save_tensors
+from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_json, read_tensors, save_tensors
 from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
 from simulator import atomic
 
@@ -103,15 +103,6 @@ def read_actor(path: str | Path) -> tuple[ActorMLP, dict, Path]:
         raise CheckpointError(f"{p}: no model there (expected {weights.name} and {info.name})")
     meta = _meta(info)
     net = ActorMLP(meta["obs_dim"], meta["n_actions"], tuple(meta["hidden"]), meta["activation"])
-    tensors = read_tensors(weights)
-    want = net.state_dict()
-    missing = sorted(set(want) - set(tensors))
-    if missing:
-        raise CheckpointError(f"{weights}: missing tensor(s) {missing[:4]}")
-    for k, v in want.items():
-        if tensors[k].shape != v.shape:
-            raise CheckpointError(f"{weights}: tensor {k} has shape {tuple(tensors[k].shape)}, "
-                                  f"the network needs {tuple(v.shape)}")
-    net.load_state_dict({k: tensors[k] for k in want})
+    load_state_dict(net, read_tensors(weights), weights)
     net.eval()
     return net, meta, stem
