@@ -23,6 +23,9 @@ from service.app import create_app
 from service.settings import ServiceSettings
 from tests.service_support import shared_svc  # noqa: F401
 
+# The module counts its cases across its tests, so under xdist they all run in one worker.
+pytestmark = pytest.mark.xdist_group("service_schema")
+
 # positive_data_acceptance is left out: a schema-valid observation can still be inconsistent (a
 # position outside the grid, more layout cells than the service takes), which is rightly a 422.
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance,
