@@ -94,9 +94,9 @@ def sample_observations(scenario_path: str | Path = ROOT / "scenarios/diurnal.ya
     seen: list = []
 
     class Recorder(GreedyPlanner):
-        def act(self, obs):
+        def decide(self, obs):
             seen.append(obs)
-            return super().act(obs)
+            return super().decide(obs)
 
     scenario = load_scenario(scenario_path)
     if horizon_s is not None:

@@ -62,6 +62,8 @@ class Simulation:
     ):
         self.scenario = s = scenario
         self.planner = planner
+        self._decides = callable(getattr(planner, "decide", None))  # a Planner: its Decision names its target
+        self._target: list[int] | None = None
         self.env = env or simpy.Environment()
         self.plan = plan or build_traffic(scenario)
         self.bank = RelayBank(self.plan)
@@ -218,6 +220,9 @@ class Simulation:
                 self._ready.succeed(obs)
                 move = yield self._decision
                 self.pending = None
+            elif self._decides:
+                decision = self.planner.decide(obs)
+                move, self._target = decision.move, decision.target
             else:
                 move = self.planner.act(obs)
             info = self._move_info.get(move)
@@ -361,7 +366,8 @@ class Simulation:
 
     def _trace(self, now: float, action: str, refused: bool, bits: int, relay: int, reward: float) -> None:
         x, y = self.position
-        self.trace.rows.append((float(now), x, y, action, refused, self.energy_j, bits, relay, reward))
+        tx, ty = self._target if self._target is not None and action != "recharge" else (-1, -1)
+        self.trace.rows.append((float(now), x, y, action, refused, self.energy_j, bits, relay, reward, tx, ty))
         self.trace.buffered.append(self.bank.buffered[:])
 
     # --- driving -----------------------------------------------------------------------------

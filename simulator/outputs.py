@@ -22,8 +22,8 @@ def trace_csv(sim: Simulation) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(TRACE_COLUMNS)
-    for ts, x, y, a, refused, e, bits, relay, r in sim.trace.rows:
-        w.writerow((f"{ts:.3f}", x, y, a, int(refused), f"{e:.3f}", bits, relay, f"{r:.4f}"))
+    for ts, x, y, a, refused, e, bits, relay, r, tx, ty in sim.trace.rows:
+        w.writerow((f"{ts:.3f}", x, y, a, int(refused), f"{e:.3f}", bits, relay, f"{r:.4f}", tx, ty))
     return buf.getvalue()
 
 

@@ -313,6 +313,7 @@ def trace_columns(trace: Trace) -> dict[str, list]:
     """An in-memory trace (``sim.trace``) as read_trace's columns, with the model's exact times."""
     cols = {name: getattr(trace, name) for name in ("time_s", "x", "y", "action", "refused", "energy_j", "bits", "relay")}
     cols["refused"] = [bool(r) for r in cols["refused"]]
+    cols["target"] = list(zip(trace.target_x, trace.target_y))
     return cols
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-TRACE_FIELDS = ("time_s", "x", "y", "action", "refused", "energy_j", "bits", "relay", "reward")
+# target_x, target_y: the cell the planner said it heads for (its Decision's target), -1 when none
+TRACE_FIELDS = ("time_s", "x", "y", "action", "refused", "energy_j", "bits", "relay", "reward", "target_x", "target_y")
 
 
 class Trace:

@@ -77,7 +77,10 @@ def test_replay_command_rebuilds_the_page_from_the_run_folder(day, tmp_path):
     assert data["buffered"][-1] == metrics["data_buffered_bits"]
     assert sum(data["recharges"]) == metrics["recharges"]
     assert data["t"][-1] == metrics["end_time_s"]
-    assert "target" not in data  # the trace does not record the planner's target (docs/replay.md)
+    with open(run_dir / "trace.csv") as f:  # the planner's targets, as the trace records them
+        want = [[i + 1, int(r["target_x"]), int(r["target_y"])] for i, r in enumerate(csv.DictReader(f))
+                if r["target_x"] != "-1"]
+    assert want and data["target"] == want
     x, y, cells = *data["start"], []
     for step in data["path"]["steps"]:  # the undecimated path decodes to the trace's cells
         code = "abcdefghi".index(step)
