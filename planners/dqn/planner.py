@@ -113,7 +113,7 @@ class DQNTargetPlanner(_Learned):
     """Keeps the current macro between calls (reset() clears it), exactly as the env plays it."""
 
     name = "dqn-target"
-    description = "DQN choosing the next target (a relay, or parking at a safe spot); a path follower flies"
+    description = "DQN choosing the next target (a relay, or parking at a safe spot); a path follower flies the moves"
     fresh_batches = True
     kind = "targets"
     default_model = "target"

@@ -37,7 +37,10 @@ def plot_learning_curve(rows: list[dict], path: Path) -> None:
     for ax in axes:
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
+        if not ax.lines:  # e.g. no evaluation scenario was given
+            ax.text(0.5, 0.5, "nothing to plot yet", ha="center", va="center", transform=ax.transAxes)
+    if axes[0].lines:
+        axes[0].legend(fontsize=7)
     axes[1].set_title("bits per joule", fontsize=9)
     axes[2].set_title("collection ratio", fontsize=9)
     fig.tight_layout()

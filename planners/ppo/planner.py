@@ -24,7 +24,7 @@ MODELS = Path(__file__).parent / "models"
 
 class PPOTargetPlanner(DQNTargetPlanner):
     name = "ppo-target"
-    description = "masked PPO choosing the next target (a relay, or parking at a safe spot); a path follower flies"
+    description = "masked PPO choosing the next target (a relay, or parking at a safe spot); a path follower flies the moves"
     default_model = "target"
 
     def __init__(self, model: str | Path | None = None, threads: int = 1):

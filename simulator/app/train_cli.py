@@ -86,13 +86,17 @@ def train(
     command = ["collector-sim", "train", *sys.argv[2:]] if sys.argv[1:2] == ["train"] else sys.argv[:]
     progress = Progress(
         TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[sps]:>6.0f} steps/s  return {task.fields[ret]:>8.2f}  eps {task.fields[eps]:.3f}  loss {task.fields[loss]:.4f}"),
+        TextColumn("{task.fields[sps]:>6.0f} steps/s  return {task.fields[ret]:>8}  eps {task.fields[eps]:.3f}  loss {task.fields[loss]:>7}"),
         TimeElapsedColumn(), console=err_console,
     )
     task = None
 
+    def shown(value: float, digits: int) -> str:  # "-" until there is a value (no episode or update yet)
+        return "-" if value != value else f"{value:.{digits}f}"
+
     def tick(d: dict) -> None:
-        progress.update(task, completed=d["step"], sps=d["sps"], ret=d["return"], eps=d["epsilon"], loss=d["loss"])
+        progress.update(task, completed=d["step"], sps=d["sps"], ret=shown(d["return"], 2), eps=d["epsilon"],
+                        loss=shown(d["loss"], 4))
 
     try:
         if resume is not None:
@@ -131,7 +135,7 @@ def train(
         fail(f"cannot use the run folder: {e}")
     with progress:
         task = progress.add_task("train", total=trainer.spec.steps, completed=trainer.step, sps=0.0,
-                                 ret=float("nan"), eps=1.0, loss=float("nan"))
+                                 ret="-", eps=1.0, loss="-")
         trainer.run()
     err_console.print(f"wrote {trainer.out / 'model.safetensors'}, {trainer.out / 'model.json'}, "
                       f"{trainer.out / 'log.csv'}, {trainer.out / 'learning_curve.png'}", highlight=False)
