@@ -124,13 +124,19 @@ def write_model(module: torch.nn.Module, meta: dict, stem: Path) -> tuple[Path, 
     return weights, info
 
 
-def read_model(path: str | Path) -> tuple[dict, dict[str, torch.Tensor], Path]:
-    """Read a model given its .safetensors or .json path (or the stem); returns meta, tensors, stem."""
+def model_files(path: str | Path) -> tuple[Path, Path, Path]:
+    """(stem.json, stem.safetensors, stem) of a model named by either file or by its stem."""
     p = Path(path)
     stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
     info, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
     if not weights.is_file() and not info.is_file():
         raise CheckpointError(f"{p}: no model there (expected {weights.name} and {info.name})")
+    return info, weights, stem
+
+
+def read_model(path: str | Path) -> tuple[dict, dict[str, torch.Tensor], Path]:
+    """Read a model given its .safetensors or .json path (or the stem); returns meta, tensors, stem."""
+    info, weights, stem = model_files(path)
     meta = read_json(info)
     check_meta(meta, info)
     return meta, read_tensors(weights), stem

@@ -20,7 +20,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_json, read_tensors, save_tensors
+from planners.dqn.checkpoint import CheckpointError, load_state_dict, model_files, read_json, read_tensors, save_tensors
 from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
 from simulator import atomic
 
@@ -96,11 +96,7 @@ def _meta(info: Path) -> dict:
 
 def read_actor(path: str | Path) -> tuple[ActorMLP, dict, Path]:
     """The actor of a model given its .safetensors or .json path (or the stem): (net, meta, stem)."""
-    p = Path(path)
-    stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
-    info, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
-    if not weights.is_file() and not info.is_file():
-        raise CheckpointError(f"{p}: no model there (expected {weights.name} and {info.name})")
+    info, weights, stem = model_files(path)
     meta = _meta(info)
     net = ActorMLP(meta["obs_dim"], meta["n_actions"], tuple(meta["hidden"]), meta["activation"])
     load_state_dict(net, read_tensors(weights), weights)
