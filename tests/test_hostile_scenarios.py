@@ -77,8 +77,24 @@ def test_the_corpus_is_large_and_varied():
     assert {"inf", "budget", "name", "dup", "deep", "ok"} <= kinds
 
 
+IN_PROCESS_GROWTH_MB = 100  # a refusal allocates nothing of the size the file asks for
+
+
+def status_mb(field: str) -> float:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith(field + ":")) / 1024
+
+
+def reset_high_water() -> float:
+    """Reset this process's peak RSS to its current RSS (Linux: 5 > /proc/self/clear_refs); return it."""
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    return status_mb("VmRSS")
+
+
 @pytest.mark.parametrize("path", REFUSED, ids=lambda p: p.stem)
 def test_hostile_file_exits_2_naming_the_problem(path, tmp_path):
+    before = reset_high_water()
     res = runner.invoke(app, ["validate", str(path)])
     assert_refused(res, expectation(path), str(path))
     if path.stat().st_size < 20_000:  # run refuses it the same way (the big ones: see validate)
@@ -86,6 +102,7 @@ def test_hostile_file_exits_2_naming_the_problem(path, tmp_path):
         res = runner.invoke(app, ["run", str(path), "-p", "greedy", "--no-plots", "-q", "-o", str(out)])
         assert_refused(res, expectation(path), str(path))
         assert not out.exists()
+    assert status_mb("VmHWM") - before < IN_PROCESS_GROWTH_MB  # the peak during this case
 
 
 @pytest.mark.parametrize("path", RUNS, ids=lambda p: p.stem)
