@@ -201,9 +201,8 @@ def recharge_sessions(actions: list[str], refused: list[bool]) -> list[int]:
     return out
 
 
-def replay_data(run_dir: Path, scenario: Scenario, trace: dict[str, list], metrics: dict,
-                plan: TrafficPlan | None = None, max_frames: int | None = None, end_time_s: float | None = None,
-                title: str | None = None) -> dict:
+def replay_data(title: str, scenario: Scenario, trace: dict[str, list], metrics: dict,
+                plan: TrafficPlan | None = None, max_frames: int | None = None, end_time_s: float | None = None) -> dict:
     """Everything the page shows, as plain JSON-able columns.
 
     ``end_time_s`` is the model's exact end (with a trace of exact times); without it the times
@@ -239,7 +238,7 @@ def replay_data(run_dir: Path, scenario: Scenario, trace: dict[str, list], metri
     frames = len(t)
     data = {
         "version": 1,
-        "title": title or run_dir.resolve().name,
+        "title": title,
         "scenario": scenario.name,
         "seed": scenario.seed,
         "grid": scenario.grid.size,
@@ -317,11 +316,15 @@ def trace_columns(trace: Trace) -> dict[str, list]:
     return cols
 
 
+def exact_data(sim: Simulation, scenario: Scenario, metrics: dict, title: str, max_frames: int | None = None) -> dict:
+    """replay_data of an episode just run: its own traffic and the model's exact times."""
+    end = sim.end_time_s if sim.end_time_s is not None else sim.env.now
+    return replay_data(title, scenario, trace_columns(sim.trace), metrics, sim.plan, max_frames, float(end))
+
+
 def episode_page(sim: Simulation, metrics: dict, title: str, max_frames: int | None = None) -> str:
     """The replay page of an episode just run, from memory (compare's showcase episodes)."""
-    end = sim.end_time_s if sim.end_time_s is not None else sim.env.now
-    return render_page(replay_data(Path("."), sim.scenario, trace_columns(sim.trace), metrics, sim.plan,
-                                   max_frames, float(end), title=title))
+    return render_page(exact_data(sim, sim.scenario, metrics, title, max_frames))
 
 
 def write_replay(run_dir: str | Path, scenario: Scenario | None = None, *, sim: Simulation | None = None,
@@ -339,11 +342,11 @@ def write_replay(run_dir: str | Path, scenario: Scenario | None = None, *, sim: 
     if sim is not None:
         scenario = scenario or sim.scenario
     scenario = run_scenario(run_dir, metrics, scenario)
+    title = run_dir.resolve().name
     if sim is not None:
-        end = sim.end_time_s if sim.end_time_s is not None else sim.env.now
-        data = replay_data(run_dir, scenario, trace_columns(sim.trace), metrics, sim.plan, max_frames, float(end))
+        data = exact_data(sim, scenario, metrics, title, max_frames)
     else:
-        data = replay_data(run_dir, scenario, read_trace(run_dir / "trace.csv"), metrics, None, max_frames)
+        data = replay_data(title, scenario, read_trace(run_dir / "trace.csv"), metrics, None, max_frames)
     for w in data["warnings"]:
         warnings.warn(w, ReplayWarning, stacklevel=2)
     page = render_page(data)
