@@ -6,12 +6,13 @@ from __future__ import annotations
 
 from planners.base import Planner
 from planners.navigation import (
-    reduction_table,
     affordable,
+    collect_slots,
     head_for_relay,
     heading_to,
     layout,
     nearest_safe_steps,
+    reduction_table,
     relay_in_range,
     slot_energy,
 )
@@ -25,8 +26,7 @@ def dwell_or_none(obs: Observation) -> Decision | None:
     if here is None or obs.relays.buffered_bits[here] <= 0:
         return None
     # Without hover a dwell slot is a move: it may end one step further from home than the relay.
-    step_off = 0 if "hover" in obs.allowed_moves else 1
-    if not affordable(obs, 1 + step_off + geo.back[here]):
+    if not affordable(obs, collect_slots(obs) + geo.back[here]):
         return None
     return head_for_relay(obs, here)
 
@@ -50,7 +50,7 @@ class GreedyPlanner(Planner):
         big, table = reduction_table(obs.range_cells)
         per_slot = slot_energy(obs)
         spare = obs.energy_j - 1e-6 * obs.battery_j  # as in navigation.affordable
-        fewest = 1 if "hover" in obs.allowed_moves else 2  # without hover, collecting again means off and back
+        fewest = collect_slots(obs)
         best, best_value = None, 0.0
         for i, (buffered, rx, ry, back) in enumerate(zip(rel.buffered_bits, rel.x, rel.y, layout(obs).back)):
             if buffered <= 0:

@@ -193,11 +193,15 @@ def relay_in_range(obs: Observation, geo: Layout | None = None) -> int | None:
     return best
 
 
+def collect_slots(obs: Observation) -> int:
+    """The fewest slots one more collection takes: one, or two without hover (off the relay and back)."""
+    return 1 if "hover" in obs.allowed_moves else 2
+
+
 def trip_slots(obs: Observation, i: int) -> tuple[int, int]:
     """Slots to reach relay i's range from here, and a bound on the slots from there to a safe spot."""
     x, y = obs.position
-    fewest = 1 if "hover" in obs.allowed_moves else 2  # without hover, collecting again means off and back
-    there = max(fewest, steps_into_range(x, y, obs.relays.x[i], obs.relays.y[i], obs.range_cells))
+    there = max(collect_slots(obs), steps_into_range(x, y, obs.relays.x[i], obs.relays.y[i], obs.range_cells))
     return there, layout(obs).back[i]
 
 
