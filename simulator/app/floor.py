@@ -52,18 +52,22 @@ class Verdict:
                 f"{diff}, collection {self.collection_gap_points:+.2f} points below, {self.depletions} depletions")
 
 
-
 def load_sweep(out: Path) -> tuple[dict, list[dict]]:
     """summary.json and the finished episode records of a compare sweep folder."""
     try:
         document = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:
         raise ValueError(f"{out}: not a finished compare sweep (summary.json: {e})") from None
-    records = []
-    for path in sorted((out / "episodes").glob("*.json")):
-        if not path.name.startswith("."):
-            records.append(json.loads(path.read_text(encoding="utf-8")))
+    from simulator.app.compare.store import EpisodeStore
+
+    records = [json.loads(p.read_text(encoding="utf-8")) for p in sorted(EpisodeStore(out).finished())]
     return document, records
+
+
+def _passes(diff: dict, gap: float, gap_points: float, depletions: int, n_failed: int) -> bool:
+    """The floor: paired CI of bits/J above zero, collection within the gap, no depletion or failure."""
+    return (diff["ci_low"] is not None and diff["ci_low"] > 0 and gap <= gap_points
+            and depletions == 0 and n_failed == 0)
 
 
 def _mean(summary: dict, metric: str) -> float | None:
@@ -94,8 +98,7 @@ def verdicts(document: dict, records: list[dict], candidates: list[str], static:
             depleted = ok_values(by_planner[cand], "depleted")
             n_failed = rows[(sc, cand)]["n_failed"]
             depletions = int(sum(depleted.values()))
-            passed = (diff["ci_low"] is not None and diff["ci_low"] > 0 and gap <= gap_points
-                      and depletions == 0 and n_failed == 0)
+            passed = _passes(diff, gap, gap_points, depletions, n_failed)
             out.append(Verdict(cand, sc, best, diff["mean_diff"], diff["ci_low"], gap, depletions, passed))
     return out
 
@@ -136,8 +139,7 @@ def pooled_verdicts(document: dict, records: list[dict], candidates: list[str], 
         gap = 100.0 * sum(best_collection[k] - collection[k] for k in common) / max(len(common), 1)
         depletions = int(sum(values(cand, "depleted").values()))
         n_failed = sum(1 for r in records if r["planner"] == cand and r["status"] != "ok")
-        passed = (diff["ci_low"] is not None and diff["ci_low"] > 0 and gap <= gap_points
-                  and depletions == 0 and n_failed == 0)
+        passed = _passes(diff, gap, gap_points, depletions, n_failed)
         out.append(Verdict(cand, f"{len(scenarios)} scenarios pooled", best, diff["mean_diff"],
                            diff["ci_low"], gap, depletions, passed, relative=True))
     return out
