@@ -29,7 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 CHILD = r"""
-import json, sys, time
+import json, math, sys, time
 import simpy
 from planners import make_planner
 from simulator.budget import limits_with
@@ -66,7 +66,7 @@ sim = Simulation(s, make_planner("greedy"), record=True)
 sim.run()
 print(json.dumps({"wall_s": time.perf_counter() - t0, "peak_rss_mb": peak_mb(), "slots": sim.slots,
                   "arrivals": int(len(sim.plan.arrival_time))}))
-""".replace("import json, sys, time", "import json, math, sys, time")
+"""
 
 
 def run_child(n: int, k: int, rate: float, bare: bool) -> dict:

@@ -8,6 +8,7 @@ import csv
 import io
 import json
 import os
+import re
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -189,10 +190,10 @@ def test_report_files_are_present_and_well_formed(sweep_w2):
             best = (max if DIRECTION[metric] > 0 else min)(means.values())
             tied = {p for p, v in means.items() if v == pytest.approx(best)}
             assert marked == (tied if tied != set(means) else set())  # no star where every planner ties
-    for target in __import__("re").findall(r"\]\((figures/[^)]+)\)", md):
+    for target in re.findall(r"\]\((figures/[^)]+)\)", md):
         assert (out / target).is_file(), target
     # One replay page per scenario and planner (the first seed), linked from both reports.
-    replays = __import__("re").findall(r"\]\((episodes/[^)]+\.replay\.html)\)", md)
+    replays = re.findall(r"\]\((episodes/[^)]+\.replay\.html)\)", md)
     assert len(replays) == len(plan.scenarios) * n_ok_planners
     for target in replays:
         assert (out / target).read_text().startswith("<!DOCTYPE html>") and f'href="{target}"' in (out / "report.html").read_text()
