@@ -50,16 +50,10 @@ def _train_dqn(steps: int, seed: int, out: str, queue) -> None:
 
     spec = RunSpec(kind="targets", random_worlds=True, window_s=4 * 3600.0, end_window_p=0.5, reward="efficiency",
                    energy_price=0.01, drop_penalty=3.0, slot_gamma=0.999, steps=steps, seed=seed,
-                   eval_every=steps + 1, eval_scenarios=[], checkpoint_every=steps + 1)
-    hover_in_spec = "hover" in RunSpec.__dataclass_fields__
-    if hover_in_spec:
-        spec.hover = None
+                   eval_every=steps + 1, eval_scenarios=[], checkpoint_every=steps + 1, hover=None)
     command = ["python", "bench/learning_peer.py", "--steps", str(steps), "--seed", str(seed)]
     t0 = time.perf_counter()
     trainer = Trainer(spec, DQNConfig(), Path(out), command)
-    if not hover_in_spec:  # the trainer's envs are built with the env default (hover always allowed)
-        for s in trainer.slots:
-            s.env.hover = None
     trainer.run()
     queue.put({"wall_s": round(time.perf_counter() - t0, 1), "peak_rss_mb": round(_peak_rss_mb(), 1),
                "model": str(Path(out) / "model")})

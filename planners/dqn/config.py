@@ -79,6 +79,7 @@ class RunSpec:
     eval_window_s: float | None = None  # None: whole horizon
     checkpoint_every: int = 20_000
     world_episodes: int = 3
+    hover: bool | None = True  # random worlds allow hover (True), never (False) or draw it per world (None)
 
     def __post_init__(self) -> None:
         if not self.reward:

@@ -65,7 +65,7 @@ class CollectorSimEnv(gym.Env):
         drop_penalty: float = _RUN.drop_penalty,
         world_episodes: int = _RUN.world_episodes,
         world_horizon_s: float = 43200.0,
-        hover: bool = True,
+        hover: bool | None = _RUN.hover,
     ):
         if reward not in REWARDS:
             raise ValueError(f"reward: must be one of {REWARDS}, got {reward!r}")

@@ -37,7 +37,7 @@ LOG_COLUMNS = ("step", "episodes", "updates", "epsilon", "loss", "train_return",
 def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_episodes=None):
     """An env for this run; ``window_s`` None runs whole horizons (evaluation)."""
     kwargs = dict(window_s=window_s, reward=spec.reward, energy_price=spec.energy_price, end_window_p=spec.end_window_p,
-                  drop_penalty=spec.drop_penalty)
+                  drop_penalty=spec.drop_penalty, hover=spec.hover)
     if spec.kind == "targets":
         from planners.dqn.target_env import TargetEnv
 
