@@ -1,4 +1,4 @@
-"""Relay buffers, taking in pre-generated arrivals lazily and exactly.
+"""Relay buffers, taking in the streamed arrivals lazily and exactly.
 
 Between two looks at the relays nothing leaves a buffer (collection only happens at slot
 instants, right after a sync), so bringing every relay up to time ``t`` at once gives the same
@@ -7,38 +7,37 @@ are taken in time order until the buffer is full (tail drop, whole packets), the
 and counted. All quantities are integers of bits, so generated = collected + dropped + buffered
 holds exactly.
 
+The arrivals come in chunks of simulated time (``TrafficPlan.chunks``). Only the current chunk is
+held; when the relays pass its end, the arrival times of the packets still buffered are moved to a
+per-relay carry (at most a buffer's worth of packets each) and the chunk is let go, so memory is
+O(chunk + buffered packets + memberships), not O(horizon). The node radio energy is counted per
+membership (integers), so it does not depend on where the chunks end either.
+
 Profiling showed a sync costs ~4x less as a plain loop over the few packets of one slot, on
 Python lists, than as a dozen NumPy calls on tiny arrays, so the per-relay counters are lists;
-read-only NumPy views (``buffered_bits`` ...) are offered for analysis.
+read-only NumPy views (``buffered_bits`` ...) are offered for analysis. The lists of a chunk's
+arrivals in time order are made only when a sync takes few enough packets to loop over them.
 """
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 
 import numpy as np
 
 from simulator.traffic import TrafficPlan
+from simulator.traffic_blocks import Chunk
 
-BULK_SYNC = 256  # arrivals in one sync above which relays are brought up to date relay by relay
+BULK_SYNC = 256  # arrivals in one sync above which relays are brought up to date all at once
+LIST_LIMIT = 1 << 19  # a chunk with more arrivals is never turned into lists (always synced at once)
+_NONE = np.zeros(0)
 
 
 class RelayBank:
     def __init__(self, plan: TrafficPlan):
         k = len(plan.relays)
         self.count = k
-        # Relay-major arrival times (each relay's packets contiguous, in time order), for latency.
-        counts = np.bincount(plan.arrival_relay, minlength=k)
-        self.seg_start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-        self._seg_end = (self.seg_start + counts).tolist()
-        self.times = plan.arrival_time
-        self.node_energy = plan.arrival_node_energy_j
-        self.dropped = np.zeros(len(self.times), dtype=bool)
-        # The same arrivals merged in time order (stable: a relay's own order is kept).
-        order = np.argsort(self.times, kind="stable")
-        self._arrival_time = self.times[order].tolist()
-        self._arrival_relay = plan.arrival_relay[order].tolist()
-        self._cursor = 0
         self._horizon = plan.horizon_s
         self.packet_bits = np.array([r.packet_bits for r in plan.relays], dtype=np.int64)
         self.capacity_bits = np.array([r.buffer_bits for r in plan.relays], dtype=np.int64)
@@ -49,12 +48,46 @@ class RelayBank:
         self.dropped_count = [0] * k  # packets
         self.dropped_total_bits = 0
         self.room = [c // p for c, p in zip(self._cap, self._pkt)]  # whole packets that still fit
-        self.next_idx = self.seg_start.tolist()  # first arrival of each relay not yet taken in
-        self.head_idx = self.seg_start.tolist()  # oldest packet possibly still buffered
         self.head_taken = [0] * k  # bits already collected of the head packet
-        self._maybe_dropped = [False] * k  # a dropped packet may lie between head and next arrival
         self.now = -1.0  # not synced yet
         self.latencies: list[np.ndarray] = []  # per collection: ages of the packets completed
+        # Arrival times of the packets still buffered from chunks already let go, oldest first.
+        self._carry = [_NONE] * k
+        self._carry_head = [0] * k
+        self._received_before = [0] * k  # packets of the chunks already let go
+        self._energy_table = plan.energy_table
+        self._key_counts = np.zeros(len(self._energy_table), dtype=np.int64)  # packets per energy row
+        self._chunks = plan.chunks()
+        self._load(next(self._chunks))
+
+    def _load(self, chunk: Chunk) -> None:
+        k = self.count
+        self._chunk = chunk
+        self.times = chunk.time  # relay-major: each relay's arrivals contiguous, in time order
+        self.seg_start = chunk.seg_start[:-1]
+        self._seg_end_a = chunk.seg_start[1:]
+        self.dropped = np.zeros(len(self.times), dtype=bool)
+        self.next_idx = self.seg_start.tolist()  # first arrival of each relay not yet taken in
+        self.head_idx = self.seg_start.tolist()  # oldest packet of this chunk possibly still buffered
+        self._maybe_dropped = [False] * k  # a dropped packet may lie between head and next arrival
+        self._sorted_times = np.sort(self.times)
+        self._arrival_time: list[float] | None = None  # the chunk in time order, made when needed
+        self._arrival_relay: list[int] | None = None
+        self._cursor = 0  # arrivals of the chunk taken in (a prefix of its time order)
+
+    def _retire(self) -> None:
+        """Every arrival of the chunk is taken in: keep the buffered ones' times, let the chunk go."""
+        times, dropped = self.times, self.dropped
+        for r in range(self.count):
+            lo, hi = self.head_idx[r], self.next_idx[r]
+            if hi > lo:
+                held = times[lo:hi][~dropped[lo:hi]] if self._maybe_dropped[r] else times[lo:hi]
+                if len(held):
+                    rest = self._carry[r][self._carry_head[r]:]
+                    self._carry[r] = np.concatenate([rest, held]) if len(rest) else held.copy()
+                    self._carry_head[r] = 0
+            self._received_before[r] += hi - int(self.seg_start[r])
+        self._key_counts += np.bincount(self._chunk.key, minlength=len(self._key_counts))
 
     # NumPy views for analysis and metrics (copies: the lists are the state).
     @property
@@ -80,13 +113,30 @@ class RelayBank:
         if t > self._horizon + 1e-6:
             raise ValueError(f"relays: cannot advance to {t} s, traffic was generated up to {self._horizon} s")
         self.now = t
+        while t >= self._chunk.end_s:
+            self._take_in(math.inf)
+            self._retire()
+            self._load(next(self._chunks))
+        self._take_in(t)
+
+    def _take_in(self, t: float) -> None:
         start = self._cursor
-        end = bisect_right(self._arrival_time, t, start)
+        if self._arrival_time is not None:
+            end = bisect_right(self._arrival_time, t, start)
+        else:
+            end = int(np.searchsorted(self._sorted_times, t, side="right"))
         if end == start:
             return
         if end - start > BULK_SYNC:
             self._sync_bulk(t, end)
             return
+        if self._arrival_time is None and len(self.times) > LIST_LIMIT:  # a heavy chunk: stay vectorised
+            self._sync_bulk(t, end)
+            return
+        if self._arrival_time is None:
+            order = np.argsort(self.times, kind="stable")
+            self._arrival_time = self.times[order].tolist()
+            self._arrival_relay = self._chunk.relay[order].tolist()
         relay_of, room, buffered, nxt, pkt = self._arrival_relay, self.room, self.buffered, self.next_idx, self._pkt
         for a in range(start, end):
             r = relay_of[a]
@@ -102,27 +152,40 @@ class RelayBank:
         self._cursor = end
 
     def _sync_bulk(self, t: float, end: int) -> None:
-        """``sync`` for a long gap (a window that starts late in the day): relay by relay at once.
+        """``sync`` for many arrivals (a long gap, or heavy traffic): all relays at once.
 
         Nothing leaves a buffer during a sync and a relay's packets are all the same size, so of a
         relay's n new packets the first ``room`` are taken in and the rest dropped, exactly as the
-        packet loop would.
+        packet loop would. Each relay's n comes from one binary search per relay, run for all
+        relays together (comparisons on the exact times, O(log chunk) vector steps).
         """
-        room, nxt, pkt = self.room, self.next_idx, self._pkt
-        for r in range(self.count):
-            lo = nxt[r]
-            n = int(np.searchsorted(self.times[lo:self._seg_end[r]], t, side="right"))
-            if n == 0:
-                continue
-            taken = min(room[r], n)
-            room[r] -= taken
-            self.buffered[r] += taken * pkt[r]
-            if n > taken:
-                self.dropped[lo + taken:lo + n] = True
-                self.dropped_count[r] += n - taken
-                self.dropped_total_bits += (n - taken) * pkt[r]
+        times = self.times
+        before = np.array(self.next_idx, dtype=np.int64)
+        lo, hi = before.copy(), self._seg_end_a.copy()
+        while True:
+            open_ = lo < hi
+            if not open_.any():
+                break
+            mid = (lo + hi) >> 1
+            le = times[np.where(open_, mid, 0)] <= t
+            lo = np.where(open_ & le, mid + 1, lo)
+            hi = np.where(open_ & ~le, mid, hi)
+        n = lo - before
+        room = np.array(self.room, dtype=np.int64)
+        taken = np.minimum(room, n)
+        lost = n - taken
+        pkt = self.packet_bits
+        # in place: the model holds on to these lists
+        self.room[:] = (room - taken).tolist()
+        self.buffered[:] = (np.array(self.buffered, dtype=np.int64) + taken * pkt).tolist()
+        self.next_idx[:] = lo.tolist()
+        if lost.any():
+            self.dropped_count[:] = (np.array(self.dropped_count, dtype=np.int64) + lost).tolist()
+            self.dropped_total_bits += int((lost * pkt).sum())
+            for r in np.flatnonzero(lost).tolist():
+                first = int(before[r] + taken[r])
+                self.dropped[first:first + int(lost[r])] = True
                 self._maybe_dropped[r] = True
-            nxt[r] = lo + n
         self._cursor = end
 
     def collect(self, k: int, budget_bits: int, t: float) -> int:
@@ -131,32 +194,44 @@ class RelayBank:
         if take <= 0:
             return 0
         pkt = self._pkt[k]
-        lo, hi = self.head_idx[k], self.next_idx[k]
         done_bits = self.head_taken[k] + take
         completed = done_bits // pkt
-        if self._maybe_dropped[k]:
+        carry, ch = self._carry[k], self._carry_head[k]
+        if completed and ch < len(carry):  # the oldest packets are those carried over
+            n = min(completed, len(carry) - ch)
+            self.latencies.append(t - carry[ch:ch + n])
+            completed -= n
+            if ch + n == len(carry):
+                self._carry[k], self._carry_head[k] = _NONE, 0
+            else:
+                self._carry_head[k] = ch + n
+        lo, hi = self.head_idx[k], self.next_idx[k]
+        if completed and self._maybe_dropped[k]:
             held = lo + np.flatnonzero(~self.dropped[lo:hi])  # buffered packets, oldest first
-            if completed:
-                self.latencies.append(t - self.times[held[:completed]])
+            self.latencies.append(t - self.times[held[:completed]])
             self.head_idx[k] = int(held[completed]) if completed < len(held) else hi
-        else:
-            if completed:
-                self.latencies.append(t - self.times[lo : lo + completed])
+        elif completed:
+            self.latencies.append(t - self.times[lo : lo + completed])
             self.head_idx[k] = lo + completed
         self.head_taken[k] = done_bits % pkt
         self.buffered[k] -= take
         self.collected[k] += take
-        if self.buffered[k] == 0:
+        if self.buffered[k] == 0:  # nothing held: whatever lies before the next arrival was dropped
             self._maybe_dropped[k] = False
+            self.head_idx[k] = self.next_idx[k]
         self.room[k] = (self._cap[k] - self.buffered[k]) // pkt
         return take
 
     def received_packets(self) -> np.ndarray:
-        return np.array(self.next_idx, dtype=np.int64) - self.seg_start
+        return np.array(self._received_before, dtype=np.int64) + np.array(self.next_idx, dtype=np.int64) - self.seg_start
 
     def generated_bits(self) -> np.ndarray:
         return self.received_packets() * self.packet_bits
 
     def received_node_energy_j(self) -> float:
-        """Radio energy the IoT nodes spent on every packet generated so far."""
-        return float(sum(self.node_energy[s:e].sum() for s, e in zip(self.seg_start.tolist(), self.next_idx)))
+        """Radio energy the IoT nodes spent on every packet generated so far (exactly rounded sum)."""
+        keys = self._chunk.key
+        now = [keys[s:e] for s, e in zip(self.seg_start.tolist(), self.next_idx)]
+        counts = self._key_counts + np.bincount(np.concatenate(now), minlength=len(self._key_counts))
+        used = counts > 0
+        return math.fsum((counts[used] * self._energy_table[used]).tolist())

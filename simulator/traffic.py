@@ -1,4 +1,4 @@
-"""IoT traffic and node migration, generated for a whole episode at once (vectorised).
+"""IoT traffic and node migration: memberships drawn up front, packets streamed block by block.
 
 Each IoT node generates packets as a non-homogeneous Poisson process whose rate is the profile of
 the cluster it belongs to at that instant; it is sampled by thinning (Lewis and Shedler 1979),
@@ -8,14 +8,18 @@ between clusters at Poisson times (per-node rate); a migrating node moves to a u
 other active cluster and to a new position inside that cluster's disk, so both the receiving relay
 and the node's radio distance change.
 
-Generating everything up front keeps per-packet events out of the SimPy hot path: relays take in
-their arrivals lazily, when the model looks at them (see ``relays.RelayBank``).
+Relay placement, node positions and migrations (O(nodes + migrations)) are drawn when the plan is
+built; packets are drawn lazily, a block of simulated time at a time (``traffic_blocks``), when the
+relays reach that time (``relays.RelayBank``), so memory does not grow with the horizon. Each block
+has its own random stream, so the arrivals do not depend on how many blocks are drawn at once.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Callable
+from functools import cached_property
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -27,6 +31,7 @@ from simulator.scenario import (
     PiecewiseTraffic,
     Scenario,
 )
+from simulator.traffic_blocks import Chunk, PacketBlocks
 
 RateFn = Callable[[np.ndarray], np.ndarray]
 
@@ -45,22 +50,84 @@ class RelaySpec:
     max_rate: float
 
 
-@dataclass(frozen=True)
 class TrafficPlan:
-    relays: list[RelaySpec]
-    horizon_s: float
-    # Arrivals, sorted by (relay, time).
-    arrival_time: np.ndarray  # float64 seconds
-    arrival_relay: np.ndarray  # int64 relay index
-    arrival_node: np.ndarray  # int64 node index
-    arrival_node_energy_j: np.ndarray  # first-order radio energy of the node's transmission
-    # Node membership: node i belongs to seq_cluster[seq_start[i] + j] after its j-th migration.
-    seq_start: np.ndarray
-    seq_cluster: np.ndarray
-    seq_position_m: np.ndarray  # (n, 2) node position in metres for each membership
-    switch_time: np.ndarray  # flattened migration times, node-major
-    switch_start: np.ndarray
-    node_birth_s: np.ndarray
+    """Relays, node memberships, and the packet arrivals, streamed in chunks (``chunks()``).
+
+    Built by ``build_traffic`` (arrivals drawn lazily, block by block), or from explicit arrival
+    arrays (``arrival_time`` ... given: one chunk, for hand-made traffic in tests). The
+    ``arrival_*`` properties of a streamed plan draw the whole horizon at once (O(arrivals) memory,
+    for analysis and tests; the model never reads them), ordered by relay, then time.
+    """
+
+    def __init__(self, *, relays: list[RelaySpec], horizon_s: float, seq_start: np.ndarray, seq_cluster: np.ndarray,
+                 seq_position_m: np.ndarray, switch_time: np.ndarray, switch_start: np.ndarray, node_birth_s: np.ndarray,
+                 arrival_time: np.ndarray | None = None, arrival_relay: np.ndarray | None = None,
+                 arrival_node: np.ndarray | None = None, arrival_node_energy_j: np.ndarray | None = None,
+                 blocks: PacketBlocks | None = None, member_energy_j: np.ndarray | None = None,
+                 blocks_per_chunk: int = 1):
+        self.relays = relays
+        self.horizon_s = float(horizon_s)
+        # Node membership: node i belongs to seq_cluster[seq_start[i] + j] after its j-th migration.
+        self.seq_start, self.seq_cluster, self.seq_position_m = seq_start, seq_cluster, seq_position_m
+        self.switch_time, self.switch_start = switch_time, switch_start  # flattened migration times, node-major
+        self.node_birth_s = node_birth_s
+        self.blocks_per_chunk = blocks_per_chunk
+        self._blocks = blocks
+        if blocks is None:
+            if arrival_time is None or arrival_relay is None or arrival_node is None or arrival_node_energy_j is None:
+                raise ValueError("TrafficPlan: give either the arrival arrays or the packet blocks")
+            order = np.lexsort((arrival_time, arrival_relay))  # relay-major, each relay in time order
+            self._fixed = (np.asarray(arrival_time, float)[order], np.asarray(arrival_relay, np.int64)[order],
+                           np.asarray(arrival_node, np.int64)[order])
+            # Each arrival is its own row of the energy table.
+            self.energy_table = np.asarray(arrival_node_energy_j, float)[order]
+            self._key_node = self._fixed[2]
+        else:
+            self._fixed = None
+            self.energy_table = member_energy_j  # per membership: one position, one relay
+            self._key_node = np.repeat(np.arange(len(node_birth_s)), np.diff(seq_start))
+
+    def chunks(self) -> Iterator[Chunk]:
+        """The arrivals in time order of chunks (``blocks_per_chunk`` blocks each; one if fixed)."""
+        if self._blocks is not None:
+            yield from self._blocks.chunks(self.blocks_per_chunk)
+            return
+        time, relay, _ = self._fixed
+        seg = np.searchsorted(relay, np.arange(len(self.relays) + 1)).astype(np.int64)
+        yield Chunk(start_s=0.0, end_s=math.inf, time=time, seg_start=seg, key=np.arange(len(time), dtype=np.int64))
+
+    @property
+    def blocks(self) -> int:
+        """Blocks of simulated time the packets are drawn in (1 for explicit arrivals)."""
+        return 1 if self._blocks is None else self._blocks.blocks
+
+    @cached_property
+    def _all(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if self._fixed is not None:
+            time, relay, node = self._fixed
+            return time, relay, node, self.energy_table
+        parts = list(self.chunks())
+        time = np.concatenate([c.time for c in parts])
+        relay = np.concatenate([c.relay for c in parts])
+        key = np.concatenate([c.key for c in parts])
+        order = np.argsort(relay, kind="stable")  # chunks are in time order: relay-major, then time
+        return time[order], relay[order], self._key_node[key[order]], self.energy_table[key[order]]
+
+    @property
+    def arrival_time(self) -> np.ndarray:
+        return self._all[0]
+
+    @property
+    def arrival_relay(self) -> np.ndarray:
+        return self._all[1]
+
+    @property
+    def arrival_node(self) -> np.ndarray:
+        return self._all[2]
+
+    @property
+    def arrival_node_energy_j(self) -> np.ndarray:
+        return self._all[3]
 
     @property
     def node_count(self) -> int:
@@ -171,10 +238,12 @@ def expand_relays(scenario: Scenario, rng: np.random.Generator) -> list[RelaySpe
     return specs
 
 
-def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
-    """Draw relay placement, node positions, migrations and every packet arrival of an episode."""
+def build_traffic(scenario: Scenario, seed: int | None = None, blocks_per_chunk: int = 1) -> TrafficPlan:
+    """Draw relay placement, node positions and migrations; the packets follow lazily, in chunks of
+    ``blocks_per_chunk`` blocks (the arrivals do not depend on it)."""
     root = np.random.SeedSequence(scenario.seed if seed is None else seed)
-    place_rng, node_rng, mig_rng, pkt_rng = (np.random.default_rng(s) for s in root.spawn(4))
+    place_seed, node_seed, mig_seed, pkt_seed = root.spawn(4)
+    place_rng, node_rng, mig_rng = (np.random.default_rng(s) for s in (place_seed, node_seed, mig_seed))
     relays = expand_relays(scenario, place_rng)
     horizon = scenario.horizon_s
     cell_m = scenario.grid.cell_m
@@ -185,9 +254,9 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
     n = len(home)
     birth = active_from[home]
     start_pos = np.empty((n, 2))
-    for k, r in enumerate(relays):
-        sel = home == k
-        start_pos[sel] = _disk_points(node_rng, int(sel.sum()), centres[k], r.radius_m)
+    first_node = np.concatenate([[0], np.cumsum([r.nodes for r in relays])])
+    for k, r in enumerate(relays):  # home is sorted: relay k's nodes are one slice
+        start_pos[first_node[k]:first_node[k + 1]] = _disk_points(node_rng, r.nodes, centres[k], r.radius_m)
 
     # Migration: per node, Poisson switch times and a uniformly chosen other active cluster. The
     # draws are scalar (a few per migration); the new positions are computed together afterwards.
@@ -227,48 +296,26 @@ def build_traffic(scenario: Scenario, seed: int | None = None) -> TrafficPlan:
     switch_time_a = np.asarray(switch_time, dtype=float)
     switch_start_a = np.asarray(switch_start, dtype=np.int64)
 
-    # Packets: thinning (Lewis and Shedler 1979) per membership, i.e. per stretch of time a node
-    # spends in one cluster: candidates at that cluster's largest rate, each kept with probability
-    # rate(t) / max rate.
-    seg = np.arange(len(seq_cluster_a))
-    seg_node = np.repeat(np.arange(n), np.diff(seq_start_a))
+    # Packets: drawn lazily, block by block (simulator/traffic_blocks.py), each membership at its
+    # cluster's largest rate over its time span, thinned to rate(t) / max rate.
     t0 = np.asarray(seg_t0, dtype=float)
-    span = np.maximum(np.asarray(seg_t1, dtype=float) - t0, 0.0)  # never born: an empty span
-    seg_max = np.array([r.max_rate for r in relays])[seq_cluster_a]
-    cand = pkt_rng.poisson(seg_max * span)
-    c_member = np.repeat(seg, cand)
-    c_time = t0[c_member] + pkt_rng.uniform(size=len(c_member)) * span[c_member]
-    u = pkt_rng.uniform(size=len(c_member)) * seg_max[c_member]
-    c_relay = seq_cluster_a[c_member]
-    # Kept arrivals, relay by relay, each relay's in time order. Candidates are grouped by relay in
-    # one stable sort (each group in index order, as a scan per relay would give it), so the cost
-    # does not grow with K at a fixed number of candidates.
-    by_relay = np.argsort(c_relay, kind="stable")
-    bounds = np.searchsorted(c_relay[by_relay], np.arange(len(relays) + 1))
-    parts = []
-    for k, r in enumerate(relays):
-        sel = by_relay[bounds[k]:bounds[k + 1]]
-        sel = sel[u[sel] < r.rate(c_time[sel])]
-        parts.append(sel[np.argsort(c_time[sel], kind="stable")])
-    kept = np.concatenate(parts)
-    a_time, a_relay, a_member = c_time[kept], c_relay[kept], c_member[kept]
+    t1 = np.maximum(np.asarray(seg_t1, dtype=float), t0)  # never born (after the horizon): an empty span
+    blocks = PacketBlocks([r.rate for r in relays], np.array([r.max_rate for r in relays]), seq_cluster_a, t0, t1,
+                          horizon, pkt_seed)
 
     # A node's radio energy per packet is fixed within a membership (one position, one relay).
     bits = np.array([r.packet_bits for r in relays], dtype=float)[seq_cluster_a]
     d2 = ((seq_pos - centres[seq_cluster_a]) ** 2).sum(axis=1)
-    energy = tx_energy_j(scenario.radio, bits, d2)[a_member]
-
     return TrafficPlan(
         relays=relays,
         horizon_s=float(horizon),
-        arrival_time=a_time,
-        arrival_relay=a_relay.astype(np.int64),
-        arrival_node=seg_node[a_member].astype(np.int64),
-        arrival_node_energy_j=energy,
         seq_start=seq_start_a,
         seq_cluster=seq_cluster_a,
         seq_position_m=seq_pos,
         switch_time=switch_time_a,
         switch_start=switch_start_a,
         node_birth_s=birth,
+        blocks=blocks,
+        member_energy_j=tx_energy_j(scenario.radio, bits, d2),
+        blocks_per_chunk=blocks_per_chunk,
     )
