@@ -84,9 +84,9 @@ def optimal_return(scenario) -> float:
     return float(best_final)
 
 
-def tiny_trainer(tmp: Path, steps: int, seed: int = 0, **cfg_overrides) -> Trainer:
+def tiny_trainer(tmp: Path, steps: int, seed: int = 0, kind: str = "moves", **cfg_overrides) -> Trainer:
     path = write_tiny(tmp)
-    spec = RunSpec(kind="moves", scenarios=[str(path)], random_worlds=False, window_s=None, reward="paper",
+    spec = RunSpec(kind=kind, scenarios=[str(path)], random_worlds=False, window_s=None, reward="paper",
                    steps=steps, seed=seed, eval_every=max(1, steps // 4), eval_scenarios=[str(path)], eval_seeds=[1],
                    checkpoint_every=max(1, steps // 4))
     cfg = DQNConfig(**{**dict(hidden=(64, 64), gamma=0.95, lr=2e-3, batch=32, memory=5000, target_every=100,
@@ -102,9 +102,10 @@ def test_optimal_return_search_is_sound():
     assert best == pytest.approx(-0.1 - 0.1 + 1.0 - 0.1 + 1.0 - 0.1 + 1.0 - 0.1)
 
 
-def test_dqn_reaches_the_optimal_return_on_the_tiny_world(tmp_path):
+@pytest.mark.parametrize("kind", ["moves", "map-moves"])  # the MLP's features and dqn-map's maps
+def test_dqn_reaches_the_optimal_return_on_the_tiny_world(tmp_path, kind):
     best = optimal_return(tiny_scenario())
-    trainer = tiny_trainer(tmp_path, steps=1600, seed=0)
+    trainer = tiny_trainer(tmp_path, steps=1600, seed=0, kind=kind)
     env = make_env(trainer.spec, trainer.spec.eval_scenarios[0])
     untrained = run_greedy_episode(trainer.agent, env, 1)["return"]
     trainer.run()

@@ -21,7 +21,7 @@ import torch
 from torch.nn import functional as F
 
 from planners.dqn.config import DQNConfig
-from planners.dqn.network import QNetwork
+from planners.dqn.network import make_network
 from planners.dqn.replay import Minibatch, ReplayMemory
 
 __all__ = ["DQNAgent", "DQNConfig", "epsilon"]
@@ -37,13 +37,14 @@ def epsilon(cfg: DQNConfig, episodes: int) -> float:
 
 
 class DQNAgent:
-    def __init__(self, cfg: DQNConfig, obs_dim: int, n_actions: int, seed: int = 0):
+    def __init__(self, cfg: DQNConfig, obs_dim: int, n_actions: int, seed: int = 0, kind: str = "moves"):
+        """``kind`` picks the network (``network.make_network``): the MLP, or the map CNN for ``map-moves``."""
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(seed)
         self.cfg = cfg
         self.obs_dim, self.n_actions = obs_dim, n_actions
-        self.policy = QNetwork(obs_dim, n_actions, cfg.hidden, cfg.dueling)
-        self.target = QNetwork(obs_dim, n_actions, cfg.hidden, cfg.dueling)
+        self.policy = make_network(kind, obs_dim, n_actions, cfg.hidden, cfg.dueling)
+        self.target = make_network(kind, obs_dim, n_actions, cfg.hidden, cfg.dueling)
         self.target.load_state_dict(self.policy.state_dict())
         self.target.requires_grad_(False)
         self.params = list(self.policy.parameters())

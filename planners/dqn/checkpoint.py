@@ -21,11 +21,13 @@ from safetensors.numpy import save_file as save_np
 from safetensors.torch import load_file, save_file
 
 from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
+from planners.dqn.map_encoding import MAP_DIM, MAP_VERSION
 from simulator import atomic
 
 KINDS = {
     "moves": {"version": MOVES_VERSION, "obs_dim": MOVES_DIM, "n_actions": N_MOVES},
     "targets": {"version": TARGETS_VERSION, "obs_dim": TARGETS_DIM, "n_actions": N_TARGET_ACTIONS},
+    "map-moves": {"version": MAP_VERSION, "obs_dim": MAP_DIM, "n_actions": N_MOVES},  # dqn-map
 }
 FORMAT = "collector-sim-dqn/1"
 

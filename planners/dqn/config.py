@@ -62,7 +62,7 @@ class DQNConfig:
 class RunSpec:
     """Every run default (worlds, reward, schedule), read by ``collector-sim train`` and the envs."""
 
-    kind: str = "targets"  # "moves" (four-move DQN) or "targets" (target-picking variant)
+    kind: str = "targets"  # "moves" (four-move DQN), "targets" (target-picking) or "map-moves" (dqn-map)
     scenarios: list[str] = field(default_factory=list)  # training worlds, unless random_worlds
     random_worlds: bool = True
     window_s: float | None = 4 * 3600.0
@@ -77,6 +77,8 @@ class RunSpec:
     eval_scenarios: list[str] = field(default_factory=list)
     eval_seeds: list[int] = field(default_factory=lambda: [101])
     eval_window_s: float | None = None  # None: whole horizon
+    eval_worlds: int = 0  # also evaluate (and select "best") on the first N worlds of eval_family
+    eval_family: str = "validation"  # planners.dqn.worlds.world_family
     checkpoint_every: int = 20_000
     world_episodes: int = 3
     hover: bool | None = True  # random worlds allow hover (True), never (False) or draw it per world (None)

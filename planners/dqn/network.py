@@ -54,5 +54,15 @@ def _linear(x: torch.Tensor, layer: nn.Linear) -> torch.Tensor:
     return torch.addmm(layer.bias, x, layer.weight.t())
 
 
+def make_network(kind: str, in_dim: int, n_actions: int, hidden: tuple[int, ...], dueling: bool = False) -> nn.Module:
+    """The Q-network of a model kind: the map CNN (``planners.dqn.map_network``) for ``map-moves``,
+    else the MLP above."""
+    if kind == "map-moves":
+        from planners.dqn.map_network import MapQNetwork
+
+        return MapQNetwork(n_actions, hidden, dueling)
+    return QNetwork(in_dim, n_actions, hidden, dueling)
+
+
 def masked_argmax(q: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return q.masked_fill(~mask, float("-inf")).argmax(dim=1)

@@ -42,6 +42,10 @@ def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_
         from planners.dqn.target_env import TargetEnv
 
         return TargetEnv(scenario, gamma=spec.slot_gamma, world_episodes=world_episodes or spec.world_episodes, **kwargs)
+    if spec.kind == "map-moves":
+        from planners.dqn.map_env import MapMovesEnv
+
+        return MapMovesEnv(scenario, world_episodes=world_episodes or spec.world_episodes, **kwargs)
     from planners.dqn.env import CollectorSimEnv
 
     return CollectorSimEnv(scenario, world_episodes=world_episodes or spec.world_episodes, **kwargs)
@@ -94,7 +98,7 @@ class Trainer:
         self.on_progress = on_progress
         probe = make_env(spec, self._train_scenario(0), window_s=spec.window_s)
         self.obs_dim, self.n_actions = probe.observation_space.shape[0], probe.action_space.n
-        self.agent = DQNAgent(cfg, self.obs_dim, self.n_actions, seed=spec.seed)
+        self.agent = DQNAgent(cfg, self.obs_dim, self.n_actions, seed=spec.seed, kind=spec.kind)
         root = np.random.SeedSequence(spec.seed)
         act_ss, replay_ss, env_ss = root.spawn(3)
         self.rng = np.random.default_rng(act_ss)  # exploration
@@ -207,13 +211,23 @@ class Trainer:
 
     # --- evaluation ------------------------------------------------------------------------------
 
+    def _eval_worlds(self) -> list:
+        """The evaluation scenario files, then the first ``eval_worlds`` worlds of ``eval_family``."""
+        worlds: list = list(self.spec.eval_scenarios)
+        if self.spec.eval_worlds:
+            from planners.dqn.worlds import world_family
+
+            worlds += world_family(self.spec.eval_family, self.spec.eval_worlds)
+        return worlds
+
     def evaluate(self) -> dict:
-        """Greedy policy (epsilon 0) on the evaluation scenarios and fixed seeds."""
+        """Greedy policy (epsilon 0) on the evaluation scenarios (and family worlds) and fixed seeds."""
         rows = []
-        for path in self.spec.eval_scenarios:
-            env = self.eval_envs.get(path)
+        for world in self._eval_worlds():
+            key = world if isinstance(world, str) else world.name
+            env = self.eval_envs.get(key)
             if env is None:
-                env = self.eval_envs[path] = make_env(self.spec, path, window_s=self.spec.eval_window_s)
+                env = self.eval_envs[key] = make_env(self.spec, world, window_s=self.spec.eval_window_s)
             for seed in self.spec.eval_seeds:
                 rows.append(run_greedy_episode(self.agent, env, seed))
         if not rows:

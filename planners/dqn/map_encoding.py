@@ -1,0 +1,202 @@
+"""The map-centred observation of the four-move ``dqn-map`` planner, from the Observation contract
+plus the node's own visit history.
+
+As in Bayerlein et al.'s data-harvesting DDQN (hbayerlein/uav_data_harvesting), the grid is drawn
+as channels and centred on the node; the network sees two views of it, both of a fixed size
+whatever the grid (8-60 cells a side or any other) and K:
+
+* the **local map**: the LOCAL x LOCAL cells around the node, uncompressed (cells off the grid are
+  0 in every channel, so the ``inside`` channel marks the border);
+* the **global map**: the whole centred map (2m - 1 cells a side, the node in the middle) pooled
+  by area to GLOBAL x GLOBAL; each pooled pixel covers (2m - 1) / GLOBAL cells. Channels that
+  count things (safe spots, relay fill, inflow) are summed over a pixel and written as
+  log(1 + sum), the others (inside, reach, visits) averaged.
+
+Channels (``CHANNELS``, the order is part of ``MAP_VERSION``), per cell:
+
+0. ``inside``  1 on the grid, 0 off it (obstacles would go here too: the simulator has none);
+1. ``safe``    1 on a safe spot (pad);
+2. ``fill``    a relay's buffered / capacity on its cell;
+3. ``inflow``  a relay's estimated inflow (``encoding_features.inflow``) as the share of its
+   buffer that fills in 100 slots (at most 1), on its cell;
+4. ``reach``   the fill the node could collect standing here: log(1 + the sum of the fills of the
+   relays whose link range covers the cell) (range as the simulator's: dx^2 + dy^2 <= range^2);
+5. ``visits``  the node's visit history (``VisitHistory``): at every decision every cell is
+   multiplied by HISTORY_DECAY and then the node's cell is set to 1, so a cell last visited n
+   decisions ago reads HISTORY_DECAY ** n. A loop shows up as a trail of high values.
+
+Then N_SCALARS numbers: the 16 shared ``global_features`` (energy left, spare slots beyond the
+way home, time of day, time left, fills, the cost of a hover against a move...), the move mask,
+and four platform numbers: link range / 3, grid size / 60, parking energy / move energy and the
+share of a buffer one slot's link can carry (all at most 1).
+
+The history is the only state: the env and the planner each keep one ``VisitHistory`` per
+episode and update it with every observation they encode, so the same episode encodes to the same
+numbers in the env, in-process and through a service session.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.dqn.encoding import N_MOVES, move_mask
+from planners.dqn.encoding_features import N_GLOBAL, SCALAR, Inputs, global_features, inflow
+from planners.dqn.encoding_geometry import Layout, allowed_flags, layout_of
+from planners.navigation import slot_energy
+from simulator.moves import MOVE_ORDER, Move
+from simulator.observation import Observation
+
+__all__ = ["CHANNELS", "GLOBAL", "HISTORY_DECAY", "LOCAL", "MAP_DIM", "MAP_VERSION", "N_CHANNELS", "N_SCALARS",
+           "VisitHistory", "encode_map", "split_map"]
+
+MAP_VERSION = "map-v1"
+CHANNELS = ("inside", "safe", "fill", "inflow", "reach", "visits")
+N_CHANNELS = len(CHANNELS)
+LOCAL = 11  # local map side, odd: the node is at (LOCAL // 2, LOCAL // 2)
+GLOBAL = 12  # pooled global map side
+HISTORY_DECAY = 0.9
+INFLOW_SLOTS = 100
+N_SCALARS = N_GLOBAL + N_MOVES + 4
+LOCAL_SIZE = N_CHANNELS * LOCAL * LOCAL
+GLOBAL_SIZE = N_CHANNELS * GLOBAL * GLOBAL
+MAP_DIM = LOCAL_SIZE + GLOBAL_SIZE + N_SCALARS
+_SUMMED = np.array([c in ("safe", "fill", "inflow") for c in CHANNELS])
+_HOVER = MOVE_ORDER.index(Move.hover)
+
+
+class VisitHistory:
+    """The node's visit history over one episode: decays by HISTORY_DECAY per decision, the node's
+    cell set to 1 (see the module docstring). A new episode needs a new history."""
+
+    def __init__(self) -> None:
+        self.grid: np.ndarray | None = None
+
+    def visit(self, obs: Observation) -> np.ndarray:
+        m = obs.grid_size
+        if self.grid is None or self.grid.shape[0] != m:
+            self.grid = np.zeros((m, m), dtype=np.float32)
+        else:
+            self.grid *= np.float32(HISTORY_DECAY)
+        x, y = obs.position
+        self.grid[x, y] = 1.0
+        return self.grid
+
+
+class _Static:
+    """What a layout fixes: the grid's static channels, relay cells and link coverage."""
+
+    def __init__(self, lay: Layout):
+        m = self.m = lay.m
+        self.base = np.zeros((N_CHANNELS, m, m), dtype=np.float32)
+        self.base[0] = 1.0
+        for x, y in lay.spots:
+            self.base[1, x, y] = 1.0
+        rx, ry = np.asarray(lay.relay_x, dtype=np.int64), np.asarray(lay.relay_y, dtype=np.int64)
+        self.relay_cell = rx * m + ry
+        cx, cy = np.divmod(np.arange(m * m), m)
+        r2 = lay.radius * lay.radius + 1e-9
+        covered = (cx[:, None] - rx) ** 2 + (cy[:, None] - ry) ** 2 <= r2  # (cells, K)
+        self.coverage = covered.astype(np.float32)
+        self.pool = _pool_matrix(2 * m - 1, GLOBAL)  # (GLOBAL, 2m - 1)
+        self.mean_scale = (GLOBAL / (2 * m - 1)) ** 2
+
+
+def _pool_matrix(n: int, g: int) -> np.ndarray:
+    """(g, n): row j is the overlap of each unit cell [i, i + 1) with the bin [j n / g, (j + 1) n / g)."""
+    edges = np.arange(g + 1) * (n / g)
+    lo, hi = edges[:-1, None], edges[1:, None]
+    i = np.arange(n)[None, :]
+    return np.clip(np.minimum(hi, i + 1) - np.maximum(lo, i), 0.0, None).astype(np.float32)
+
+
+_STATIC: dict[int, tuple[Layout, _Static]] = {}
+
+
+def _static(lay: Layout) -> _Static:
+    found = _STATIC.get(id(lay))
+    if found is None or found[0] is not lay:
+        if len(_STATIC) >= 64:
+            _STATIC.clear()
+        found = _STATIC[id(lay)] = (lay, _Static(lay))
+    return found[1]
+
+
+def _grid_channels(obs: Observation, st: _Static, visits: np.ndarray) -> np.ndarray:
+    rel = obs.relays
+    grid = st.base.copy()
+    if len(rel):
+        buffered = np.asarray(rel.buffered_bits, dtype=np.float64)
+        capacity = np.asarray(rel.capacity_bits, dtype=np.float64)
+        last = np.array([np.nan if t is None else t for t in rel.last_collected_s], dtype=np.float64)
+        since = np.where(np.isnan(last), obs.time_s, obs.time_s - last)
+        fill = buffered / capacity
+        fills_per_h, _ = inflow(np, buffered, capacity, since, obs.slot_s)
+        share = np.minimum(1.0, fills_per_h * obs.slot_s / 3600.0 * INFLOW_SLOTS)
+        flat = grid.reshape(N_CHANNELS, -1)
+        np.add.at(flat[2], st.relay_cell, fill.astype(np.float32))
+        np.add.at(flat[3], st.relay_cell, share.astype(np.float32))
+        flat[4] = np.log1p(st.coverage @ fill.astype(np.float32))
+    grid[5] = visits
+    return grid
+
+
+def _local(grid: np.ndarray, x: int, y: int) -> np.ndarray:
+    m, h = grid.shape[1], LOCAL // 2
+    out = np.zeros((N_CHANNELS, LOCAL, LOCAL), dtype=np.float32)
+    x0, x1, y0, y1 = max(0, x - h), min(m, x + h + 1), max(0, y - h), min(m, y + h + 1)
+    out[:, x0 - x + h : x1 - x + h, y0 - y + h : y1 - y + h] = grid[:, x0:x1, y0:y1]
+    return out
+
+
+def _global(grid: np.ndarray, st: _Static, x: int, y: int) -> np.ndarray:
+    """The grid placed in the centred (2m - 1)-cell map (node in the middle), area-pooled."""
+    m = st.m
+    px = st.pool[:, m - 1 - x : 2 * m - 1 - x]  # (GLOBAL, m): the columns the grid lands on
+    py = st.pool[:, m - 1 - y : 2 * m - 1 - y]
+    pooled = px @ grid @ py.T  # (C, GLOBAL, GLOBAL): sums over each pixel
+    pooled[_SUMMED] = np.log1p(pooled[_SUMMED])
+    pooled[~_SUMMED] *= np.float32(st.mean_scale)
+    return pooled
+
+
+def _scalars(obs: Observation, lay: Layout, mask: np.ndarray) -> list[float]:
+    t, row = lay.row(obs)
+    rel = obs.relays
+    fill = [u / v for u, v in zip(rel.buffered_bits, rel.capacity_bits)]
+    allowed = allowed_flags(obs)
+    x, y = obs.position
+    g = Inputs(grid=t.grid_size, x=x, y=y, energy=obs.energy_j, battery=obs.battery_j, move_j=obs.move_energy_j,
+               hover_j=obs.hover_energy_j, per_slot=slot_energy(obs), time_s=obs.time_s, horizon_s=obs.horizon_s,
+               hover_allowed=allowed[_HOVER], relays=len(fill), fill_total=sum(fill),
+               fill_max=max(fill) if fill else 0.0, safe_steps=t.safe_steps[row], on_safe=t.on_safe[row],
+               near_x=t.near_x[row], near_y=t.near_y[row])
+    move_j = max(obs.move_energy_j, 1e-9)
+    capacity = sum(rel.capacity_bits) / len(fill) if fill else 1.0
+    return global_features(SCALAR, g) + [float(v) for v in mask] + [
+        min(1.0, obs.range_cells / 3.0),
+        min(1.0, obs.grid_size / 60.0),
+        min(1.0, obs.park_energy_j / move_j),
+        min(1.0, obs.link_rate_bps * obs.slot_s / capacity),
+    ]
+
+
+def encode_map(obs: Observation, history: VisitHistory) -> tuple[np.ndarray, np.ndarray]:
+    """Features (MAP_DIM,): local map, global map, scalars, flattened) and the move mask
+    (N_MOVES,) of one observation; ``history`` is updated with this observation first."""
+    lay = layout_of(obs)
+    st = _static(lay)
+    x, y = obs.position
+    grid = _grid_channels(obs, st, history.visit(obs))
+    mask = move_mask(obs)
+    out = np.empty(MAP_DIM, dtype=np.float32)
+    out[:LOCAL_SIZE] = _local(grid, x, y).ravel()
+    out[LOCAL_SIZE : LOCAL_SIZE + GLOBAL_SIZE] = _global(grid, st, x, y).ravel()
+    out[LOCAL_SIZE + GLOBAL_SIZE :] = _scalars(obs, lay, mask)
+    return out, mask
+
+
+def split_map(features: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(local (C, LOCAL, LOCAL), global (C, GLOBAL, GLOBAL), scalars) of one encoded row."""
+    local = features[:LOCAL_SIZE].reshape(N_CHANNELS, LOCAL, LOCAL)
+    pooled = features[LOCAL_SIZE : LOCAL_SIZE + GLOBAL_SIZE].reshape(N_CHANNELS, GLOBAL, GLOBAL)
+    return local, pooled, features[LOCAL_SIZE + GLOBAL_SIZE :]
