@@ -6,9 +6,13 @@ fields alone (no random draws) in well under a millisecond, and a scenario over 
 ``BudgetError`` that names the field and the estimate. docs/model.md ("Limits") gives the reasons.
 
 - ``packets``: packet candidates the traffic draws (thinning at each cluster's peak rate):
-  ``nodes x peak rate x time active`` summed over clusters. Memory is about 110 bytes each.
+  ``nodes x peak rate x time active`` summed over clusters. They are drawn in blocks of simulated
+  time (``simulator/traffic_blocks.py``), so they cost time (~0.15 us each), not memory.
   The expected number of packets kept (``nodes x mean rate x time``) is reported beside it.
-- ``nodes``: IoT nodes in total (a Python step and a few arrays per node).
+- ``nodes``: IoT nodes in total (a Python step and ~250 bytes of arrays per node, held all episode).
+- ``held``: packets whose arrival time is kept at once: the buffered ones (per relay at most its
+  buffer's worth, and at most its expected packets) plus those delivered (their latencies: at most
+  a link budget's worth per slot, and at most the packets generated). 8 bytes each.
 - ``switches``: bursty on/off switches (drawn one at a time): ``2 horizon / (on + off)`` per relay.
 - ``migration``: expected migrations x relays (each migration picks among the active clusters).
 - ``slots``: decisions, at most ``horizon_s / slot_s`` (one planner call and trace row each).
@@ -38,8 +42,9 @@ from simulator.scenario_model import (
 class Limits:
     """Budget per scenario; raise one deliberately (``collector-sim run --max-packets``)."""
 
-    max_packets: float = 5e6  # ~550 MB at ~110 bytes a draw; large.yaml draws 0.8e6, training worlds <= 2.5e6
-    max_nodes: int = 250_000  # ~150 bytes of per-node state and a Python step each; large.yaml has 1,000
+    max_packets: float = 4e8  # about a minute of drawing (~0.15 us a draw); city.yaml draws 1.6e8
+    max_nodes: int = 1_500_000  # ~250 bytes of per-node state and a Python step each; city.yaml has 1,000,000
+    max_held_packets: float = 5e7  # arrival times of buffered and delivered packets, 8 bytes each: 400 MB
     max_switches: float = 2e6
     max_migration_work: float = 2e7
     max_slots: float = 5e5  # ~1 min and ~400 MB of trace at 20 relays; the shipped files have <= 8,640
@@ -64,6 +69,7 @@ class Work:
     slots: float
     relays: int
     range_cells: float
+    held: float = 0.0  # packets whose arrival time may be kept at once (buffered + delivered)
 
     @property
     def migration_work(self) -> float:
@@ -127,13 +133,22 @@ def estimate(s: Scenario) -> Work:
         for c in s.clusters
         if isinstance(c.traffic, BurstyTraffic)
     )
+    slots = math.floor(h / s.slot_s)
+    packets = sum(t * m for t, (m, _) in zip(node_time, rates))
+    buffered = sum(
+        c.count * min((c.buffer_bits or s.relays.buffer_bits) // c.packet_bits, t * m / max(c.count, 1))
+        for c, t, (m, _) in zip(s.clusters, node_time, rates)
+    )
+    smallest = min(c.packet_bits for c in s.clusters)
+    delivered = min(packets, slots * (s.link.rate_bps * s.slot_s / smallest + 1))
     return Work(
+        held=buffered + delivered,
         nodes=sum(c.count * c.nodes for c in s.clusters),
-        packets=sum(t * m for t, (m, _) in zip(node_time, rates)),
+        packets=packets,
         draws=draws,
         switches=switches,
         migrations=mig * sum(node_time),
-        slots=math.floor(h / s.slot_s),
+        slots=slots,
         relays=k,
         range_cells=k * _disk_cells(s.link.range_cells),
     )
@@ -168,7 +183,15 @@ def problems(s: Scenario, limits: Limits = DEFAULT_LIMITS) -> tuple[Work, list[s
         out.append(
             f"clusters[{i}].traffic: the traffic would draw about {_g(w.draws)} packets (nodes x peak rate x time "
             f"active; about {_g(w.packets)} kept at the mean rate), over the budget of {_g(limits.max_packets)} "
-            f"packets (--max-packets raises it; about 110 bytes each)"
+            f"packets (--max-packets raises it; about 0.15 us of drawing each)"
+        )
+    if w.held > limits.max_held_packets:
+        per = [c.count * ((c.buffer_bits or s.relays.buffer_bits) // c.packet_bits) for c in s.clusters]
+        i = _biggest(per)
+        out.append(
+            f"clusters[{i}].buffer_bits: up to {_g(w.held)} packets buffered or delivered (buffers of packets, "
+            f"and link.rate_bps x slot per slot), whose arrival times are kept, over the budget of "
+            f"{_g(limits.max_held_packets)} (8 bytes each)"
         )
     if w.migration_work > limits.max_migration_work:
         out.append(

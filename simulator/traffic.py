@@ -259,47 +259,47 @@ def build_traffic(scenario: Scenario, seed: int | None = None, blocks_per_chunk:
         start_pos[first_node[k]:first_node[k + 1]] = _disk_points(node_rng, r.nodes, centres[k], r.radius_m)
 
     # Migration: per node, Poisson switch times and a uniformly chosen other active cluster. The
-    # draws are scalar (a few per migration); the new positions are computed together afterwards.
+    # draws are scalar (a few per migration), node by node for the nodes that migrate at all; the
+    # memberships and new positions are then assembled together.
     mig_rate = scenario.migration.rate_per_node_per_h / 3600.0
-    seq_cluster, seq_start, switch_time, switch_start = [], [0], [], [0]
-    seg_t0, seg_t1 = [], []  # each membership's time span
-    moved_r, moved_a = [], []  # polar draws of each migration's new position, in membership order
     alive = np.maximum(horizon - birth, 0.0)  # a cluster may appear after the horizon: never born
     counts = mig_rng.poisson(mig_rate * alive) if mig_rate > 0 else np.zeros(n, int)
     active_list, radius = active_from.tolist(), [r.radius_m for r in relays]
-    for cur, c, born in zip(home.tolist(), counts.tolist(), birth.tolist()):
-        seq_cluster.append(cur)
-        seg_t0.append(born)
-        for t in np.sort(mig_rng.uniform(born, horizon, size=c)).tolist() if c else ():
+    switches = np.zeros(n, dtype=np.int64)
+    new_cluster, switch_time, moved_r, moved_a = [], [], [], []  # node-major, switch by switch
+    for node in np.flatnonzero(counts).tolist():
+        cur, born = int(home[node]), float(birth[node])
+        for t in np.sort(mig_rng.uniform(born, horizon, size=int(counts[node]))).tolist():
             options = [k for k, a in enumerate(active_list) if a <= t and k != cur]
             if not options:
                 continue
             cur = options[int(mig_rng.integers(len(options)))]
-            seq_cluster.append(cur)
+            new_cluster.append(cur)
             moved_r.append(radius[cur] * np.sqrt(mig_rng.uniform()))
             moved_a.append(mig_rng.uniform(0, 2 * np.pi))
             switch_time.append(t)
-            seg_t1.append(t)
-            seg_t0.append(t)
-        seg_t1.append(horizon)
-        seq_start.append(len(seq_cluster))
-        switch_start.append(len(switch_time))
-    first = np.zeros(len(seq_cluster), dtype=bool)
-    first[seq_start[:-1]] = True  # each node's first membership: its start position
-    seq_pos = np.empty((len(seq_cluster), 2))
+            switches[node] += 1
+    seq_start_a = np.concatenate([[0], np.cumsum(1 + switches)]).astype(np.int64)
+    switch_start_a = np.concatenate([[0], np.cumsum(switches)]).astype(np.int64)
+    switch_time_a = np.asarray(switch_time, dtype=float)
+    first = np.zeros(seq_start_a[-1], dtype=bool)
+    first[seq_start_a[:-1]] = True  # each node's first membership: its start position
+    later = np.flatnonzero(~first)  # the memberships a migration starts, node-major
+    seq_cluster_a = np.repeat(home, 1 + switches).astype(np.int64)
+    seq_cluster_a[later] = np.asarray(new_cluster, dtype=np.int64)
+    t0 = np.repeat(birth, 1 + switches).astype(float)
+    t0[later] = switch_time_a
+    t1 = np.full(len(t0), float(horizon))
+    t1[later - 1] = switch_time_a  # a membership ends where the node's next one starts
+    t1 = np.maximum(t1, t0)  # never born (after the horizon): an empty span
+    seq_pos = np.empty((len(seq_cluster_a), 2))
     seq_pos[first] = start_pos
     if moved_r:
         r_, a_ = np.asarray(moved_r), np.asarray(moved_a)
-        seq_pos[~first] = centres[np.asarray(seq_cluster)[~first]] + np.column_stack([r_ * np.cos(a_), r_ * np.sin(a_)])
-    seq_cluster_a = np.asarray(seq_cluster, dtype=np.int64)
-    seq_start_a = np.asarray(seq_start, dtype=np.int64)
-    switch_time_a = np.asarray(switch_time, dtype=float)
-    switch_start_a = np.asarray(switch_start, dtype=np.int64)
+        seq_pos[later] = centres[seq_cluster_a[later]] + np.column_stack([r_ * np.cos(a_), r_ * np.sin(a_)])
 
     # Packets: drawn lazily, block by block (simulator/traffic_blocks.py), each membership at its
     # cluster's largest rate over its time span, thinned to rate(t) / max rate.
-    t0 = np.asarray(seg_t0, dtype=float)
-    t1 = np.maximum(np.asarray(seg_t1, dtype=float), t0)  # never born (after the horizon): an empty span
     blocks = PacketBlocks([r.rate for r in relays], np.array([r.max_rate for r in relays]), seq_cluster_a, t0, t1,
                           horizon, pkt_seed)
 

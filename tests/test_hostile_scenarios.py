@@ -230,6 +230,7 @@ def test_shipped_scenarios_and_training_worlds_are_within_the_limits():
 
     for path in sorted((ROOT / "scenarios").glob("*.yaml")):
         w = estimate(load_scenario(path))
-        assert w.draws < DEFAULT_LIMITS.max_packets / 4, path
+        assert w.draws < DEFAULT_LIMITS.max_packets / 2, path  # city.yaml: 0.39 of it
+        assert w.nodes <= DEFAULT_LIMITS.max_nodes and w.held < DEFAULT_LIMITS.max_held_packets / 2, path
     for seed in range(200):
         random_world(np.random.default_rng(seed))  # parse_scenario checks bounds and budget
