@@ -33,3 +33,20 @@ def test_ray_backend_equals_local(tmp_path):
     for name in ("results.csv", "summary.csv", "summary.json", "report.md"):
         assert (on_ray / name).read_text() == (local / name).read_text(), name
     assert sum(r["status"] == "failed" for r in b.records) == 2 * 3
+
+
+@pytest.mark.parametrize("address, code, says", [
+    ("headnode", 2, "--ray-address 'headnode': expected HOST:PORT"),
+    ("127.0.0.1:{free}", 1, "nothing answers at --ray-address 127.0.0.1:{free}"),
+])
+def test_a_bad_or_dead_ray_address_is_one_clear_error(tmp_path, address, code, says):
+    """A typo in --ray-address fails at once (Ray itself would retry connecting for minutes)."""
+    from tests.ray_cluster import free_port
+    from tests.support import run_cli, short_copy
+
+    port = str(free_port())  # nothing listens there
+    address, says = address.replace("{free}", port), says.replace("{free}", port)
+    r = run_cli("compare", short_copy(tmp_path, "static.yaml", 300), "--planners", "greedy", "--seeds", 1,
+                "--out", tmp_path / "o", "-q", "--backend", "ray", "--ray-address", address, timeout=60)
+    assert r.returncode == code and says in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not list((tmp_path / "o").glob("episodes/*.json"))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import socket
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Iterable, Iterator
@@ -13,6 +14,9 @@ from simulator.app.compare.plan import EpisodeSpec, PlanError
 from simulator.app.compare.worker import crashed_record, init_worker, run_spec
 
 RAY_LOCAL_CPUS = 2
+RAY_IN_FLIGHT_PER_CPU = 2  # queued per cluster CPU, so each node has its next episode at hand
+RAY_RETRIES = 1  # a task whose worker or node died runs once more before it counts as failed
+RAY_CONNECT_TIMEOUT_S = 10
 
 
 class BackendError(RuntimeError):
@@ -98,14 +102,67 @@ def ray_module():
     return ray
 
 
+def _host_port(address: str) -> tuple[str, int] | None:
+    """(host, port) of a ``HOST:PORT`` address, None for ``auto`` and ``ray://...``; PlanError otherwise."""
+    if address == "auto" or address.startswith("ray://"):
+        return None
+    host, sep, port = address.rpartition(":")
+    host = host.strip("[]")  # [::1]:6379
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise PlanError(f"--ray-address {address!r}: expected HOST:PORT (the address `ray start --head` prints, "
+                        "e.g. 10.0.0.5:6379), auto (the cluster this machine is part of) or ray://HOST:10001")
+    return host, int(port)
+
+
+def check_ray_address(address: str | None) -> None:
+    """Refuse a malformed ``--ray-address`` before anything runs."""
+    if address is not None:
+        _host_port(address)
+
+
+def _check_reachable(address: str) -> None:
+    """Ray's own connect retries for minutes on an address where nothing listens: ask first."""
+    target = _host_port(address)
+    if target is None:
+        return
+    try:
+        socket.create_connection(target, timeout=RAY_CONNECT_TIMEOUT_S).close()
+    except OSError as e:
+        raise BackendError(f"nothing answers at --ray-address {address} ({e.strerror or e}): is the head node up? "
+                           "`ray start --head` prints the address to pass") from None
+
+
+def _in_flight_limit(ray, workers: int | None) -> int:
+    if workers:
+        return workers
+    return max(1, RAY_IN_FLIGHT_PER_CPU * int(ray.cluster_resources().get("CPU", 1)))
+
+
+def _ray_record(ray, ref, spec: EpisodeSpec) -> dict:
+    try:
+        return ray.get(ref)
+    except ray.exceptions.WorkerCrashedError:  # this episode killed its worker, on the retry too
+        return crashed_record(spec)
+    except Exception as e:  # run_spec catches planner errors; this is Ray itself
+        raise BackendError(f"a Ray task failed: {str(e).rstrip('.')}") from None
+
+
 def run_ray(specs: Iterable[EpisodeSpec], address: str | None, workers: int | None) -> Iterator[dict]:
     """The same episodes as Ray tasks. ``address=None`` starts a local Ray with ``workers`` (default
     2) CPUs; otherwise connects (``auto``, ``ray://host:10001``, ``host:6379``). Cluster nodes must
-    have collector-sim installed. Ray reuses worker processes, so planners stay cached there too."""
+    have collector-sim installed. Ray reuses worker processes, so planners stay cached there too.
+
+    At most ``workers`` episodes (default: two per cluster CPU) are in flight, submitted in the
+    sweep's order as others finish, so a long sweep holds few task references and the longest
+    episodes still start first. A task whose worker or node dies is retried once (RAY_RETRIES):
+    an episode on a node that went away reruns elsewhere, and one that kills its worker again
+    is failed as WorkerDied, as on the local pool."""
     import logging
 
     ray = ray_module()
-    specs = list(specs)
+    queue = iter(list(specs))
+    if address:
+        _check_reachable(address)
     started_here = not ray.is_initialized()
     try:
         if started_here:
@@ -115,25 +172,22 @@ def run_ray(specs: Iterable[EpisodeSpec], address: str | None, workers: int | No
             else:
                 ray.init(num_cpus=workers or RAY_LOCAL_CPUS, **opts)
     except Exception as e:
-        raise BackendError(f"could not start or reach Ray{f' at {address}' if address else ''}: {e}") from None
-    task = ray.remote(num_cpus=1, max_retries=0)(run_spec)
-    refs = []
+        where = f" at {address}" if address else ""
+        raise BackendError(f"could not start or reach Ray{where}: {str(e).strip().rstrip('.')}") from None
+    task = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(run_spec)
+    running: dict = {}  # task reference -> its episode
     try:
-        refs = [task.remote(s) for s in specs]
-        spec_of = dict(zip(refs, specs))
-        pending = list(refs)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
+        limit = _in_flight_limit(ray, workers)
+        while True:
+            while len(running) < limit and (spec := next(queue, None)) is not None:
+                running[task.remote(spec)] = spec
+            if not running:
+                return
+            done, _ = ray.wait(list(running), num_returns=1)
             for ref in done:
-                try:
-                    record = ray.get(ref)
-                except ray.exceptions.WorkerCrashedError:  # this episode killed its worker
-                    record = crashed_record(spec_of[ref])
-                except Exception as e:  # run_spec catches planner errors; this is Ray itself
-                    raise BackendError(f"a Ray task failed: {e}") from None
-                yield record
+                yield _ray_record(ray, ref, running.pop(ref))
     finally:
-        for ref in refs:
+        for ref in running:  # interrupted or failed: stop what is still running
             try:
                 ray.cancel(ref, force=True)
             except Exception:

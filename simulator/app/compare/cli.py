@@ -20,16 +20,16 @@ def compare(
     planners: str = typer.Option("greedy,tsp,random", "--planners", "-p", help="comma-separated planner names (or module:Class)"),
     seeds: int = typer.Option(10, "--seeds", "-n", help="paired seeds per scenario: scenario.seed + 0 .. N-1"),
     out: Path = typer.Option(..., "--out", "-o", help="output folder"),
-    workers: Optional[int] = typer.Option(None, "--workers", "-w", help="parallel processes (default: all cores; Ray local: 2)"),
+    workers: Optional[int] = typer.Option(None, "--workers", "-w", help="parallel processes (default: all cores; Ray local: 2; on a Ray cluster: episodes in flight, default 2 per cluster CPU)"),
     backend: str = typer.Option("local", "--backend", help="local (process pool) or ray"),
-    ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster to join (default: start a local one)"),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster to join: HEAD_IP:PORT as `ray start --head` prints it, auto, or ray://HOST:10001 (default: start a local Ray)"),
     reference: Optional[str] = typer.Option(None, "--reference", help="planner the others are compared with (default tsp, else the first)"),
     resume: bool = typer.Option(False, "--resume", help="continue a sweep in --out: run only the missing episodes"),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="with --resume, also rerun failed episodes"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Compare planners over scenarios x paired seeds: results.csv, summary.csv/json, report.md/html."""
-    from simulator.app.compare.backends import BackendError, ray_module
+    from simulator.app.compare.backends import BackendError, check_ray_address, ray_module
     from simulator.app.compare.plan import PlanError, build_plan, parse_planner_list
     from simulator.scenario import ScenarioError, load_scenario
 
@@ -43,6 +43,7 @@ def compare(
             raise PlanError(f"--backend {backend!r}: choose local or ray")
         if ray_address and backend != "ray":
             raise PlanError("--ray-address only applies with --backend ray")
+        check_ray_address(ray_address)
         if retry_failed and not resume:
             raise PlanError("--retry-failed only applies with --resume")
         if reference is None:
