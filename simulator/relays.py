@@ -16,7 +16,8 @@ membership (integers), so it does not depend on where the chunks end either.
 Profiling showed a sync costs ~4x less as a plain loop over the few packets of one slot, on
 Python lists, than as a dozen NumPy calls on tiny arrays, so the per-relay counters are lists;
 read-only NumPy views (``buffered_bits`` ...) are offered for analysis. The lists of a chunk's
-arrivals in time order are made only when a sync takes few enough packets to loop over them.
+arrivals in time order are made only when syncs take few enough packets to loop over them, and
+come often enough to repay making the lists; otherwise every sync runs vectorised over the relays.
 """
 
 from __future__ import annotations
@@ -30,7 +31,9 @@ from simulator.traffic import TrafficPlan
 from simulator.traffic_blocks import Chunk
 
 BULK_SYNC = 256  # arrivals in one sync above which relays are brought up to date all at once
-LIST_LIMIT = 1 << 19  # a chunk with more arrivals is never turned into lists (always synced at once)
+# A sync of all relays at once costs about as much as turning this many arrivals into the lists
+# the packet loop reads; the lists are made once light syncs look frequent enough to repay them.
+LIST_COST_SYNCS = 1000
 _NONE = np.zeros(0)
 
 
@@ -74,6 +77,7 @@ class RelayBank:
         self._arrival_time: list[float] | None = None  # the chunk in time order, made when needed
         self._arrival_relay: list[int] | None = None
         self._cursor = 0  # arrivals of the chunk taken in (a prefix of its time order)
+        self._previous = chunk.start_s
 
     def _retire(self) -> None:
         """Every arrival of the chunk is taken in: keep the buffered ones' times, let the chunk go."""
@@ -112,12 +116,18 @@ class RelayBank:
             return
         if t > self._horizon + 1e-6:
             raise ValueError(f"relays: cannot advance to {t} s, traffic was generated up to {self._horizon} s")
-        self.now = t
+        self._previous, self.now = max(self.now, self._chunk.start_s), t
         while t >= self._chunk.end_s:
             self._take_in(math.inf)
             self._retire()
             self._load(next(self._chunks))
         self._take_in(t)
+
+    def _lists_pay(self, t: float) -> bool:
+        """Would syncs as far apart as this one, over the rest of the chunk, repay making the lists?"""
+        gap = t - self._previous
+        left = min(self._chunk.end_s, self._horizon) - self._previous
+        return gap <= 0 or left / gap * LIST_COST_SYNCS >= len(self.times) - self._cursor
 
     def _take_in(self, t: float) -> None:
         start = self._cursor
@@ -130,7 +140,7 @@ class RelayBank:
         if end - start > BULK_SYNC:
             self._sync_bulk(t, end)
             return
-        if self._arrival_time is None and len(self.times) > LIST_LIMIT:  # a heavy chunk: stay vectorised
+        if self._arrival_time is None and not self._lists_pay(t):  # a heavy chunk: stay vectorised
             self._sync_bulk(t, end)
             return
         if self._arrival_time is None:

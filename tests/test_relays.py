@@ -1,4 +1,5 @@
-"""The relay bank's bulk sync (long gaps) gives exactly the state of the packet-by-packet loop."""
+"""The relay bank's bulk sync (long gaps, heavy traffic: vectorised over the relays) gives exactly the
+state of the packet-by-packet loop."""
 
 from __future__ import annotations
 
@@ -30,11 +31,12 @@ def test_bulk_sync_equals_the_packet_loop(world, steps, budget):
     for i, dt in enumerate(steps):
         t = min(t + dt, plan.horizon_s)
         bulk.sync(t)
-        saved, relays.BULK_SYNC = relays.BULK_SYNC, 10**12  # the loop only
+        saved = relays.BULK_SYNC, relays.LIST_COST_SYNCS
+        relays.BULK_SYNC, relays.LIST_COST_SYNCS = 10**12, 10**12  # the loop only, on lists
         try:
             loop.sync(t)
         finally:
-            relays.BULK_SYNC = saved
+            relays.BULK_SYNC, relays.LIST_COST_SYNCS = saved
         k = i % bulk.count
         assert bulk.collect(k, budget, t) == loop.collect(k, budget, t)
         assert _state(bulk) == _state(loop)
@@ -50,3 +52,16 @@ def test_a_late_first_look_takes_the_bulk_path_and_fills_buffers():
     assert len(plan.arrival_time) > relays.BULK_SYNC  # the bulk path ran
     assert bank.received_packets().sum() == len(plan.arrival_time)
     assert all(b <= c for b, c in zip(bank.buffered, bank.capacity_bits.tolist()))
+
+
+def test_heavy_traffic_stays_vectorised_and_light_traffic_loops():
+    """Lists of a chunk are made only when syncs are light and frequent enough to repay them."""
+    scenario = random_world(np.random.default_rng(5), horizon_s=6 * 3600.0)
+    plan = build_traffic(scenario)
+    light, heavy = RelayBank(plan), RelayBank(plan)
+    light.sync(1.0)
+    light.sync(2.0)
+    heavy.sync(plan.horizon_s / 2)
+    heavy.sync(plan.horizon_s)
+    assert light._arrival_time is not None and heavy._arrival_time is None
+    assert heavy.received_packets().sum() == len(plan.arrival_time)
