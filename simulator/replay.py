@@ -332,8 +332,8 @@ def write_replay(run_dir: str | Path, scenario: Scenario | None = None, *, sim: 
     """Write ``run_dir/replay.html`` (or ``out``) from the run's trace.csv and metrics.json.
 
     ``scenario`` defaults to ``run_dir/scenario.json``. ``sim``, the episode just run, gives its
-    traffic and exact times instead (no traffic drawn again, no millisecond rounding). Raises
-    ReplayError naming the file and the problem.
+    traffic plan and exact times instead (no millisecond rounding; the plan streams its packets
+    again, block by block, the same draws). Raises ReplayError naming the file and the problem.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
