@@ -15,14 +15,18 @@ ray = pytest.importorskip("ray", reason="the optional extra collector-sim[ray] i
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_ray_backend_equals_local(tmp_path):
+def test_ray_backend_equals_local(tmp_path, monkeypatch):
+    """Also when an episode kills its worker: on Ray it is retried once (RAY_RETRIES), kills the
+    retry's worker too and fails as WorkerDied, exactly as the local pool records it."""
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the local Ray's workers import the double
     paths = []
     for shipped in ("static.yaml", "migration.yaml"):
         text = (ROOT / "scenarios" / shipped).read_text().splitlines()
         p = tmp_path / shipped
         p.write_text("\n".join("horizon_s: 1800" if ln.startswith("horizon_s:") else ln for ln in text) + "\n")
         paths.append(p)
-    plan = build_plan([(p, load_scenario(p)) for p in paths], ["greedy", "tsp", "no_such_planner"], 3)
+    suicidal = "tests.test_compare_doubles:SuicidalPlanner"  # exits its process on odd seeds
+    plan = build_plan([(p, load_scenario(p)) for p in paths], ["greedy", "tsp", "no_such_planner", suicidal], 3)
     local, on_ray = tmp_path / "local", tmp_path / "ray"
     a = run_sweep(plan, local, workers=2)
     b = run_sweep(plan, on_ray, backend="ray", workers=2)
@@ -32,8 +36,10 @@ def test_ray_backend_equals_local(tmp_path):
     publish(on_ray, plan, b.records, "tsp")
     for name in ("results.csv", "summary.csv", "summary.json", "report.md"):
         assert (on_ray / name).read_text() == (local / name).read_text(), name
-    assert sum(r["status"] == "failed" for r in b.records) == 2 * 3
-
+    died = [s for s in plan.specs if s.planner == suicidal and s.seed % 2 == 1]
+    assert died and sum(r["status"] == "failed" for r in b.records) == 2 * 3 + len(died)
+    assert sorted(r["seed"] for r in b.records if r["error"] and r["error"].startswith("WorkerDied")) == \
+        sorted(s.seed for s in died)
 
 @pytest.mark.parametrize("address, code, says", [
     ("headnode", 2, "--ray-address 'headnode': expected HOST:PORT"),
