@@ -164,10 +164,39 @@ class LookaheadPlanner(Planner):
     def plan(self, obs: Observation) -> tuple[int | None, bool, float]:
         """The best plan: (column index of its first stop, or None when no plan collects anything;
         whether it starts now rather than from a safe spot; its score)."""
+        scored = self.scores(obs)
+        if scored is None:
+            return None, False, NEG
+        cand, lead, value = scored
+        best = int(np.argmax(value))
+        row, col = divmod(best, value.shape[1])
+        if value[row, col] == NEG:
+            return None, False, NEG
+        return int(cand[lead[col]]), row == 0, float(value[row, col])
+
+    def first_stop_values(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per candidate (relay column indices, best ranked first): the score of the best plan
+        that heads for it now, and of the best plan that first parks on the nearest safe spot
+        (``NEG`` where no such plan fits the energy or collects anything)."""
+        scored = self.scores(obs)
+        if scored is None:
+            return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+        cand, lead, value = scored
+        now = np.full(len(cand), NEG)
+        later = np.full(len(cand), NEG)
+        np.maximum.at(now, lead, value[0])
+        if len(value) > 1:
+            np.maximum.at(later, lead, value[1:].max(axis=0))
+        return cand, now, later
+
+    def scores(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Every plan's score: (candidate relay columns, each plan column's first stop as an index
+        into them, scores (rows: started now, then after each wait; one column per sequence)), or
+        None when no relay is worth a plan."""
         rel = obs.relays
         k = len(rel.id)
         if k == 0:
-            return None, False, NEG
+            return None
         back_all = np.asarray(layout(obs).back, dtype=np.int64)
         rx = np.asarray(rel.x, dtype=np.int64)
         ry = np.asarray(rel.y, dtype=np.int64)
@@ -205,7 +234,7 @@ class LookaheadPlanner(Planner):
         cand = cand[score[cand] > 0]
         n = len(cand)
         if n == 0:
-            return None, False, NEG
+            return None
 
         # rows: the plan started now from here, then parked w slots at the nearest safe spot
         home_waits = list(self.waits) if on_safe else [0, *self.waits]
@@ -290,11 +319,7 @@ class LookaheadPlanner(Planner):
         value = np.where(net >= 0, net / np.maximum(energy, 1e-12), net)
         value[(slots > cap_slots[:, None]) | (bits <= 0)] = NEG
         value[0, ~(here[cand] + back < cap_slots[0])[lead]] = NEG  # greedy's guard on a plan started now
-        best = int(np.argmax(value))
-        row, col = divmod(best, value.shape[1])
-        if value[row, col] == NEG:
-            return None, False, NEG
-        return int(cand[lead[col]]), row == 0, float(value[row, col])
+        return cand, lead, value
 
     # --- the contract --------------------------------------------------------------------------
 

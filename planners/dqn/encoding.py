@@ -150,15 +150,16 @@ def candidates(obs: Observation) -> np.ndarray:
     return np.array(_candidate_order(_fills(obs), t, row), dtype=np.int64)
 
 
-def encode_targets(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Features, action mask (park + one per candidate) and the candidates' relay column indices."""
+def encode_targets(obs: Observation, order: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Features, action mask (park + one per candidate) and the candidates' relay column indices:
+    the fullest relays, or the first ``CANDIDATES`` of ``order`` (relay column indices) if given."""
     t, row = layout_of(obs).row(obs)
     per_slot, fill = slot_energy(obs), _fills(obs)
     g = _inputs(obs, t, row, fill, per_slot, allowed_flags(obs))
     values = global_features(SCALAR, g)
     mask = np.zeros(N_TARGET_ACTIONS, dtype=bool)
     mask[PARK] = True
-    cand = _candidate_order(fill, t, row)
+    cand = _candidate_order(fill, t, row) if order is None else [int(i) for i in order[:CANDIDATES]]
     rel = obs.relays
     steps, buffered, capacity, slot_s = t.relay_steps[row], rel.buffered_bits, rel.capacity_bits, obs.slot_s
     for j, i in enumerate(cand):

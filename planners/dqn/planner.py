@@ -15,7 +15,8 @@ import torch
 from planners.base import Planner, SeededPlanner
 from planners.navigation import decision
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
-from planners.dqn.encoding import encode_moves, encode_moves_batch, encode_targets, encode_targets_batch
+from planners.dqn.encoding import encode_moves, encode_moves_batch
+from planners.dqn.target_encodings import target_encoding
 from planners.dqn.macro import Macro, macro_for
 from planners.dqn.network import QNetwork
 from simulator.moves import MOVE_ORDER
@@ -120,13 +121,14 @@ class DQNTargetPlanner(_Learned):
 
     def __init__(self, model: str | Path | None = None, threads: int = 1):
         super().__init__(model, threads)
+        self.encoding = target_encoding(self.meta["encoding_version"])
         self.macro: Macro | None = None
 
     def reset(self, seed: int | None = None) -> None:
         self.macro = None
 
     def _choose(self, obs: Observation) -> Macro:
-        features, mask, cand = encode_targets(obs)
+        features, mask, cand = self.encoding.encode(obs)
         action = int(self._best(features[None], mask[None])[0])
         return macro_for(action, cand, obs)
 
@@ -146,7 +148,7 @@ class DQNTargetPlanner(_Learned):
         forward pass; this planner's own macro is left as it was."""
         if not observations:
             return []
-        features, mask, cands = encode_targets_batch(observations)
+        features, mask, cands = self.encoding.encode_batch(observations)
         actions = self._best(features, mask)
         out = []
         for obs, action, cand in zip(observations, actions, cands):

@@ -12,30 +12,33 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION, encode_targets
+from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_VERSION
 from planners.dqn.env import TARGET_ENV_ID, CollectorSimEnv
 from planners.dqn.macro import Macro, macro_for
+from planners.dqn.target_encodings import target_encoding
 from simulator.observation import Observation
 
 __all__ = ["TARGET_ENV_ID", "TargetEnv"]
 
 
 class TargetEnv(CollectorSimEnv):
-    encoding_version = TARGETS_VERSION
+    """``encoding``: the version of the target encoding the agent reads (planners.dqn.target_encodings)."""
 
-    def __init__(self, *args, gamma: float = 0.999, **kwargs):
+    def __init__(self, *args, gamma: float = 0.999, encoding: str = TARGETS_VERSION, **kwargs):
         self.gamma = gamma
+        self._encoding = target_encoding(encoding)
+        self.encoding_version = self._encoding.version
         self.candidates = np.zeros(0, dtype=np.int64)
         super().__init__(*args, **kwargs)
 
     def obs_dim(self) -> int:
-        return TARGETS_DIM
+        return self._encoding.dim
 
     def n_actions(self) -> int:
         return N_TARGET_ACTIONS
 
     def encode(self, obs: Observation):
-        features, mask, self.candidates = encode_targets(obs)
+        features, mask, self.candidates = self._encoding.encode(obs)
         return features, mask
 
     def step(self, action):

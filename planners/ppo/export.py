@@ -19,6 +19,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from planners.dqn.target_encodings import TARGET_ENCODINGS
 from planners.ppo.network import ActorMLP, actor_meta, write_actor
 
 ACTIVATION_NAMES = {nn.Tanh: "tanh", nn.ReLU: "relu"}
@@ -64,8 +65,17 @@ def export_model(model, stem: Path, command: list[str] | None = None, extra: dic
                                                     "ent_coef", "vf_coef", "learning_rate", "seed")
              if hasattr(model, k)}
     info = {"ppo": hyper, "num_timesteps": int(model.num_timesteps), **(extra or {})}
-    meta = actor_meta(tuple(l.out_features for l in net.hidden), net.activation, command or [], info)
+    meta = actor_meta(tuple(l.out_features for l in net.hidden), net.activation, command or [], info,
+                      _encoding_of(model.observation_space.shape[0]))
     return write_actor(net, meta, Path(stem))
+
+
+def _encoding_of(obs_dim: int) -> str:
+    """The target encoding a policy of that input width reads (their widths differ)."""
+    found = [v for v, e in TARGET_ENCODINGS.items() if e.dim == obs_dim]
+    if len(found) != 1:
+        raise ValueError(f"a policy with {obs_dim} inputs reads no known target encoding")
+    return found[0]
 
 
 def _plain(v):

@@ -21,7 +21,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, model_files, read_json, read_tensors, save_tensors
-from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
+from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_VERSION
+from planners.dqn.target_encodings import TARGET_ENCODINGS
 from simulator import atomic
 
 FORMAT = "collector-sim-ppo/1"
@@ -52,13 +53,14 @@ class ActorMLP(nn.Module):
         return np.where(mask, logits, -np.inf).argmax(axis=1)
 
 
-def actor_meta(hidden: tuple[int, ...], activation: str, command: list[str], extra: dict | None = None) -> dict:
+def actor_meta(hidden: tuple[int, ...], activation: str, command: list[str], extra: dict | None = None,
+               encoding: str = TARGETS_VERSION) -> dict:
     return {
         "format": FORMAT,
         "kind": "targets",
         "algorithm": "MaskablePPO (sb3-contrib), actor only",
-        "encoding_version": TARGETS_VERSION,
-        "obs_dim": TARGETS_DIM,
+        "encoding_version": encoding,
+        "obs_dim": TARGET_ENCODINGS[encoding].dim,
         "n_actions": N_TARGET_ACTIONS,
         "hidden": list(hidden),
         "activation": activation,
@@ -77,10 +79,11 @@ def write_actor(net: ActorMLP, meta: dict, stem: Path) -> tuple[Path, Path]:
 
 def _meta(info: Path) -> dict:
     meta = read_json(info, FORMAT, "collector-sim PPO model")
-    if meta.get("encoding_version") != TARGETS_VERSION:
-        raise CheckpointError(f"{info}: encoding_version {meta.get('encoding_version')!r} does not match this "
-                              f"code's {TARGETS_VERSION!r}; retrain the model")
-    for key, want in (("obs_dim", TARGETS_DIM), ("n_actions", N_TARGET_ACTIONS)):
+    encoding = TARGET_ENCODINGS.get(meta.get("encoding_version"))
+    if encoding is None:
+        raise CheckpointError(f"{info}: encoding_version {meta.get('encoding_version')!r} is not one this code "
+                              f"knows ({', '.join(sorted(TARGET_ENCODINGS))}); retrain the model")
+    for key, want in (("obs_dim", encoding.dim), ("n_actions", N_TARGET_ACTIONS)):
         if meta.get(key) != want:
             raise CheckpointError(f"{info}: {key} {meta.get(key)!r}, this code expects {want}")
     if meta.get("activation") not in ACTIVATIONS:

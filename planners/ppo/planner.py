@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from planners.dqn.planner import DQNTargetPlanner
+from planners.dqn.target_encodings import target_encoding
 from planners.ppo.network import read_actor
 
 MODELS = Path(__file__).parent / "models"
@@ -33,6 +34,7 @@ class PPOTargetPlanner(DQNTargetPlanner):
         self.model_path = Path(model) if model is not None else MODELS / self.default_model
         self.net, self.meta, _ = read_actor(self.model_path)
         self.model_version = f"{self.meta['encoding_version']}@ppo-{self.model_path.stem}"
+        self.encoding = target_encoding(self.meta["encoding_version"])
         self.macro = None
 
     def _best(self, features: np.ndarray, mask: np.ndarray) -> np.ndarray:

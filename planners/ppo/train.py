@@ -43,6 +43,8 @@ from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from planners.dqn.encoding import TARGETS_VERSION
+from planners.dqn.target_encodings import TARGET_ENCODINGS
 from planners.dqn.target_env import TargetEnv
 from planners.ppo.export import export_model
 from simulator import atomic
@@ -70,6 +72,7 @@ class PPOSpec:
     clip: float = 0.2
     hidden: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
+    encoding: str = TARGETS_VERSION  # the target encoding (planners.dqn.target_encodings)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -127,7 +130,7 @@ def make_vec_env(spec: PPOSpec, stats: dict) -> DummyVecEnv:
     def one():
         env = TargetEnv(None, window_s=spec.window_s, end_window_p=spec.end_window_p, reward=spec.reward,
                         energy_price=spec.energy_price, drop_penalty=spec.drop_penalty,
-                        world_episodes=spec.world_episodes, hover=spec.hover)
+                        world_episodes=spec.world_episodes, hover=spec.hover, encoding=spec.encoding)
         return MaskedEnv(env, plan, stats)
 
     return DummyVecEnv([one for _ in range(spec.envs)])
@@ -212,6 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hidden", default=",".join(map(str, d.hidden)))
     ap.add_argument("--activation", default=d.activation, choices=["tanh", "relu"])
     ap.add_argument("--hover", default="random", choices=["random", "always", "never"])
+    ap.add_argument("--encoding", default=d.encoding, choices=sorted(TARGET_ENCODINGS))
     args = ap.parse_args(argv)
     if (args.out / "ppo.zip").exists():
         print(f"error: --out {args.out}: already holds a run", file=sys.stderr)

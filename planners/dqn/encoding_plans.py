@@ -1,0 +1,74 @@
+"""The ``plans`` encoding of the target-picking planners: ``targets`` plus what a planner foresees.
+
+The ``targets`` encoding (``planners.dqn.encoding.encode_targets``) describes each candidate relay
+as it is now: its fill, its inflow, how far it is. What it leaves to the network is the arithmetic
+of a trip: what there will be to collect on arrival, what the way back costs, what waiting first
+would gain. ``lookahead`` (``planners.lookahead``) does that arithmetic for every short plan; this
+encoding hands its per-candidate results to the network, so a learner starts from a good planner's
+judgement and learns where to depart from it (how long to keep parking, which tour pays over a
+whole day) instead of rediscovering bits-per-joule bookkeeping from rewards.
+
+Candidates: lookahead's own candidates, ranked by its round-trip value over every relay (bits on
+arrival plus overflow risk, per slot of the trip), so with 50 relays the network sees the 8 that
+are worth a trip, not the 8 fullest. Then per candidate, after the 14 ``targets`` features:
+
+- the score of the best plan that heads for it now, as a share of the best plan's score;
+- the same for the best plan that first parks on the nearest safe spot;
+- whether it is the first stop of lookahead's best plan, started now.
+
+and two global features: the best plan parks first; some plan collects anything. Shares are 0 where
+no such plan fits the energy or the plan loses data on balance. Scores are bits per joule of one
+observation, so shares are comparable across worlds. Lookahead is stateless and deterministic, so
+this encoding is a pure function of the observation, like the others.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from planners.dqn.encoding import CANDIDATES, TARGETS_DIM, encode_targets
+from planners.lookahead import LookaheadPlanner
+from simulator.observation import Observation
+
+__all__ = ["PLANS_DIM", "PLANS_VERSION", "encode_plans", "encode_plans_batch"]
+
+PLANS_VERSION = "plans-v1"
+PLAN_FEATURES = 3  # per candidate: share now, share after parking, lookahead's pick
+PLAN_GLOBAL = 2  # the best plan parks first; some plan collects
+PLANS_DIM = TARGETS_DIM + CANDIDATES * PLAN_FEATURES + PLAN_GLOBAL
+
+_FORESIGHT = LookaheadPlanner()
+
+
+def _shares(values: np.ndarray, best: float) -> np.ndarray:
+    return np.where(values > 0, values / best, 0.0) if best > 0 else np.zeros_like(values)
+
+
+def encode_plans(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Features (PLANS_DIM,), the action mask (park + one per candidate) and the candidates'
+    relay column indices, as ``encode_targets`` returns them."""
+    cand, now, later = _FORESIGHT.first_stop_values(obs)
+    features, mask, cand = encode_targets(obs, order=cand)
+    best = float(max(now.max(initial=0.0), later.max(initial=0.0)))
+    extra = np.zeros(CANDIDATES * PLAN_FEATURES + PLAN_GLOBAL, dtype=np.float32)
+    n = len(cand)
+    per = extra[: CANDIDATES * PLAN_FEATURES].reshape(CANDIDATES, PLAN_FEATURES)
+    per[:n, 0] = _shares(now, best)
+    per[:n, 1] = _shares(later, best)
+    if best > 0:
+        now_best = now.max(initial=0.0) >= best
+        if now_best:
+            per[int(np.argmax(now)), 2] = 1.0
+        extra[-2] = not now_best
+        extra[-1] = 1.0
+    return np.concatenate([features, extra]), mask, cand
+
+
+def encode_plans_batch(observations: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """``encode_plans`` of every observation (lookahead scores one observation at a time)."""
+    rows = [encode_plans(o) for o in observations]
+    if not rows:
+        return np.zeros((0, PLANS_DIM), dtype=np.float32), np.zeros((0, 1 + CANDIDATES), dtype=bool), []
+    return np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows]), [r[2] for r in rows]
