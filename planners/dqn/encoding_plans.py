@@ -32,7 +32,7 @@ from planners.dqn.encoding import CANDIDATES, TARGETS_DIM, encode_targets
 from planners.lookahead import LookaheadPlanner
 from simulator.observation import Observation
 
-__all__ = ["PLANS_DIM", "PLANS_VERSION", "encode_plans", "encode_plans_batch"]
+__all__ = ["PLANS_DIM", "PLANS_VERSION", "encode_plans", "encode_plans_batch", "foreseen_best", "plan_features"]
 
 PLANS_VERSION = "plans-v1"
 PLAN_FEATURES = 3  # per candidate: share now, share after parking, lookahead's pick
@@ -46,9 +46,21 @@ def _shares(values: np.ndarray, best: float) -> np.ndarray:
     return np.where(values > 0, values / best, 0.0) if best > 0 else np.zeros_like(values)
 
 
+def foreseen_best(obs: Observation) -> float:
+    """The score of lookahead's best plan (expected bits per joule; 0 if no plan collects)."""
+    _, now, later = _FORESIGHT.first_stop_values(obs)
+    return float(max(now.max(initial=0.0), later.max(initial=0.0)))
+
+
 def encode_plans(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Features (PLANS_DIM,), the action mask (park + one per candidate) and the candidates'
     relay column indices, as ``encode_targets`` returns them."""
+    features, mask, cand, _ = plan_features(obs)
+    return features, mask, cand
+
+
+def plan_features(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``encode_plans`` and the best plan's score (``foreseen_best``), from one lookahead pass."""
     cand, now, later = _FORESIGHT.first_stop_values(obs)
     features, mask, cand = encode_targets(obs, order=cand)
     best = float(max(now.max(initial=0.0), later.max(initial=0.0)))
@@ -63,7 +75,7 @@ def encode_plans(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             per[int(np.argmax(now)), 2] = 1.0
         extra[-2] = not now_best
         extra[-1] = 1.0
-    return np.concatenate([features, extra]), mask, cand
+    return np.concatenate([features, extra]), mask, cand, best
 
 
 def encode_plans_batch(observations: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:

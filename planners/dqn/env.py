@@ -38,7 +38,7 @@ from simulator.traffic import build_traffic
 
 ENV_ID = "collector_sim/CollectorSim-v0"
 TARGET_ENV_ID = "collector_sim/CollectorSimTargets-v0"
-REWARDS = ("paper", "efficiency")
+REWARDS = ("paper", "efficiency", "relative")  # "relative": the target env only (planners.dqn.target_env)
 _RUN = RunSpec()  # the reward and window defaults are the training run's (planners/dqn/config.py)
 
 
@@ -53,6 +53,7 @@ def as_scenario(value: Scenario | str | Path) -> Scenario:
 class CollectorSimEnv(gym.Env):
     metadata = {"render_modes": []}
     encoding_version = MOVES_VERSION
+    relative_price = False  # the "relative" reward needs lookahead's plans (TargetEnv)
 
     def __init__(
         self,
@@ -69,6 +70,8 @@ class CollectorSimEnv(gym.Env):
     ):
         if reward not in REWARDS:
             raise ValueError(f"reward: must be one of {REWARDS}, got {reward!r}")
+        if reward == "relative" and not self.relative_price:
+            raise ValueError("reward: 'relative' prices energy by lookahead's plans, which only the target env has")
         if window_s is not None and window_s <= 0:
             raise ValueError(f"window_s: must be positive, got {window_s}")
         self.scenario = as_scenario(scenario) if scenario is not None else None
@@ -162,9 +165,10 @@ class CollectorSimEnv(gym.Env):
         self.obs = sim.step(move)
         if self.reward_mode == "paper":
             return float(sim.last_reward)
+        # "efficiency" and "relative" differ only in the price of energy (_energy_cost)
         used, dropped = sim.energy_used_j, sim.bank.dropped_total_bits
         r = sim.last_bits / self._cap_ref
-        r -= self.energy_price * (used - self._used) / sim.move_j
+        r -= self._energy_cost(used - self._used)
         r -= self.drop_penalty * (dropped - self._dropped) / self._cap_ref
         self._used, self._dropped = used, dropped
         if sim.depleted:
@@ -172,6 +176,10 @@ class CollectorSimEnv(gym.Env):
         elif sim.done and self._at_horizon():
             r -= float(sim.bank.buffered_total_bits) / self._cap_ref
         return r
+
+    def _energy_cost(self, joules: float) -> float:
+        """The efficiency reward's price of ``joules``, in buffer-fulls: ``energy_price`` per move-slot."""
+        return self.energy_price * joules / self.sim.move_j
 
     def _at_horizon(self) -> bool:
         return self.sim.stop_s >= self.sim.scenario.horizon_s - 1e-9

@@ -6,6 +6,12 @@ slots' rewards; ``info["elapsed_slots"]`` (simulated time in slots, recharges in
 counts the slots flown) and ``info["discounted_reward"]`` (each slot's reward discounted by the
 per-slot ``gamma`` to the power of its start time in slots) let a learner treat macros of
 different lengths correctly (an SMDP).
+
+The ``relative`` reward is the efficiency reward with energy priced at ``price_share`` of the
+bits per joule lookahead foresees (the mean, over this episode's decisions so far, of its best
+plan's score; ``planners.dqn.encoding_plans.foreseen_best``). Maximising bits - price x energy
+gives the best bits per joule when the price is that best ratio (Dinkelbach 1967); a fixed price
+per move-slot is right for one kind of world only (docs/dqn.md, "Rewards").
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_VERSION
+from planners.dqn.encoding_plans import PLANS_VERSION, foreseen_best, plan_features
 from planners.dqn.env import TARGET_ENV_ID, CollectorSimEnv
 from planners.dqn.macro import Macro, macro_for
 from planners.dqn.target_encodings import target_encoding
@@ -24,8 +31,15 @@ __all__ = ["TARGET_ENV_ID", "TargetEnv"]
 class TargetEnv(CollectorSimEnv):
     """``encoding``: the version of the target encoding the agent reads (planners.dqn.target_encodings)."""
 
-    def __init__(self, *args, gamma: float = 0.999, encoding: str = TARGETS_VERSION, **kwargs):
+    relative_price = True
+
+    def __init__(self, *args, gamma: float = 0.999, encoding: str = TARGETS_VERSION, price_share: float = 0.5,
+                 **kwargs):
+        if not 0 <= price_share <= 10:
+            raise ValueError(f"price_share: must be in [0, 10], got {price_share}")
         self.gamma = gamma
+        self.price_share = price_share
+        self._foreseen = [0.0, 0]  # sum and count of the positive best-plan scores this episode
         self._encoding = target_encoding(encoding)
         self.encoding_version = self._encoding.version
         self.candidates = np.zeros(0, dtype=np.int64)
@@ -38,8 +52,25 @@ class TargetEnv(CollectorSimEnv):
         return N_TARGET_ACTIONS
 
     def encode(self, obs: Observation):
-        features, mask, self.candidates = self._encoding.encode(obs)
+        if self._encoding.version == PLANS_VERSION:
+            features, mask, self.candidates, best = plan_features(obs)
+        else:
+            features, mask, self.candidates = self._encoding.encode(obs)
+            best = foreseen_best(obs) if self.reward_mode == "relative" else 0.0
+        if best > 0:
+            self._foreseen[0] += best
+            self._foreseen[1] += 1
         return features, mask
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._foreseen = [0.0, 0]
+        return super().reset(seed=seed, options=options)
+
+    def _energy_cost(self, joules: float) -> float:
+        if self.reward_mode != "relative":
+            return super()._energy_cost(joules)
+        total, count = self._foreseen
+        return self.price_share * (total / count if count else 0.0) * joules / self._cap_ref
 
     def step(self, action):
         self._check_running()

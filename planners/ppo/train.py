@@ -73,6 +73,7 @@ class PPOSpec:
     hidden: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
     encoding: str = TARGETS_VERSION  # the target encoding (planners.dqn.target_encodings)
+    price_share: float = 0.5  # the relative reward's price, a share of lookahead's foreseen bits/J
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -130,7 +131,8 @@ def make_vec_env(spec: PPOSpec, stats: dict) -> DummyVecEnv:
     def one():
         env = TargetEnv(None, window_s=spec.window_s, end_window_p=spec.end_window_p, reward=spec.reward,
                         energy_price=spec.energy_price, drop_penalty=spec.drop_penalty,
-                        world_episodes=spec.world_episodes, hover=spec.hover, encoding=spec.encoding)
+                        world_episodes=spec.world_episodes, hover=spec.hover, encoding=spec.encoding,
+                        price_share=spec.price_share)
         return MaskedEnv(env, plan, stats)
 
     return DummyVecEnv([one for _ in range(spec.envs)])
@@ -210,12 +212,13 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("steps", "seed", "envs", "n_steps", "batch", "epochs", "world_episodes"):
         ap.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
     for name in ("window_s", "end_window_p", "energy_price", "drop_penalty", "gamma", "gae_lambda", "lr",
-                 "ent_coef", "clip"):
+                 "ent_coef", "clip", "price_share"):
         ap.add_argument("--" + name.replace("_", "-"), type=float, default=getattr(d, name))
     ap.add_argument("--hidden", default=",".join(map(str, d.hidden)))
     ap.add_argument("--activation", default=d.activation, choices=["tanh", "relu"])
     ap.add_argument("--hover", default="random", choices=["random", "always", "never"])
     ap.add_argument("--encoding", default=d.encoding, choices=sorted(TARGET_ENCODINGS))
+    ap.add_argument("--reward", default=d.reward, choices=["efficiency", "relative"])
     args = ap.parse_args(argv)
     if (args.out / "ppo.zip").exists():
         print(f"error: --out {args.out}: already holds a run", file=sys.stderr)
