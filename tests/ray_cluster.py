@@ -30,14 +30,15 @@ from pathlib import Path
 RAY = Path(sys.executable).with_name("ray")
 OBJECT_STORE_BYTES = 100 * 2**20  # Ray's floor is 75 MiB
 STOP_WAIT_S = 45  # a node drains for up to 30 s on SIGTERM
-# Waits for the cluster's nodes (run as a driver in a subprocess): prints the alive node ids.
+# Waits for the cluster's nodes (run as a driver in a subprocess): prints the alive node ids, the head's first.
 _WAIT_FOR_NODES = """
 import json, sys, time
 import ray
 ray.init(address=sys.argv[1], log_to_driver=False, logging_level="ERROR")
 deadline = time.monotonic() + float(sys.argv[3])
 while True:
-    alive = sorted(n["NodeID"] for n in ray.nodes() if n["Alive"])
+    alive = [n["NodeID"] for n in sorted(ray.nodes(), key=lambda n: "node:__internal_head__" not in n["Resources"])
+             if n["Alive"]]
     if len(alive) >= int(sys.argv[2]) or time.monotonic() > deadline:
         break
     time.sleep(0.2)
@@ -95,7 +96,7 @@ def _processes_mentioning(marker: str, groups: set[int]) -> list[tuple[int, str]
 class LocalRayCluster:
     """``LocalRayCluster.start(nodes=2)``: a head and ``nodes - 1`` worker nodes; ``address`` is
     the head's GCS (what ``--ray-address`` takes), ``env`` the environment a driver needs (the
-    token), ``node_ids`` the nodes that joined. ``node_env`` is added to every node's environment
+    token), ``node_ids`` the nodes that joined (the head's first). ``node_env`` is added to every node's environment
     (Ray workers inherit the node's, not the driver's)."""
 
     def __init__(self, temp_dir: Path, env: dict[str, str]):
@@ -163,6 +164,17 @@ class LocalRayCluster:
         self.node_ids = json.loads(probe.stdout.strip().splitlines()[-1])
         if len(self.node_ids) < nodes:
             raise RayUnavailable(f"only {len(self.node_ids)} of {nodes} Ray nodes joined {self.address} in time")
+
+    def lose_node(self, index: int) -> None:
+        """The node started ``index``-th (0 is the head) goes away at once, like a machine that
+        died: SIGKILL to its process group (its raylet and agents; its Ray workers, which Ray
+        puts in groups of their own, exit when their raylet is gone)."""
+        proc = self.processes[index]
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
 
     def stop(self) -> list[tuple[int, str]]:
         """Stop every node by the pid started here; returns the processes of this cluster that were

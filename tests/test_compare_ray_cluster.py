@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -152,3 +153,28 @@ def test_a_driver_without_the_cluster_token_gets_a_clear_error(cluster, tmp_path
     assert r.returncode == 1, r.stderr
     assert f"could not start or reach Ray at {cluster.address}" in r.stderr and "token" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_losing_a_worker_node_mid_sweep_changes_no_result(scenarios, local_sweep, cluster, tmp_path):
+    """The worker node dies (its process group SIGKILLed, like a machine gone) while one of its
+    episodes runs: Ray retries that task on the head, the sweep completes, the outputs are the
+    local backend's. Runs last: the cluster has one node afterwards."""
+    head, worker = cluster.node_ids
+    hold = cluster.probe_dir / f"hold-{worker}"  # the next episode on the worker node waits there
+    for old in cluster.probe_dir.glob("*.jsonl"):  # notes of the sweeps before this one
+        old.unlink()
+    hold.touch()
+    env = {**cluster.env, "PYTHONPATH": str(ROOT)}
+    sweep = Sweep(scenarios, tmp_path / "ray", env, "--backend", "ray", "--ray-address", cluster.address)
+    deadline = time.monotonic() + 120
+    while hold.exists():
+        assert sweep.proc.poll() is None and time.monotonic() < deadline, "no episode started on the worker node"
+        time.sleep(0.05)
+    held = [n for n in read_notes(cluster.probe_dir) if n["node"] == worker][-1]
+    cluster.lose_node(1)
+    out = sweep.result()
+
+    assert tree(out) == tree(local_sweep.result())
+    again = [n for n in read_notes(cluster.probe_dir)
+             if (n["planner"], n["seed"]) == (held["planner"], held["seed"]) and n["node"] == head]
+    assert again, f"the episode held on the lost node ({held}) did not rerun on the head"
