@@ -78,6 +78,9 @@ class RelayBank:
         self._arrival_relay: list[int] | None = None
         self._cursor = 0  # arrivals of the chunk taken in (a prefix of its time order)
         self._previous = chunk.start_s
+        # (room, buffered, next_idx, dropped_count) as arrays, while they equal the lists: bulk
+        # syncs in a row need no conversions (None: to be made from the lists)
+        self._mirror: tuple[np.ndarray, ...] | None = None
 
     def _retire(self) -> None:
         """Every arrival of the chunk is taken in: keep the buffered ones' times, let the chunk go."""
@@ -147,6 +150,7 @@ class RelayBank:
             order = np.argsort(self.times, kind="stable")
             self._arrival_time = self.times[order].tolist()
             self._arrival_relay = self._chunk.relay[order].tolist()
+        self._mirror = None  # the loop changes the lists only
         relay_of, room, buffered, nxt, pkt = self._arrival_relay, self.room, self.buffered, self.next_idx, self._pkt
         for a in range(start, end):
             r = relay_of[a]
@@ -166,12 +170,27 @@ class RelayBank:
 
         Nothing leaves a buffer during a sync and a relay's packets are all the same size, so of a
         relay's n new packets the first ``room`` are taken in and the rest dropped, exactly as the
-        packet loop would. Each relay's n comes from one binary search per relay, run for all
-        relays together (comparisons on the exact times, O(log chunk) vector steps).
+        packet loop would. Each relay's n comes from a galloping search per relay, run for all
+        relays together (comparisons on the exact times, O(log n) vector steps).
         """
         times = self.times
-        before = np.array(self.next_idx, dtype=np.int64)
-        lo, hi = before.copy(), self._seg_end_a.copy()
+        if self._mirror is None:
+            self._mirror = tuple(np.array(x, dtype=np.int64) for x in (self.room, self.buffered, self.next_idx, self.dropped_count))
+        room, buffered, before, dropped_count = self._mirror
+        end_ = self._seg_end_a
+        lo, hi = before.copy(), end_.copy()
+        # Gallop from each relay's next arrival (probes 1, 2, 4, ... ahead: few steps when a sync
+        # brings a few packets per relay), then bisect the last stride.
+        stride = np.ones(len(lo), dtype=np.int64)
+        open_ = lo < end_
+        while open_.any():
+            probe = np.minimum(lo + stride - 1, end_ - 1)
+            le = times[np.where(open_, probe, 0)] <= t
+            ahead = open_ & le
+            hi = np.where(open_ & ~le, probe, hi)
+            lo = np.where(ahead, probe + 1, lo)
+            stride = np.where(ahead, stride * 2, stride)
+            open_ = ahead & (lo < end_)
         while True:
             open_ = lo < hi
             if not open_.any():
@@ -181,20 +200,27 @@ class RelayBank:
             lo = np.where(open_ & le, mid + 1, lo)
             hi = np.where(open_ & ~le, mid, hi)
         n = lo - before
-        room = np.array(self.room, dtype=np.int64)
         taken = np.minimum(room, n)
         lost = n - taken
         pkt = self.packet_bits
+        first_lost = before + taken
+        room -= taken
+        buffered += taken * pkt
+        before[:] = lo
         # in place: the model holds on to these lists
-        self.room[:] = (room - taken).tolist()
-        self.buffered[:] = (np.array(self.buffered, dtype=np.int64) + taken * pkt).tolist()
+        self.room[:] = room.tolist()
+        self.buffered[:] = buffered.tolist()
         self.next_idx[:] = lo.tolist()
         if lost.any():
-            self.dropped_count[:] = (np.array(self.dropped_count, dtype=np.int64) + lost).tolist()
+            dropped_count += lost
+            self.dropped_count[:] = dropped_count.tolist()
             self.dropped_total_bits += int((lost * pkt).sum())
-            for r in np.flatnonzero(lost).tolist():
-                first = int(before[r] + taken[r])
-                self.dropped[first:first + int(lost[r])] = True
+            hit = np.flatnonzero(lost)
+            runs = lost[hit]
+            # every relay's dropped run at once: run starts, each repeated, plus offsets within runs
+            offset = np.arange(int(runs.sum())) - np.repeat(np.cumsum(runs) - runs, runs)
+            self.dropped[np.repeat(first_lost[hit], runs) + offset] = True
+            for r in hit.tolist():
                 self._maybe_dropped[r] = True
         self._cursor = end
 
@@ -230,6 +256,8 @@ class RelayBank:
             self._maybe_dropped[k] = False
             self.head_idx[k] = self.next_idx[k]
         self.room[k] = (self._cap[k] - self.buffered[k]) // pkt
+        if self._mirror is not None:
+            self._mirror[0][k], self._mirror[1][k] = self.room[k], self.buffered[k]
         return take
 
     def received_packets(self) -> np.ndarray:

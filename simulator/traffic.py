@@ -265,15 +265,22 @@ def build_traffic(scenario: Scenario, seed: int | None = None, blocks_per_chunk:
     alive = np.maximum(horizon - birth, 0.0)  # a cluster may appear after the horizon: never born
     counts = mig_rng.poisson(mig_rate * alive) if mig_rate > 0 else np.zeros(n, int)
     active_list, radius = active_from.tolist(), [r.radius_m for r in relays]
+    every_active = float(active_from.max())  # from then on every cluster is active
     switches = np.zeros(n, dtype=np.int64)
     new_cluster, switch_time, moved_r, moved_a = [], [], [], []  # node-major, switch by switch
     for node in np.flatnonzero(counts).tolist():
         cur, born = int(home[node]), float(birth[node])
         for t in np.sort(mig_rng.uniform(born, horizon, size=int(counts[node]))).tolist():
-            options = [k for k, a in enumerate(active_list) if a <= t and k != cur]
-            if not options:
-                continue
-            cur = options[int(mig_rng.integers(len(options)))]
+            if t >= every_active:  # the j-th cluster other than cur, without listing them
+                j = int(mig_rng.integers(len(active_list) - 1)) if len(active_list) > 1 else None
+                if j is None:
+                    continue
+                cur = j if j < cur else j + 1
+            else:
+                options = [k for k, a in enumerate(active_list) if a <= t and k != cur]
+                if not options:
+                    continue
+                cur = options[int(mig_rng.integers(len(options)))]
             new_cluster.append(cur)
             moved_r.append(radius[cur] * np.sqrt(mig_rng.uniform()))
             moved_a.append(mig_rng.uniform(0, 2 * np.pi))
