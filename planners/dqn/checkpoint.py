@@ -22,6 +22,7 @@ from safetensors.torch import load_file, save_file
 
 from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
 from planners.dqn.map_encoding import MAP_DIM, MAP_VERSION
+from planners.dqn.target_encodings import TARGET_ENCODINGS
 from simulator import atomic
 
 KINDS = {
@@ -78,13 +79,24 @@ def read_arrays(path: Path) -> dict[str, np.ndarray]:
     return _read_safetensors(path, load_np)
 
 
-def model_meta(kind: str, config: dict, command: list[str], extra: dict | None = None) -> dict:
+def _input(kind: str, version: str | None) -> tuple[str, int]:
+    """(encoding version, input width) of a model of that kind: a target-picking model may read
+    any target encoding (planners.dqn.target_encodings); the others have one each."""
     spec = KINDS[kind]
+    if kind == "targets" and version in TARGET_ENCODINGS:
+        return version, TARGET_ENCODINGS[version].dim
+    return spec["version"], spec["obs_dim"]
+
+
+def model_meta(kind: str, config: dict, command: list[str], extra: dict | None = None,
+               encoding: str | None = None) -> dict:
+    spec = KINDS[kind]
+    version, obs_dim = _input(kind, encoding)
     return {
         "format": FORMAT,
         "kind": kind,
-        "encoding_version": spec["version"],
-        "obs_dim": spec["obs_dim"],
+        "encoding_version": version,
+        "obs_dim": obs_dim,
         "n_actions": spec["n_actions"],
         "config": config,
         "command": command,
@@ -96,7 +108,8 @@ def check_meta(meta: dict, source: Path) -> None:
     kind = meta.get("kind")
     if kind not in KINDS:
         raise CheckpointError(f"{source}: kind {kind!r} is not one of {sorted(KINDS)}")
-    spec = KINDS[kind]
+    spec = dict(KINDS[kind])
+    spec["version"], spec["obs_dim"] = _input(kind, meta.get("encoding_version"))
     if meta.get("encoding_version") != spec["version"]:
         raise CheckpointError(
             f"{source}: encoding_version {meta.get('encoding_version')!r} does not match this code's "

@@ -26,6 +26,7 @@ import numpy as np
 from planners.dqn import checkpoint as ck
 from planners.dqn.agent import DQNAgent, epsilon
 from planners.dqn.config import DQNConfig, RunSpec
+from planners.dqn.encoding import TARGETS_VERSION
 from planners.dqn.replay import ReplayMemory
 from simulator import atomic
 from simulator.metrics import episode_metrics
@@ -41,7 +42,8 @@ def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_
     if spec.kind == "targets":
         from planners.dqn.target_env import TargetEnv
 
-        return TargetEnv(scenario, gamma=spec.slot_gamma, world_episodes=world_episodes or spec.world_episodes, **kwargs)
+        return TargetEnv(scenario, gamma=spec.slot_gamma, world_episodes=world_episodes or spec.world_episodes,
+                         encoding=spec.encoding or TARGETS_VERSION, price_share=spec.price_share, **kwargs)
     if spec.kind == "map-moves":
         from planners.dqn.map_env import MapMovesEnv
 
@@ -267,7 +269,7 @@ class Trainer:
 
     def model_meta(self) -> dict:
         return ck.model_meta(self.spec.kind, self.cfg.to_json(), self.command,
-                             {"run": self.spec.to_json(), "step": self.step})
+                             {"run": self.spec.to_json(), "step": self.step}, encoding=self.spec.encoding or None)
 
     def export_model(self, stem: Path) -> None:
         ck.write_model(self.agent.policy, self.model_meta(), stem)

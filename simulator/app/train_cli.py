@@ -11,6 +11,7 @@ from typing import List, Optional
 import typer
 
 from planners.dqn.config import DQNConfig, RunSpec, default_reward
+from planners.dqn.target_encodings import TARGET_ENCODINGS
 from simulator.app.console import err_console, fail, scenario_or_exit
 
 KIND_OF = {"dqn": "moves", "dqn-target": "targets"}
@@ -38,6 +39,7 @@ def _seeds(text: str) -> list[int]:
 
 
 _CFG, _RUN = DQNConfig(), RunSpec()  # the one source of every default below
+HOVER_RULES = {"always": True, "never": False, "random": None}
 
 
 def _widths(values) -> str:
@@ -55,7 +57,10 @@ def train(
     random_worlds: bool = typer.Option(_RUN.random_worlds, "--random-worlds/--scenario-worlds", help="train on random worlds or on the given files"),
     window_h: float = typer.Option((_RUN.window_s or 0.0) / 3600.0, "--window-h", min=0.0, help="training episode window in hours (0: whole horizon)"),
     end_window_p: float = typer.Option(_RUN.end_window_p, "--end-window-p", min=0.0, max=1.0, help="share of training windows that end at the horizon"),
-    reward: str = typer.Option("", "--reward", show_default=False, help="paper or efficiency (default: paper for dqn, efficiency for dqn-target)"),
+    reward: str = typer.Option("", "--reward", show_default=False, help="paper, efficiency or (dqn-target) relative (default: paper for dqn, efficiency for dqn-target)"),
+    price_share: float = typer.Option(_RUN.price_share, "--price-share", min=0.0, max=10.0, help="relative reward: energy priced at this share of lookahead's foreseen bits/J"),
+    encoding: str = typer.Option(_RUN.encoding, "--encoding", help="dqn-target: targets-v2 or plans-v1 (default: targets-v2)"),
+    hover: str = typer.Option({True: "always", False: "never", None: "random"}[_RUN.hover], "--hover", help="random worlds: hover always, never or random (drawn per world)"),
     energy_price: float = typer.Option(_RUN.energy_price, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
     drop_penalty: float = typer.Option(_RUN.drop_penalty, "--drop-penalty", min=0.0, help="efficiency reward: penalty per buffer-full of dropped data"),
     envs: int = typer.Option(_CFG.envs, "--envs", min=1, help="envs stepped together"),
@@ -115,11 +120,17 @@ def train(
             widths = _hidden(hidden)
             kind = KIND_OF[planner]
             chosen_reward = reward or default_reward(kind)
-            if chosen_reward not in ("paper", "efficiency"):
-                fail(f"--reward: must be paper or efficiency, got {reward!r}")
+            rewards = ("paper", "efficiency", "relative") if kind == "targets" else ("paper", "efficiency")
+            if chosen_reward not in rewards:
+                fail(f"--reward: must be one of {', '.join(rewards)} for --planner {planner}, got {reward!r}")
+            if encoding and (kind != "targets" or encoding not in TARGET_ENCODINGS):
+                fail(f"--encoding: dqn-target reads one of {', '.join(sorted(TARGET_ENCODINGS))}, got {encoding!r}")
+            if hover not in HOVER_RULES:
+                fail(f"--hover: must be one of {', '.join(HOVER_RULES)}, got {hover!r}")
             spec = RunSpec(
                 kind=kind, scenarios=[str(p) for p in scenarios or []], random_worlds=random_worlds,
                 window_s=window_h * 3600.0 if window_h > 0 else None, end_window_p=end_window_p, reward=chosen_reward, energy_price=energy_price, drop_penalty=drop_penalty, slot_gamma=slot_gamma,
+                price_share=price_share, encoding=encoding, hover=HOVER_RULES[hover],
                 steps=steps if steps is not None else _RUN.steps, seed=seed, eval_every=eval_every, eval_scenarios=[str(p) for p in scenarios or []],
                 eval_seeds=_seeds(eval_seeds), checkpoint_every=checkpoint_every,
             )
