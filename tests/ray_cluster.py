@@ -109,6 +109,8 @@ class LocalRayCluster:
 
     @classmethod
     def start(cls, nodes: int = 2, timeout_s: float = 90, node_env: dict[str, str] | None = None) -> "LocalRayCluster":
+        if not RAY.is_file():
+            raise RayUnavailable(f"no Ray command line next to this Python ({RAY})")
         temp_dir = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))  # short: Ray's unix sockets live under it
         env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "RAY_AUTH_TOKEN")}
         # The token as a user makes it (`ray get-auth-token --generate` writes ~/.ray/auth_token),
