@@ -89,3 +89,16 @@ def test_same_seed_same_traffic_other_seed_other_traffic():
     a, b, c = (build_traffic(_scenario(0.5, s)) for s in (4, 4, 5))
     assert np.array_equal(a.arrival_time, b.arrival_time) and np.array_equal(a.arrival_node, b.arrival_node)
     assert not (len(a.arrival_time) == len(c.arrival_time) and np.array_equal(a.arrival_time, c.arrival_time))
+
+
+def test_a_migration_goes_to_another_cluster_chosen_uniformly():
+    plan = build_traffic(_scenario(migration=2.0, seed=3))
+    moves = np.zeros((4, 4), dtype=np.int64)
+    for node in range(plan.node_count):
+        path = plan.seq_cluster[plan.seq_start[node]:plan.seq_start[node + 1]]
+        np.add.at(moves, (path[:-1], path[1:]), 1)
+    assert plan.migrations == moves.sum() > 1000
+    assert np.diag(moves).sum() == 0  # never to the cluster it is in
+    for row in range(4):
+        others = np.delete(moves[row], row)
+        assert stats.chisquare(others).pvalue > 1e-4, moves
