@@ -73,6 +73,7 @@ class TrafficPlan:
         self.node_birth_s = node_birth_s
         self.blocks_per_chunk = blocks_per_chunk
         self._blocks = blocks
+        self._single: Chunk | None = None
         if blocks is None:
             if arrival_time is None or arrival_relay is None or arrival_node is None or arrival_node_energy_j is None:
                 raise ValueError("TrafficPlan: give either the arrival arrays or the packet blocks")
@@ -88,9 +89,18 @@ class TrafficPlan:
             self._key_node = np.repeat(np.arange(len(node_birth_s)), np.diff(seq_start))
 
     def chunks(self) -> Iterator[Chunk]:
-        """The arrivals in time order of chunks (``blocks_per_chunk`` blocks each; one if fixed)."""
-        if self._blocks is not None:
+        """The arrivals in time order of chunks (``blocks_per_chunk`` blocks each; one if fixed).
+
+        A plan of one chunk (one block: every shipped scenario but city.yaml, and the training
+        worlds) keeps it after drawing it, so an env that reuses a world does not draw it again;
+        longer plans draw their blocks again for every bank (the same arrivals)."""
+        if self._blocks is not None and self.blocks_per_chunk < self._blocks.blocks:
             yield from self._blocks.chunks(self.blocks_per_chunk)
+            return
+        if self._blocks is not None:  # one chunk: kept, so that episodes reusing the plan draw it once
+            if self._single is None:
+                self._single = next(self._blocks.chunks(self.blocks_per_chunk))
+            yield self._single
             return
         time, relay, _ = self._fixed
         seg = np.searchsorted(relay, np.arange(len(self.relays) + 1)).astype(np.int64)

@@ -99,3 +99,20 @@ def test_a_greedy_episode_does_not_depend_on_the_chunk_size(small_blocks):
     assert plan.blocks > 20
     assert runs[0][2]["data_collected_bits"] > 0
     assert runs[1] == runs[0] and runs[2] == runs[0]
+
+
+def test_a_plan_streams_the_same_arrivals_to_every_bank(small_blocks):
+    plan = build_traffic(_scenario(migration=0.5, seed=1))
+    assert plan.blocks > 20
+    first, second = RelayBank(plan), RelayBank(plan)
+    for bank in (first, second):
+        bank.sync(plan.horizon_s / 3)
+        bank.collect(0, 10**6, plan.horizon_s / 3)
+        bank.sync(plan.horizon_s)
+    assert _bank_state(first) == _bank_state(second)
+
+
+def test_a_plan_of_one_block_is_drawn_once():
+    plan = build_traffic(_scenario(migration=0.5, seed=1))
+    assert plan.blocks == 1
+    assert next(plan.chunks()) is next(plan.chunks())  # an env reusing the world does not draw it again
