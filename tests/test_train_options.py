@@ -1,0 +1,34 @@
+"""``collector-sim train``'s reward, encoding and hover options: bad values are refused up front
+with the option named, and a short run records what it was given in its model file."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.support import invoke
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--encoding", "plans-v9"], "--encoding"),
+    (["-p", "dqn", "--encoding", "plans-v1"], "--encoding"),
+    (["-p", "dqn", "--reward", "relative"], "--reward"),
+    (["--hover", "sometimes"], "--hover"),
+])
+def test_bad_training_options_are_refused(tmp_path, args, message):
+    result = invoke("train", "--steps", "10", "--out", tmp_path / "run", *args)
+    assert result.exit_code == 2
+    assert message in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "run" / "model.json").exists()
+
+
+def test_a_plans_run_records_its_encoding_reward_and_hover_rule(tmp_path):
+    out = tmp_path / "run"
+    result = invoke("train", "-p", "dqn-target", "--steps", "200", "--encoding", "plans-v1", "--reward", "relative",
+                    "--price-share", "0.7", "--hover", "never", "--eval-every", "200", "--checkpoint-every", "200",
+                    "--learning-starts", "50", "--out", out)
+    assert result.exit_code == 0, result.output
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["encoding_version"] == "plans-v1" and meta["obs_dim"] == 154
+    assert meta["run"]["reward"] == "relative" and meta["run"]["price_share"] == 0.7 and meta["run"]["hover"] is False
