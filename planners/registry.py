@@ -19,6 +19,7 @@ BUILTIN = {
     "random": "planners.random_walk:RandomPlanner",
     "dqn": "planners.dqn.planner:DQNPlanner",
     "dqn-target": "planners.dqn.planner:DQNTargetPlanner",
+    "dqn-map": "planners.dqn.map_planner:DQNMapPlanner",
     "ppo-target": "planners.ppo.planner:PPOTargetPlanner",
 }
 
