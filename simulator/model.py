@@ -88,7 +88,8 @@ class Simulation:
         # move -> the arguments of _finish_slot; a str equal to a move's name works as well
         self._move_info = {}
         for mv in s.moves:
-            info = (mv, *mv.delta, self.hover_j if mv is Move.hover else self.move_j)
+            hover = mv is Move.hover  # (reading an Enum member costs ~0.5 us: done once, here)
+            info = (mv.value, *mv.delta, self.hover_j if hover else self.move_j, hover)
             self._move_info[mv] = self._move_info[mv.value] = info
 
         k = self.bank.count
@@ -119,7 +120,7 @@ class Simulation:
         self.relay_tx_j = 0.0
         self.mobile_rx_j = 0.0
         self._in_range_now: frozenset[int] = frozenset()
-        self.trace = Trace()
+        self.trace = Trace(k, int(self.bank.capacity_bits.max()) if k else 0)
         self.last_reward = 0.0
         self.last_bits = 0
 
@@ -129,20 +130,12 @@ class Simulation:
         self.process = self.env.process(self._mobile())
         self._static_columns: tuple | None = None
         self._snapshots: tuple | None = None
-        self._obs_constants = {
-            "grid_size": self.grid,
-            "cell_m": float(s.grid.cell_m),
-            "horizon_s": float(s.horizon_s),
-            "slot_s": self.slot_s,
-            "battery_j": float(s.mobile.battery_j),
-            "move_energy_j": self.move_j,
-            "hover_energy_j": self.hover_j,
-            "park_energy_j": self.park_j,
-            "rx_j_per_bit": float(self.rx_j_per_bit),
-            "link_rate_bps": float(s.link.rate_bps),
-            "range_cells": float(s.link.range_cells),
-            "recharge_below": float(s.mobile.recharge_below),
-            "safe_spots": [list(c) for c in s.safe_spots],
+        self._obs_constants = {  # the Observation's fields that do not change during an episode
+            "grid_size": self.grid, "cell_m": float(s.grid.cell_m), "horizon_s": float(s.horizon_s),
+            "slot_s": self.slot_s, "battery_j": float(s.mobile.battery_j), "move_energy_j": self.move_j,
+            "hover_energy_j": self.hover_j, "park_energy_j": self.park_j, "rx_j_per_bit": float(self.rx_j_per_bit),
+            "link_rate_bps": float(s.link.rate_bps), "range_cells": float(s.link.range_cells),
+            "recharge_below": float(s.mobile.recharge_below), "safe_spots": [list(c) for c in s.safe_spots],
             "allowed_moves": list(s.moves),
         }
 
@@ -162,20 +155,23 @@ class Simulation:
 
     # --- observation -------------------------------------------------------------------------
 
-    def observe(self) -> Observation:
-        now = self.env.now
-        self.bank.sync(now)
-        self._refresh_active(now)
-        idx = self._active_idx
+    def observe(self, now: float | None = None) -> Observation:
+        """The Observation at ``now`` (the clock's time: the model passes it to save a look-up)."""
+        now = self.env.now if now is None else now
+        if now != self.bank.now:
+            self.bank.sync(now)
+        if now >= self._next_activation:
+            self._refresh_active(now)
         if self._static_columns is None:
+            idx = self._active_idx
             self._static_columns = (
                 idx.tolist(),
                 self.relay_cells[idx, 0].tolist(),
                 self.relay_cells[idx, 1].tolist(),
                 self.bank.capacity_bits[idx].astype(float).tolist(),
+                len(idx) == self.bank.count,
             )
-        ids, xs, ys, caps = self._static_columns
-        every = len(ids) == self.bank.count
+        ids, xs, ys, caps, every = self._static_columns
         if self._snapshots is None:  # copy-on-write: observations already handed out keep theirs
             collected = self.bank.collected
             self._snapshots = (
@@ -198,12 +194,11 @@ class Simulation:
                 "last_visited_s": last_visited,
             },
         )
-        values = dict(self._obs_constants)
-        values["time_s"] = float(now)
-        values["position"] = list(self.position)
-        values["energy_j"] = self.energy_j
-        values["relays"] = relays
-        return trusted(Observation, values)
+        return trusted(
+            Observation,
+            {**self._obs_constants, "time_s": float(now), "position": list(self.position),
+             "energy_j": self.energy_j, "relays": relays},
+        )
 
     # --- the mobile node's process -----------------------------------------------------------
 
@@ -212,51 +207,55 @@ class Simulation:
         if self.start_s > 0:
             yield env.timeout(self.start_s)
         self._mark_visits(env.now)
-        while env.now + self.slot_s <= self.stop_s + EPS:
-            obs = self.observe()
-            if self.planner is None:
+        slot_s, last_start = self.slot_s, self.stop_s + EPS
+        planner, decides = self.planner, self._decides
+        move_info, finish, on_slot, safe = self._move_info, self._finish_slot, self.on_slot, self.safe
+        now = env.now
+        while now + slot_s <= last_start:
+            obs = self.observe(now)
+            if planner is None:
                 self.pending = obs
                 self._decision = env.event()
                 self._ready.succeed(obs)
                 move = yield self._decision
                 self.pending = None
-            elif self._decides:
-                decision = self.planner.decide(obs)
+                now = env.now
+            elif decides:
+                decision = planner.decide(obs)
                 move, self._target = decision.move, decision.target
             else:
-                move = self.planner.act(obs)
-            info = self._move_info.get(move)
+                move = planner.act(obs)
+            info = move_info.get(move)
             if info is None:
                 raise PlannerMoveError(f"planner answered {move!r}, not one of the scenario's moves {sorted(m.value for m in self.allowed)}")
-            yield env.timeout(self.slot_s)
-            self._finish_slot(*info)
-            if self.on_slot is not None:
-                self.on_slot(self)
+            yield env.timeout(slot_s)
+            now += slot_s  # the clock's time now: a timeout ends at its start plus its delay
+            finish(now, *info)
+            if on_slot is not None:
+                on_slot(self)
             if self.done:
                 break
-            if self.energy_j < self._recharge_level and self.position in self.safe:
+            if self.energy_j < self._recharge_level and self.position in safe:
                 yield from self._recharge()
+                now = env.now
         self.done = True
         # Not enough time left for another slot: the episode still covers the whole window.
         self.end_time_s = env.now if self.depleted else self.stop_s
         self.bank.sync(self.end_time_s)
 
-    def _finish_slot(self, move: Move, dx: int, dy: int, cost: float) -> None:
-        now = self.env.now
-        x, y = self.position
-        nx, ny = x + dx, y + dy
-        m = self.grid
-        refused = not (0 <= nx < m and 0 <= ny < m)
-        hover = move is Move.hover
+    def _finish_slot(self, now: float, action: str, dx: int, dy: int, cost: float, hover: bool) -> None:
+        position = self.position
+        nx, ny = position[0] + dx, position[1] + dy
+        refused = not (0 <= nx < self.grid and 0 <= ny < self.grid)
         self.slots += 1
-        if hover and self.position in self.safe:
+        if hover and position in self.safe:
             # Parked on the pad, the charger powers the node: energy is used, the battery untouched.
             cost = self.park_j
         else:
-            dest = self.position if refused or hover else (nx, ny)
+            dest = position if refused or hover else (nx, ny)
             energy = self.energy_j
             if cost > energy + EPS or (cost >= energy - EPS and dest not in self.safe):
-                self._deplete(now, move, refused)
+                self._deplete(now, action, hover, refused)
                 return
             self.energy_j = energy - cost
             if refused:
@@ -269,32 +268,37 @@ class Simulation:
         self.bank.sync(now)
         if now >= self._next_activation:
             self._refresh_active(now)
-        bits, served, rx_j = self._collect(now, self._mark_visits(now))
-        reward = self._reward(bits, cost + rx_j, move)
+        if self.position in self._in_range_sets:
+            near = self._mark_visits(now)
+            bits, served, rx_j = self._collect(now, near) if near else (0, -1, 0.0)
+        else:  # out of every relay's range (most slots): _mark_visits's empty case
+            self._in_range_now = _EMPTY
+            bits, served, rx_j = 0, -1, 0.0
+        reward = self._reward(bits, cost + rx_j, hover)
         if self.energy_j <= EPS and self.position not in self.safe:
             self.energy_j = 0.0
             self.depleted = self.done = True
             reward += self.reward_cfg.r_finish
-        self._book(now, move, refused, bits, served, reward)
+        self._book(now, action, refused, bits, served, reward)
 
-    def _deplete(self, now: float, move: Move, refused: bool) -> None:
+    def _deplete(self, now: float, action: str, hover: bool, refused: bool) -> None:
         """The battery runs out during this slot, away from a safe spot."""
         used = self.energy_j
         self.energy_used_j += used
         self.energy_j = 0.0
         self.depleted = self.done = True
         self.refused_moves += int(refused)
-        self._book(now, move, refused, 0, -1, self._reward(0, used, move) + self.reward_cfg.r_finish)
+        self._book(now, action, refused, 0, -1, self._reward(0, used, hover) + self.reward_cfg.r_finish)
 
-    def _book(self, now: float, move: Move, refused: bool, bits: int, served: int, reward: float) -> None:
+    def _book(self, now: float, action: str, refused: bool, bits: int, served: int, reward: float) -> None:
         self.total_reward += reward
         self.last_reward, self.last_bits = reward, bits
         if self.record:
-            self._trace(now, move._value_, refused, bits, served, reward)
+            x, y = self.position
+            tx, ty = (-1, -1) if self._target is None else self._target
+            self.trace.append((float(now), x, y, action, refused, self.energy_j, bits, served, reward, tx, ty), self.bank.buffered[:])
 
     def _collect(self, now: float, near: frozenset[int]) -> tuple[int, int, float]:
-        if not near:
-            return 0, -1, 0.0
         buffered = self.bank.buffered
         if len(near) == 1:
             (k,) = near
@@ -338,7 +342,7 @@ class Simulation:
         self._in_range_now = near
         return near
 
-    def _reward(self, bits: int, energy_j: float, move: Move) -> float:
+    def _reward(self, bits: int, energy_j: float, hover: bool) -> float:
         r = self.reward_cfg
         enough_data = bits >= r.data_threshold_bits
         frugal = energy_j <= r.energy_threshold_j
@@ -346,7 +350,7 @@ class Simulation:
             value = r.r_ed if frugal else r.r_sd
         else:
             value = r.r_ee if frugal else r.r_ne
-        if bits == 0 and move is not Move.hover:
+        if bits == 0 and not hover:
             value += r.r_move
         return value
 
@@ -362,13 +366,8 @@ class Simulation:
             self._charging = True
         self.recharge_time_s += duration
         if self.record:
-            self._trace(self.env.now, "recharge", False, 0, -1, 0.0)
-
-    def _trace(self, now: float, action: str, refused: bool, bits: int, relay: int, reward: float) -> None:
-        x, y = self.position
-        tx, ty = self._target if self._target is not None and action != "recharge" else (-1, -1)
-        self.trace.rows.append((float(now), x, y, action, refused, self.energy_j, bits, relay, reward, tx, ty))
-        self.trace.buffered.append(self.bank.buffered[:])
+            x, y = self.position
+            self.trace.append((float(self.env.now), x, y, "recharge", False, self.energy_j, 0, -1, 0.0, -1, -1), self.bank.buffered[:])
 
     # --- driving -----------------------------------------------------------------------------
 

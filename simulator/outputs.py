@@ -10,8 +10,9 @@ from pathlib import Path
 
 from simulator import atomic
 from simulator.model import Simulation
-
 from simulator.trace import TRACE_FIELDS as TRACE_COLUMNS
+
+CSV_DECIMALS = {"time_s": ".3f", "energy_j": ".3f", "reward": ".4f"}
 
 
 def metrics_json(metrics: dict) -> str:
@@ -19,11 +20,22 @@ def metrics_json(metrics: dict) -> str:
 
 
 def trace_csv(sim: Simulation) -> str:
+    """trace.csv: the header, then a row per trace row; times and energies to three decimals,
+    rewards to four, ``refused`` as 0/1."""
+    t = sim.trace
+    columns = []
+    for name in TRACE_COLUMNS:
+        values = getattr(t, name)  # a list of Python values, read column by column
+        if name in CSV_DECIMALS:
+            spec = CSV_DECIMALS[name]
+            values = [format(v, spec) for v in values]
+        elif name == "refused":
+            values = [int(v) for v in values]
+        columns.append(values)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(TRACE_COLUMNS)
-    for ts, x, y, a, refused, e, bits, relay, r, tx, ty in sim.trace.rows:
-        w.writerow((f"{ts:.3f}", x, y, a, int(refused), f"{e:.3f}", bits, relay, f"{r:.4f}", tx, ty))
+    w.writerows(zip(*columns))
     return buf.getvalue()
 
 
