@@ -5,7 +5,9 @@ Moves are unit steps, so the number of slots to get from a cell into the range (
 r, in cells) of a relay is the Manhattan distance minus the best reduction a point of the disk can
 offer; that reduction only depends on the distances clipped to floor(r), so it is tabulated once.
 Geometry derived from the relay layout is cached per layout: planners stay stateless (the cache
-is a pure function of the observation) and cheap enough to be asked every slot.
+is a pure function of the observation) and cheap enough to be asked every slot. With many relays
+(``VECTOR_MIN_RELAYS``) the per-relay trip lengths are computed in NumPy instead of per cell in
+Python: the same integers, so the same decisions.
 """
 
 from __future__ import annotations
@@ -14,11 +16,14 @@ import math
 from collections import OrderedDict
 from functools import lru_cache
 
+import numpy as np
+
 from simulator.grid import disk_offsets
 from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Decision, Observation, trusted
 
 EPS = 1e-9
+VECTOR_MIN_RELAYS = 64  # from this many relays, per-relay scans run on NumPy arrays
 
 
 @lru_cache(maxsize=64)
@@ -29,6 +34,13 @@ def reduction_table(radius: float) -> tuple[int, tuple[tuple[int, ...], ...]]:
         tuple(max(min(a, dx) + min(b, dy) for a, b in pts) for dy in range(big + 1)) for dx in range(big + 1)
     )
     return big, table
+
+
+@lru_cache(maxsize=64)
+def reduction_array(radius: float) -> tuple[int, np.ndarray]:
+    """``reduction_table`` as an array, indexed [min(dx, big), min(dy, big)]."""
+    big, table = reduction_table(radius)
+    return big, np.asarray(table, dtype=np.int64)
 
 
 def steps_into_range(px: int, py: int, tx: int, ty: int, radius: float) -> int:
@@ -48,8 +60,10 @@ def nearest_safe_steps(x: int, y: int, obs: Observation) -> tuple[int, list[int]
 
 
 # Estimated bytes of the cached geometry (measured with tracemalloc on CPython 3.11): one in-range
-# cell, one more relay in a cell's list, one memoised heading; the LRU below bounds their sum.
+# cell, one more relay in a cell's list, one memoised heading, one cell's trip lengths (per relay
+# and in all); the LRU below bounds their sum.
 CELL_BYTES, INDEX_BYTES, HEADING_BYTES, LAYOUT_BYTES = 240, 8, 460, 1024
+TRIP_RELAY_BYTES, TRIP_BYTES = 72, 400
 CACHE_BUDGET_BYTES = 64 * 2**20
 
 
@@ -64,11 +78,16 @@ class Layout:
         reach = max(abs(dx) + abs(dy) for dx, dy in disk)
         self.back = [nearest_safe_steps(x, y, obs)[0] + reach for x, y in zip(rel.x, rel.y)]
         self.heading: dict[tuple, Decision] = {}  # (x, y, tx, ty, radius, kind) -> Decision
+        self.trips: dict[tuple[int, int], tuple[list[int], list[int]]] = {}  # cell -> trips_from's lists
+        self.fewest = collect_slots(obs)
+        self.radius = obs.range_cells
+        self.x, self.y = rel.x, rel.y
+        self.arrays = tuple(np.asarray(v, dtype=np.int64) for v in (rel.x, rel.y, self.back))  # for trip_arrays
         self.in_range: dict[tuple[int, int], list[int]] = {}
         for i, (x, y) in enumerate(zip(rel.x, rel.y)):
             for dx, dy in disk:
                 self.in_range.setdefault((x + dx, y + dy), []).append(i)
-        self.nbytes = (LAYOUT_BYTES + 16 * len(self.back) + CELL_BYTES * len(self.in_range)
+        self.nbytes = (LAYOUT_BYTES + 64 * len(self.back) + CELL_BYTES * len(self.in_range)
                        + INDEX_BYTES * (len(rel.x) * len(disk) - len(self.in_range)))
 
 
@@ -210,26 +229,63 @@ def decision(move: Move, target: list[int] | None = None, kind: str | None = Non
     return trusted(Decision, {"move": move, "target": target, "target_kind": kind})
 
 
-def heading_to(obs: Observation, tx: int, ty: int, radius: float, kind: str) -> Decision:
+def heading_to(obs: Observation, tx: int, ty: int, radius: float, kind: str, geo: Layout | None = None) -> Decision:
     """The Decision that moves toward (tx, ty) (see move_toward), memoised per layout: it only
     depends on the cell, the target and the layout's constants. Treat it as read-only."""
     x, y = obs.position
-    geo = layout(obs)
-    cache = geo.heading
+    geo = geo or layout(obs)
     key = (x, y, tx, ty, radius, kind)
-    found = cache.get(key)
+    found = geo.heading.get(key)
     if found is None:
-        if geo.nbytes + HEADING_BYTES > CACHE_BUDGET_BYTES:  # this layout alone fills the budget
-            _cached_bytes[0] -= HEADING_BYTES * len(cache)
-            geo.nbytes -= HEADING_BYTES * len(cache)
-            cache.clear()
-        found = cache[key] = decision(move_toward(obs, tx, ty, radius), [tx, ty], kind)
-        geo.nbytes += HEADING_BYTES
-        _cached_bytes[0] += HEADING_BYTES
-        if _cached_bytes[0] > CACHE_BUDGET_BYTES:
-            _evict(geo)
+        found = decision(move_toward(obs, tx, ty, radius), [tx, ty], kind)
+        _remember(geo, geo.heading, key, found, HEADING_BYTES)
     return found
 
 
-def head_for_relay(obs: Observation, i: int) -> Decision:
-    return heading_to(obs, obs.relays.x[i], obs.relays.y[i], obs.range_cells, "relay")
+def _remember(geo: Layout, cache: dict, key, value, entry_bytes: int) -> None:
+    """Keep ``value`` in one of the layout's caches, charged to the cache budget."""
+    if geo.nbytes + entry_bytes > CACHE_BUDGET_BYTES:  # this layout alone fills the budget
+        _cached_bytes[0] -= entry_bytes * len(cache)
+        geo.nbytes -= entry_bytes * len(cache)
+        cache.clear()
+    cache[key] = value
+    geo.nbytes += entry_bytes
+    _cached_bytes[0] += entry_bytes
+    if _cached_bytes[0] > CACHE_BUDGET_BYTES:
+        _evict(geo)
+
+
+def trips_from(obs: Observation, geo: Layout | None = None) -> tuple[list[int], list[int]]:
+    """Per relay (column order), from the node's cell: the steps into its range
+    (``steps_into_range``), and the slots of a trip there (at least ``collect_slots``) plus a bound
+    on those on to a safe spot (``Layout.back``). Lists memoised per cell of the layout."""
+    geo = geo or layout(obs)
+    cell = (obs.position[0], obs.position[1])
+    found = geo.trips.get(cell)
+    if found is None:
+        x, y = cell
+        big, table = reduction_table(geo.radius)
+        steps = []
+        for rx, ry in zip(geo.x, geo.y):
+            dx, dy = abs(x - rx), abs(y - ry)
+            steps.append(dx + dy - table[dx if dx < big else big][dy if dy < big else big])
+        fewest = geo.fewest
+        need = [(s if s > fewest else fewest) + b for s, b in zip(steps, geo.back)]
+        found = (steps, need)
+        _remember(geo, geo.trips, cell, found, TRIP_BYTES + TRIP_RELAY_BYTES * len(steps))
+    return found
+
+
+def trip_arrays(obs: Observation, geo: Layout | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``trips_from`` as int64 arrays, computed in NumPy (for many relays: nothing is memoised
+    per cell)."""
+    geo = geo or layout(obs)
+    xs, ys, back = geo.arrays
+    big, table = reduction_array(geo.radius)
+    dx, dy = np.abs(xs - obs.position[0]), np.abs(ys - obs.position[1])
+    steps = dx + dy - table[np.minimum(dx, big), np.minimum(dy, big)]
+    return steps, np.maximum(steps, geo.fewest) + back
+
+
+def head_for_relay(obs: Observation, i: int, geo: Layout | None = None) -> Decision:
+    return heading_to(obs, obs.relays.x[i], obs.relays.y[i], obs.range_cells, "relay", geo)

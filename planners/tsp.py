@@ -20,7 +20,7 @@ import numpy as np
 
 from planners.base import Planner
 from planners.greedy import dwell_or_none, go_recharge
-from planners.navigation import affordable, head_for_relay, trip_slots
+from planners.navigation import VECTOR_MIN_RELAYS, affordable, head_for_relay, layout, trip_slots
 from simulator.observation import Decision, Observation
 
 EXACT_MAX = 20  # fast-tsp solves up to this many relays exactly
@@ -207,23 +207,32 @@ class TSPPlanner(Planner):
     description = "cycle a near-optimal tour over the relays (exact or deterministic local search), recharging when needed"
 
     def __init__(self, cache_size: int = 256):
-        self._tours: OrderedDict[tuple, dict[int, int]] = OrderedDict()
+        # relay set -> (relay id -> tour position, the tour positions in column order)
+        self._tours: OrderedDict[tuple, tuple[dict[int, int], np.ndarray]] = OrderedDict()
         self._cache_size = cache_size
+        self._last: tuple = (None, None, None, None)  # the id, x and y lists last seen, and their entry
 
-    def tour_positions(self, obs: Observation) -> dict[int, int]:
-        """Map relay id -> its position on the tour (cached per relay set)."""
+    def _tour_entry(self, obs: Observation) -> tuple[dict[int, int], np.ndarray]:
         rel = obs.relays
+        last = self._last
+        if rel.id is last[0] and rel.x is last[1] and rel.y is last[2]:  # the simulator's same columns
+            return last[3]
         key = tuple(zip(rel.id, rel.x, rel.y))
-        table = self._tours.get(key)
-        if table is None:
+        entry = self._tours.get(key)
+        if entry is None:
             tour = solve_tour(list(zip(rel.x, rel.y)))
             table = {rel.id[i]: pos for pos, i in enumerate(tour)}
-            self._tours[key] = table
+            entry = self._tours[key] = (table, np.array([table[r] for r in rel.id], dtype=np.int64))
             if len(self._tours) > self._cache_size:
                 self._tours.popitem(last=False)
         else:
             self._tours.move_to_end(key)
-        return table
+        self._last = (rel.id, rel.x, rel.y, entry)
+        return entry
+
+    def tour_positions(self, obs: Observation) -> dict[int, int]:
+        """Map relay id -> its position on the tour (cached per relay set)."""
+        return self._tour_entry(obs)[0]
 
     def next_stop(self, obs: Observation) -> int:
         """Column index of the relay the tour heads to next.
@@ -233,15 +242,18 @@ class TSPPlanner(Planner):
         passed by on the way is deferred rather than skipped. (The anchor is the first relay
         visited, which never moves: anchored at the relay visited last, a relay passed by on the
         way could turn the tour round, and on large.yaml seed 9 the node flew back and forth
-        between two such relays all day.)
+        between two such relays all day.) From ``VECTOR_MIN_RELAYS`` relays on, the same choice
+        is made on NumPy arrays.
         """
         rel = obs.relays
+        n = len(rel.id)
+        if n >= VECTOR_MIN_RELAYS:
+            return self._next_stop_arrays(obs)
         visited = [(t, i) for i, t in enumerate(rel.last_visited_s) if t is not None]
         if not visited:
             x, y = obs.position
-            return min(range(len(rel.id)), key=lambda i: (abs(rel.x[i] - x) + abs(rel.y[i] - y), i))
+            return min(range(n), key=lambda i: (abs(rel.x[i] - x) + abs(rel.y[i] - y), i))
         pos = self.tour_positions(obs)
-        n = len(rel.id)
         anchor = pos[rel.id[min(visited)[1]]]
         last = rel.last_visited_s
         return min(
@@ -249,14 +261,30 @@ class TSPPlanner(Planner):
             key=lambda i: (-1.0 if last[i] is None else last[i], (pos[rel.id[i]] - anchor - 1) % n),
         )
 
+    def _next_stop_arrays(self, obs: Observation) -> int:
+        rel = obs.relays
+        last = np.array(rel.last_visited_s, dtype=np.float64)  # None -> NaN
+        never = np.isnan(last)
+        if never.all():
+            x, y = obs.position
+            xs, ys = np.asarray(rel.x, dtype=np.int64), np.asarray(rel.y, dtype=np.int64)
+            return int(np.argmin(np.abs(xs - x) + np.abs(ys - y)))  # the first of the nearest
+        first_visited = int(np.argmin(np.where(never, np.inf, last)))  # earliest; ties: lowest index
+        pos = self._tour_entry(obs)[1]
+        when = np.where(never, -1.0, last)
+        ahead = (pos - pos[first_visited] - 1) % len(pos)
+        ties = np.flatnonzero(when == when.min())
+        return int(ties[np.argmin(ahead[ties])])  # tour positions are distinct: no second tie
+
     def decide(self, obs: Observation) -> Decision:
         if len(obs.relays) == 0:
             return go_recharge(obs)
-        stay = dwell_or_none(obs)
+        geo = layout(obs)
+        stay = dwell_or_none(obs, geo)
         if stay is not None:
             return stay
         i = self.next_stop(obs)
         there, back = trip_slots(obs, i)
         if not affordable(obs, there + back):
             return go_recharge(obs)
-        return head_for_relay(obs, i)
+        return head_for_relay(obs, i, geo)
