@@ -6,8 +6,12 @@ last line, one JSON object:
 
   slots_per_s               model slots per second on diurnal.yaml (greedy, best of --repeat)
   bare_simpy_events_per_s   bare SimPy timeouts per second (best of --repeat)
-  slot_cost_in_bare_events  how many bare SimPy events one slot costs (floor: <= 30)
+  slot_cost_in_bare_events  how many bare SimPy events one slot costs (floor: <= 15)
   large_day_wall_s          wall seconds for large.yaml's simulated day, set-up included (floor: <= 10)
+
+The slot and bare rates are timed in process CPU time (``time.process_time``), so that other
+work on a shared machine, which stretches both unevenly in wall time, does not move their
+ratio; the large day is wall time.
 
 Usage: python bench/sim_speed.py [--repeat N]
 """
@@ -36,17 +40,17 @@ def bare_simpy_events_per_s(n: int = 500_000) -> float:
             yield env.timeout(1)
 
     env.process(ticker())
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     env.run()
-    return n / (time.perf_counter() - t0)
+    return n / (time.process_time() - t0)
 
 
 def slots_per_s(scenario_path: Path, planner: str) -> tuple[float, int]:
     s = load_scenario(scenario_path)
     sim = Simulation(s, make_planner(planner), record=True)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     sim.run()
-    return sim.slots / (time.perf_counter() - t0), sim.slots
+    return sim.slots / (time.process_time() - t0), sim.slots
 
 
 def day_wall_s(scenario_path: Path, planner: str) -> float:
@@ -67,7 +71,7 @@ def main() -> None:
     large_tsp = min(day_wall_s(large, "tsp") for _ in range(args.repeat))
     cost = bare / sps
     print(f"bare SimPy           {bare:12,.0f} events/s")
-    print(f"diurnal / greedy     {sps:12,.0f} slots/s   = {cost:.1f} bare events per slot (floor 30)")
+    print(f"diurnal / greedy     {sps:12,.0f} slots/s   = {cost:.1f} bare events per slot (floor 15)")
     print(f"large day / greedy   {large_greedy:12.2f} s wall (floor 10)")
     print(f"large day / tsp      {large_tsp:12.2f} s wall")
     print(
