@@ -17,10 +17,13 @@ from simulator.episode import run_episode
 from simulator.scenario import load_scenario
 
 SCENARIOS = sorted((Path(__file__).parent.parent / "scenarios").glob("*.yaml"))
+# city.yaml is the scale benchmark (a million nodes, issue 12): no single node can collect a city's
+# day, so it is judged by bench/scale.py and tests/test_scale_budget.py, not by collection here.
+COLLECTION_SCENARIOS = [p for p in SCENARIOS if p.stem != "city"]
 
 
 @pytest.mark.parametrize("planner", ["greedy", "tsp", "lookahead"])
-@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", COLLECTION_SCENARIOS, ids=lambda p: p.stem)
 def test_static_planners_finish_every_shipped_scenario(path, planner):
     s = load_scenario(path)
     sim, m = run_episode(s, make_planner(planner), record=False)

@@ -14,7 +14,7 @@ from planners.dqn.config import DQNConfig, RunSpec, default_reward
 from planners.dqn.target_encodings import TARGET_ENCODINGS
 from simulator.app.console import err_console, fail, scenario_or_exit
 
-KIND_OF = {"dqn": "moves", "dqn-target": "targets"}
+KIND_OF = {"dqn": "moves", "dqn-target": "targets", "dqn-map": "map-moves"}
 PLANNER_OF = {kind: name for name, kind in KIND_OF.items()}
 
 
@@ -53,7 +53,7 @@ def train(
     seed: int = typer.Option(_RUN.seed, "--seed", "-s", min=0, help="seed of the whole run"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="run folder"),
     resume: Optional[Path] = typer.Option(None, "--resume", help="continue the run in this folder from its last checkpoint"),
-    planner: str = typer.Option(PLANNER_OF[_RUN.kind], "--planner", "-p", help="dqn (four moves) or dqn-target"),
+    planner: str = typer.Option(PLANNER_OF[_RUN.kind], "--planner", "-p", help="dqn (four moves), dqn-map (four moves, map observation) or dqn-target"),
     random_worlds: bool = typer.Option(_RUN.random_worlds, "--random-worlds/--scenario-worlds", help="train on random worlds or on the given files"),
     window_h: float = typer.Option((_RUN.window_s or 0.0) / 3600.0, "--window-h", min=0.0, help="training episode window in hours (0: whole horizon)"),
     end_window_p: float = typer.Option(_RUN.end_window_p, "--end-window-p", min=0.0, max=1.0, help="share of training windows that end at the horizon"),
