@@ -13,16 +13,20 @@ per-relay carry (at most a buffer's worth of packets each) and the chunk is let 
 O(chunk + buffered packets + memberships), not O(horizon). The node radio energy is counted per
 membership (integers), so it does not depend on where the chunks end either.
 
-Profiling showed a sync costs ~4x less as a plain loop over the few packets of one slot, on
-Python lists, than as a dozen NumPy calls on tiny arrays, so the per-relay counters are lists;
-read-only NumPy views (``buffered_bits`` ...) are offered for analysis. The lists of a chunk's
-arrivals in time order are made only when syncs take few enough packets to loop over them, and
-come often enough to repay making the lists; otherwise every sync runs vectorised over the relays.
+Profiling showed a sync costs ~4x less as plain Python over the few packets of one slot, on
+lists, than as a dozen NumPy calls on tiny arrays, so the per-relay counters are lists; read-only
+NumPy views (``buffered_bits`` ...) are offered for analysis. A light sync counts the new packets
+per relay in one C-level pass (a dict from the slot's arrivals, in time order, to the index after
+each relay's last one) and then updates only the relays that got packets, with the same
+room-then-drop rule as the bulk sync. The lists of a chunk's arrivals in time order are made only
+when syncs take few enough packets, and come often enough to repay making the lists; otherwise
+every sync runs vectorised over the relays.
 """
 
 from __future__ import annotations
 
 import math
+from array import array
 from bisect import bisect_right
 
 import numpy as np
@@ -76,6 +80,7 @@ class RelayBank:
         self._sorted_times = np.sort(self.times)
         self._arrival_time: list[float] | None = None  # the chunk in time order, made when needed
         self._arrival_relay: list[int] | None = None
+        self._arrival_after: array | None = None
         self._cursor = 0  # arrivals of the chunk taken in (a prefix of its time order)
         self._previous = chunk.start_s
         # (room, buffered, next_idx, dropped_count) as arrays, while they equal the lists: bulk
@@ -150,20 +155,34 @@ class RelayBank:
             order = np.argsort(self.times, kind="stable")
             self._arrival_time = self.times[order].tolist()
             self._arrival_relay = self._chunk.relay[order].tolist()
+            self._arrival_after = array("q", (order + 1).astype(np.int64).tobytes())  # its relay's next_idx once taken in
         self._mirror = None  # the loop changes the lists only
-        relay_of, room, buffered, nxt, pkt = self._arrival_relay, self.room, self.buffered, self.next_idx, self._pkt
-        for a in range(start, end):
-            r = relay_of[a]
-            if room[r]:
-                room[r] -= 1
-                buffered[r] += pkt[r]
+        # Per relay that got packets, the index after its last one (a dict keeps a key's last
+        # value): its arrivals are the contiguous run from next_idx, so n = last - next_idx.
+        newest = dict(zip(self._arrival_relay[start:end], self._arrival_after[start:end]))
+        room, buffered, nxt, pkt = self.room, self.buffered, self.next_idx, self._pkt
+        for r, last in newest.items():
+            n = last - nxt[r]
+            free = room[r]
+            if n <= free:
+                room[r] = free - n
+                buffered[r] += n * pkt[r]
             else:
-                self.dropped[nxt[r]] = True
-                self.dropped_count[r] += 1
-                self.dropped_total_bits += pkt[r]
-                self._maybe_dropped[r] = True
-            nxt[r] += 1
+                self._drop_overflow(r, n)
+            nxt[r] = last
         self._cursor = end
+
+    def _drop_overflow(self, r: int, n: int) -> None:
+        """Relay r's n new packets overflow: the first ``room`` are taken in, the rest dropped."""
+        free = self.room[r]
+        lost = n - free
+        self.buffered[r] += free * self._pkt[r]
+        self.room[r] = 0
+        first_lost = self.next_idx[r] + free
+        self.dropped[first_lost:first_lost + lost] = True
+        self.dropped_count[r] += lost
+        self.dropped_total_bits += lost * self._pkt[r]
+        self._maybe_dropped[r] = True
 
     def _sync_bulk(self, t: float, end: int) -> None:
         """``sync`` for many arrivals (a long gap, or heavy traffic): all relays at once.

@@ -65,3 +65,74 @@ def test_heavy_traffic_stays_vectorised_and_light_traffic_loops():
     heavy.sync(plan.horizon_s)
     assert light._arrival_time is not None and heavy._arrival_time is None
     assert heavy.received_packets().sum() == len(plan.arrival_time)
+
+
+def _reference_bank(plan, looks):
+    """A plain FIFO per relay, fed one packet at a time in time order (tail drop of whole packets):
+    the buffers, drops, collections and latencies the bank must reproduce."""
+    from collections import deque
+
+    pkt = [r.packet_bits for r in plan.relays]
+    cap = [r.buffer_bits for r in plan.relays]
+    order = np.argsort(plan.arrival_time, kind="stable")
+    arrivals = list(zip(plan.arrival_time[order].tolist(), plan.arrival_relay[order].tolist()))
+    held = [deque() for _ in pkt]
+    buffered, collected, dropped, head = [0] * len(pkt), [0] * len(pkt), [0] * len(pkt), [0] * len(pkt)
+    latencies, a = [], 0
+    for t, k, budget in looks:
+        while a < len(arrivals) and arrivals[a][0] <= t:
+            at, r = arrivals[a]
+            if buffered[r] + pkt[r] <= cap[r]:
+                held[r].append(at)
+                buffered[r] += pkt[r]
+            else:
+                dropped[r] += 1
+            a += 1
+        take = min(budget, buffered[k])
+        done = head[k] + take
+        for _ in range(done // pkt[k]):
+            latencies.append(t - held[k].popleft())
+        head[k] = done % pkt[k]
+        buffered[k] -= take
+        collected[k] += take
+    return buffered, collected, dropped, latencies
+
+
+@settings(max_examples=25, deadline=None)
+@given(world=st.integers(0, 2**31 - 1), gaps=st.lists(st.floats(0.5, 600.0), min_size=1, max_size=120),
+       budget=st.integers(0, 400_000))
+def test_light_syncs_equal_a_packet_by_packet_fifo(world, gaps, budget):
+    """Frequent looks (the per-relay counting path on lists), against an independent FIFO model."""
+    scenario = random_world(np.random.default_rng(world), horizon_s=6 * 3600.0)
+    plan = build_traffic(scenario)
+    bank = RelayBank(plan)
+    looks, t = [], 0.0
+    for i, dt in enumerate(gaps):
+        t = min(t + dt, plan.horizon_s)
+        looks.append((t, i % bank.count, budget))
+    for t, k, b in looks:
+        bank.sync(t)
+        bank.collect(k, b, t)
+    buffered, collected, dropped, latencies = _reference_bank(plan, looks)
+    assert bank.buffered == buffered and bank.collected == collected and bank.dropped_count == dropped
+    got = np.concatenate(bank.latencies).tolist() if bank.latencies else []
+    assert got == latencies
+
+
+def test_filling_buffers_under_frequent_looks_equal_the_fifo():
+    """Buffers that fill between looks (drops on the counting path), on worlds that have them."""
+    drops = listed = 0
+    for world in range(12):
+        scenario = random_world(np.random.default_rng(world), horizon_s=6 * 3600.0)
+        plan = build_traffic(scenario)
+        bank = RelayBank(plan)
+        looks = [(300.0 * (i + 1), i % bank.count, 100_000) for i in range(70)]
+        for t, k, b in looks:
+            bank.sync(t)
+            bank.collect(k, b, t)
+        listed += bank._arrival_time is not None  # the per-relay counting path ran
+        buffered, collected, dropped, latencies = _reference_bank(plan, looks)
+        assert bank.buffered == buffered and bank.collected == collected and bank.dropped_count == dropped
+        assert np.concatenate(bank.latencies).tolist() == latencies
+        drops += sum(dropped) if bank._arrival_time is not None else 0
+    assert listed > 0 and drops > 0
