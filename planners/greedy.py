@@ -16,7 +16,6 @@ from planners.navigation import (
     layout,
     nearest_safe_steps,
     relay_in_range,
-    slot_energy,
     trip_arrays,
     trips_from,
 )
@@ -46,7 +45,7 @@ def best_relay(obs: Observation, geo: Layout | None = None) -> int | None:
     (at least one slot) among those whose trip and way back to a safe spot leave energy to spare;
     ties: the lowest index. None when no relay with data qualifies."""
     geo = geo or layout(obs)
-    per_slot = slot_energy(obs)
+    per_slot = geo.slot_energy  # slot_energy(obs), computed once per layout
     spare = obs.energy_j - 1e-6 * obs.battery_j  # as in navigation.affordable
     buffered = obs.relays.buffered_bits
     if len(buffered) >= VECTOR_MIN_RELAYS:

@@ -80,6 +80,7 @@ class Layout:
         self.heading: dict[tuple, Decision] = {}  # (x, y, tx, ty, radius, kind) -> Decision
         self.trips: dict[tuple[int, int], tuple[list[int], list[int]]] = {}  # cell -> trips_from's lists
         self.fewest = collect_slots(obs)
+        self.slot_energy = slot_energy(obs)  # its constants are part of the layout's key
         self.radius = obs.range_cells
         self.x, self.y = rel.x, rel.y
         self.arrays = tuple(np.asarray(v, dtype=np.int64) for v in (rel.x, rel.y, self.back))  # for trip_arrays
@@ -136,6 +137,7 @@ def layout(obs: Observation) -> Layout:
     key = (
         tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells, obs.grid_size,
         tuple(obs.allowed_moves), obs.move_energy_j, obs.hover_energy_j, obs.park_energy_j,
+        obs.link_rate_bps, obs.slot_s, obs.rx_j_per_bit,
     )
     found = _layouts.get(key)
     if found is None:

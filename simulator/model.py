@@ -83,7 +83,9 @@ class Simulation:
         self._cell_m = float(s.grid.cell_m)
         self._altitude2 = float(s.mobile.platform.altitude_m) ** 2
         self.safe = {tuple(c) for c in s.safe_spots}
-        self.reward_cfg = s.reward
+        self.reward_cfg = r = s.reward
+        # the reward's constants, read once (a pydantic attribute read costs ~60 ns, every slot)
+        self._reward_table = (r.data_threshold_bits, r.energy_threshold_j, r.r_ed, r.r_sd, r.r_ee, r.r_ne, r.r_move)
         self._recharge_level = s.mobile.recharge_below * s.mobile.battery_j - EPS
         # move -> the arguments of _finish_slot; a str equal to a move's name works as well
         self._move_info = {}
@@ -95,7 +97,8 @@ class Simulation:
         k = self.bank.count
         self.relay_cells = np.array([r.cell for r in self.plan.relays], dtype=np.int64).reshape(k, 2)
         self.active_from = np.array([r.active_from_s for r in self.plan.relays])
-        self._in_range_sets = cells_in_range(self.relay_cells.tolist(), self.grid, s.link.range_cells)
+        self._relay_xy = self.relay_cells.tolist()  # Python ints: no NumPy scalars in a slot's arithmetic
+        self._in_range_sets = cells_in_range(self._relay_xy, self.grid, s.link.range_cells)
         self._active_idx = np.flatnonzero(self.active_from <= 0.0)
         self._some_inactive = len(self._active_idx) < k
         self._next_activation = self._upcoming_activation(0.0)
@@ -324,8 +327,9 @@ class Simulation:
 
     def _relay_distance2_m2(self, k: int) -> float:
         cell = self._cell_m
-        dx = (self.position[0] - self.relay_cells[k, 0]) * cell
-        dy = (self.position[1] - self.relay_cells[k, 1]) * cell
+        rx, ry = self._relay_xy[k]
+        dx = (self.position[0] - rx) * cell
+        dy = (self.position[1] - ry) * cell
         return float(dx * dx + dy * dy + self._altitude2)
 
     def _mark_visits(self, now: float) -> frozenset[int]:
@@ -343,15 +347,13 @@ class Simulation:
         return near
 
     def _reward(self, bits: int, energy_j: float, hover: bool) -> float:
-        r = self.reward_cfg
-        enough_data = bits >= r.data_threshold_bits
-        frugal = energy_j <= r.energy_threshold_j
-        if enough_data:
-            value = r.r_ed if frugal else r.r_sd
+        threshold_bits, threshold_j, r_ed, r_sd, r_ee, r_ne, r_move = self._reward_table
+        if bits >= threshold_bits:  # enough data
+            value = r_ed if energy_j <= threshold_j else r_sd  # frugal or not
         else:
-            value = r.r_ee if frugal else r.r_ne
+            value = r_ee if energy_j <= threshold_j else r_ne
         if bits == 0 and not hover:
-            value += r.r_move
+            value += r_move
         return value
 
     def _recharge(self):

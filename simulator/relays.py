@@ -124,7 +124,9 @@ class RelayBank:
             return
         if t > self._horizon + 1e-6:
             raise ValueError(f"relays: cannot advance to {t} s, traffic was generated up to {self._horizon} s")
-        self._previous, self.now = max(self.now, self._chunk.start_s), t
+        start = self._chunk.start_s
+        self._previous = self.now if self.now > start else start
+        self.now = t
         while t >= self._chunk.end_s:
             self._take_in(math.inf)
             self._retire()
