@@ -14,6 +14,7 @@ import torch
 from torch import nn
 
 from planners.dqn.map_encoding import GLOBAL, GLOBAL_SIZE, LOCAL, LOCAL_SIZE, N_CHANNELS, N_SCALARS
+from planners.dqn.network import add_q_layers
 
 CONV = (8, 16)  # channels of the two convolutions of each view
 
@@ -35,18 +36,8 @@ class MapQNetwork(nn.Module):
         super().__init__()
         self.local = _tower()
         self.pooled = _tower()
-        last = CONV[1] * (_side_after(LOCAL) ** 2 + _side_after(GLOBAL) ** 2) + N_SCALARS
-        layers: list[nn.Module] = []
-        for h in hidden:
-            layers += [nn.Linear(last, h), nn.ReLU()]
-            last = h
-        self.body = nn.Sequential(*layers)
-        self.dueling = dueling
-        if dueling:
-            self.value = nn.Linear(last, 1)
-            self.advantage = nn.Linear(last, n_actions)
-        else:
-            self.head = nn.Linear(last, n_actions)
+        features = CONV[1] * (_side_after(LOCAL) ** 2 + _side_after(GLOBAL) ** 2) + N_SCALARS
+        add_q_layers(self, features, n_actions, hidden, dueling)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Q(x, .) for a batch of encoded rows, shape (rows, n_actions)."""

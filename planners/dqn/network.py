@@ -14,21 +14,27 @@ import torch
 from torch import nn
 
 
+def add_q_layers(module: nn.Module, in_dim: int, n_actions: int, hidden: tuple[int, ...], dueling: bool) -> None:
+    """Give ``module`` the MLP ``body`` (Linear + ReLU per width) and the Q head: ``head``, or
+    ``value`` + ``advantage`` when dueling. The module names are the model files' tensor names."""
+    layers: list[nn.Module] = []
+    last = in_dim
+    for h in hidden:
+        layers += [nn.Linear(last, h), nn.ReLU()]
+        last = h
+    module.body = nn.Sequential(*layers)
+    module.dueling = dueling
+    if dueling:
+        module.value = nn.Linear(last, 1)
+        module.advantage = nn.Linear(last, n_actions)
+    else:
+        module.head = nn.Linear(last, n_actions)
+
+
 class QNetwork(nn.Module):
     def __init__(self, in_dim: int, n_actions: int, hidden: tuple[int, ...], dueling: bool = False):
         super().__init__()
-        layers: list[nn.Module] = []
-        last = in_dim
-        for h in hidden:
-            layers += [nn.Linear(last, h), nn.ReLU()]
-            last = h
-        self.body = nn.Sequential(*layers)  # the module names are the model files' tensor names
-        self.dueling = dueling
-        if dueling:
-            self.value = nn.Linear(last, 1)
-            self.advantage = nn.Linear(last, n_actions)
-        else:
-            self.head = nn.Linear(last, n_actions)
+        add_q_layers(self, in_dim, n_actions, hidden, dueling)
         self._hidden = [m for m in self.body if isinstance(m, nn.Linear)]  # a plain list: not re-registered
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
