@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 from planners.dqn.map_encoding import GLOBAL, GLOBAL_SIZE, LOCAL, LOCAL_SIZE, N_CHANNELS, N_SCALARS
-from planners.dqn.network import add_q_layers
+from planners.dqn.q_layers import add_q_layers
 
 CONV = (8, 16)  # channels of the two convolutions of each view
 
