@@ -58,7 +58,10 @@ def gone(pid: int) -> bool:
 
 
 def test_resume_after_ctrl_c_and_sigkill_runs_only_the_missing_episodes(tmp_path):
-    scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=14400)
+    # 12 h episodes: long enough that the sweep is still running when the signal lands, even on a
+    # loaded machine (with 4 h ones the faster planners finished all 40 before a starved test could
+    # send it)
+    scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=43200)
     out = tmp_path / "cmp"
     total = 2 * SEEDS
 
