@@ -55,10 +55,14 @@ def test_dqn_target_planner_batch_is_fresh_decisions_on_golden_features(golden, 
         fresh = copy.copy(p)
         fresh.reset()
         singles.append(fresh.decide(o))
-        # and the choice is the golden features' + the module's forward pass
-        f, m = golden["targets_features"][i], golden["targets_mask"][i]
+        # and the choice is the encoding's features (the golden ones for targets-v2) + the module's
+        # forward pass
+        if p.encoding.version == "targets-v2":
+            f, m, cand = golden["targets_features"][i], golden["targets_mask"][i], golden.candidates(i)
+        else:
+            f, m, cand = p.encoding.encode(o)
         action = int(_module_best(p.net, f[None], m[None])[0])
-        want = macro_for(action, golden.candidates(i), o)
+        want = macro_for(action, cand, o)
         if want.next_move(o) is None:
             want = Macro("park")
             want.next_move(o)
