@@ -106,12 +106,13 @@ def test_seed_reaches_seeded_planners(client, observations):
 def test_batch_answers_as_the_single_requests_do(client, observations, planner, seed):
     """Also for episodic planners whose batches are fresh (random, dqn-target): one forward pass,
     each observation answered as a freshly reset planner with the request's seed would."""
-    batch = [o.model_dump(mode="json") for o in observations[:20]]
+    n = 8  # dqn-target's batch limit (its model reads lookahead's plan scores, service/settings.py)
+    batch = [o.model_dump(mode="json") for o in observations[:n]]
     r = client.post("/v1/next-moves", json={"planner": planner, "observations": batch, "seed": seed})
     assert r.status_code == 200, r.text
     out = r.json()
-    assert out["planner"] == planner and len(out["decisions"]) == 20
-    singles = [client.post("/v1/next-move", json=body(planner, o, seed=seed)).json() for o in observations[:20]]
+    assert out["planner"] == planner and len(out["decisions"]) == n
+    singles = [client.post("/v1/next-move", json=body(planner, o, seed=seed)).json() for o in observations[:n]]
     assert [d["move"] for d in out["decisions"]] == [s["move"] for s in singles]
     assert [d["target"] for d in out["decisions"]] == [s["target"] for s in singles]
 
