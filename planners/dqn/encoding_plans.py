@@ -28,7 +28,7 @@ from typing import Sequence
 
 import numpy as np
 
-from planners.dqn.encoding import CANDIDATES, TARGETS_DIM, encode_targets
+from planners.dqn.encoding import CANDIDATES, N_TARGET_ACTIONS, TARGETS_DIM, encode_targets
 from planners.lookahead import LookaheadPlanner
 from simulator.observation import Observation
 
@@ -42,6 +42,10 @@ PLANS_DIM = TARGETS_DIM + CANDIDATES * PLAN_FEATURES + PLAN_GLOBAL
 _FORESIGHT = LookaheadPlanner()
 
 
+def _best(now: np.ndarray, later: np.ndarray) -> float:
+    return float(max(now.max(initial=0.0), later.max(initial=0.0)))
+
+
 def _shares(values: np.ndarray, best: float) -> np.ndarray:
     return np.where(values > 0, values / best, 0.0) if best > 0 else np.zeros_like(values)
 
@@ -49,7 +53,7 @@ def _shares(values: np.ndarray, best: float) -> np.ndarray:
 def foreseen_best(obs: Observation) -> float:
     """The score of lookahead's best plan (expected bits per joule; 0 if no plan collects)."""
     _, now, later = _FORESIGHT.first_stop_values(obs)
-    return float(max(now.max(initial=0.0), later.max(initial=0.0)))
+    return _best(now, later)
 
 
 def encode_plans(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -63,7 +67,7 @@ def plan_features(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     """``encode_plans`` and the best plan's score (``foreseen_best``), from one lookahead pass."""
     cand, now, later = _FORESIGHT.first_stop_values(obs)
     features, mask, cand = encode_targets(obs, order=cand)
-    best = float(max(now.max(initial=0.0), later.max(initial=0.0)))
+    best = _best(now, later)
     extra = np.zeros(CANDIDATES * PLAN_FEATURES + PLAN_GLOBAL, dtype=np.float32)
     n = len(cand)
     per = extra[: CANDIDATES * PLAN_FEATURES].reshape(CANDIDATES, PLAN_FEATURES)
@@ -82,5 +86,5 @@ def encode_plans_batch(observations: Sequence[Observation]) -> tuple[np.ndarray,
     """``encode_plans`` of every observation (lookahead scores one observation at a time)."""
     rows = [encode_plans(o) for o in observations]
     if not rows:
-        return np.zeros((0, PLANS_DIM), dtype=np.float32), np.zeros((0, 1 + CANDIDATES), dtype=bool), []
+        return np.zeros((0, PLANS_DIM), dtype=np.float32), np.zeros((0, N_TARGET_ACTIONS), dtype=bool), []
     return np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows]), [r[2] for r in rows]
