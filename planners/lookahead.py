@@ -178,16 +178,23 @@ class LookaheadPlanner(Planner):
         """Per candidate (relay column indices, best ranked first): the score of the best plan
         that heads for it now, and of the best plan that first parks on the nearest safe spot
         (``NEG`` where no such plan fits the energy or collects anything)."""
+        return self.plan_values(obs)[:3]
+
+    def plan_values(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray, int | None]:
+        """``first_stop_values`` and the index (into the candidates) of the first stop of the best
+        plan when it starts now, as ``plan`` breaks ties (None if it waits or nothing collects)."""
         scored = self.scores(obs)
         if scored is None:
-            return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+            return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), None
         cand, lead, value = scored
         now = np.full(len(cand), NEG)
         later = np.full(len(cand), NEG)
         np.maximum.at(now, lead, value[0])
         if len(value) > 1:
             np.maximum.at(later, lead, value[1:].max(axis=0))
-        return cand, now, later
+        row, col = divmod(int(np.argmax(value)), value.shape[1])
+        pick = int(lead[col]) if row == 0 and value[row, col] > NEG else None
+        return cand, now, later, pick
 
     def scores(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Every plan's score: (candidate relay columns, each plan column's first stop as an index

@@ -15,6 +15,8 @@ from tests.support import invoke
     (["-p", "dqn", "--encoding", "plans-v1"], "--encoding"),
     (["-p", "dqn", "--reward", "relative"], "--reward"),
     (["--hover", "sometimes"], "--hover"),
+    (["-p", "dqn-target", "--expert-margin", "1"], "--expert-margin"),  # needs the plans encoding
+    (["-p", "dqn", "--expert-margin", "1"], "--expert-margin"),
 ])
 def test_bad_training_options_are_refused(tmp_path, args, message):
     result = invoke("train", "--steps", "10", "--out", tmp_path / "run", *args)
@@ -32,3 +34,13 @@ def test_a_plans_run_records_its_encoding_reward_and_hover_rule(tmp_path):
     meta = json.loads((out / "model.json").read_text())
     assert meta["encoding_version"] == "plans-v1" and meta["obs_dim"] == 154
     assert meta["run"]["reward"] == "relative" and meta["run"]["price_share"] == 0.7 and meta["run"]["hover"] is False
+
+
+def test_an_expert_margin_run_records_its_weight_and_margin(tmp_path):
+    out = tmp_path / "run"
+    result = invoke("train", "-p", "dqn-target", "--steps", "120", "--encoding", "plans-v1", "--expert-margin", "0.5",
+                    "--margin", "0.3", "--eps-start", "0.2", "--eval-every", "120", "--checkpoint-every", "120",
+                    "--learning-starts", "40", "--out", out)
+    assert result.exit_code == 0, result.output
+    cfg = json.loads((out / "model.json").read_text())["config"]
+    assert (cfg["expert_margin"], cfg["margin"], cfg["eps_start"]) == (0.5, 0.3, 0.2)

@@ -37,6 +37,8 @@ class DQNConfig:
     eps_start: float = 1.0
     eps_decay: float = 0.995  # per episode
     eps_expt: float = 0.02  # below this the policy stops exploring (epsilon becomes 0)
+    expert_margin: float = 0.0  # lambda_E: weight of the large-margin loss towards lookahead's pick (plans encoding); 0: none
+    margin: float = 0.8  # l(a_E, a): how far every other action's Q must stay below the expert's
     envs: int = 4
     threads: int = 1
     extra: dict = field(default_factory=dict)

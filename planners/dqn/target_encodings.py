@@ -1,7 +1,8 @@
 """The encodings a target-picking model may be trained on, by the version its model file records.
 
 ``targets`` (``planners.dqn.encoding``) describes the candidates as they are; ``plans``
-(``planners.dqn.encoding_plans``) adds lookahead's score of the best plan through each. Both have
+(``planners.dqn.encoding_plans``) adds lookahead's score of the best plan through each, and
+``plans-v2`` also opens lookahead's pick. Both have
 the same actions (park, or one of ``CANDIDATES`` relays) and the same macros, so the env, the
 planners and the exported actors only need to know which one a model reads.
 """
@@ -12,7 +13,15 @@ from dataclasses import dataclass
 from typing import Callable
 
 from planners.dqn.encoding import TARGETS_DIM, TARGETS_VERSION, encode_targets, encode_targets_batch
-from planners.dqn.encoding_plans import PLANS_DIM, PLANS_VERSION, encode_plans, encode_plans_batch
+from planners.dqn.encoding_plans import (
+    PLANS_DIM,
+    PLANS_V2,
+    PLANS_VERSION,
+    encode_plans,
+    encode_plans_batch,
+    encode_plans_v2,
+    encode_plans_v2_batch,
+)
 
 
 @dataclass(frozen=True)
@@ -26,6 +35,7 @@ class TargetEncoding:
 TARGET_ENCODINGS = {
     TARGETS_VERSION: TargetEncoding(TARGETS_VERSION, TARGETS_DIM, encode_targets, encode_targets_batch),
     PLANS_VERSION: TargetEncoding(PLANS_VERSION, PLANS_DIM, encode_plans, encode_plans_batch),
+    PLANS_V2: TargetEncoding(PLANS_V2, PLANS_DIM, encode_plans_v2, encode_plans_v2_batch),
 }
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_VERSION
-from planners.dqn.encoding_plans import PLANS_VERSION, foreseen_best, plan_features
+from planners.dqn.encoding_plans import PLANS_V2, PLANS_VERSIONS, foreseen_best, plan_features
 from planners.dqn.env import TARGET_ENV_ID, CollectorSimEnv
 from planners.dqn.macro import Macro, macro_for
 from planners.dqn.target_encodings import target_encoding
@@ -52,8 +52,8 @@ class TargetEnv(CollectorSimEnv):
         return N_TARGET_ACTIONS
 
     def encode(self, obs: Observation):
-        if self._encoding.version == PLANS_VERSION:
-            features, mask, self.candidates, best = plan_features(obs)
+        if self._encoding.version in PLANS_VERSIONS:
+            features, mask, self.candidates, best = plan_features(obs, self._encoding.version == PLANS_V2)
         else:
             features, mask, self.candidates = self._encoding.encode(obs)
             best = foreseen_best(obs) if self.reward_mode == "relative" else 0.0

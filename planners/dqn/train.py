@@ -53,6 +53,18 @@ def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_
     return CollectorSimEnv(scenario, world_episodes=world_episodes or spec.world_episodes, **kwargs)
 
 
+def expert_for(spec: RunSpec, cfg: DQNConfig):
+    """The margin loss's demonstrator: lookahead's pick, read from the ``plans`` features."""
+    if cfg.expert_margin <= 0:
+        return None
+    from planners.dqn.encoding_plans import PLANS_VERSIONS, lookahead_actions
+
+    if spec.kind != "targets" or spec.encoding not in PLANS_VERSIONS:
+        raise ValueError(f"expert_margin: needs the targets kind with a plans encoding {PLANS_VERSIONS} "
+                         f"(it reads lookahead's pick from its features), got {spec.kind} / {spec.encoding or 'default'}")
+    return lookahead_actions
+
+
 class EnvSlot:
     """One training env with its current episode's record (for exact replay) and n-step queue."""
 
@@ -100,7 +112,8 @@ class Trainer:
         self.on_progress = on_progress
         probe = make_env(spec, self._train_scenario(0), window_s=spec.window_s)
         self.obs_dim, self.n_actions = probe.observation_space.shape[0], probe.action_space.n
-        self.agent = DQNAgent(cfg, self.obs_dim, self.n_actions, seed=spec.seed, kind=spec.kind)
+        self.agent = DQNAgent(cfg, self.obs_dim, self.n_actions, seed=spec.seed, kind=spec.kind,
+                              expert=expert_for(spec, cfg))
         root = np.random.SeedSequence(spec.seed)
         act_ss, replay_ss, env_ss = root.spawn(3)
         self.rng = np.random.default_rng(act_ss)  # exploration

@@ -11,6 +11,7 @@ from typing import List, Optional
 import typer
 
 from planners.dqn.config import DQNConfig, RunSpec, default_reward
+from planners.dqn.encoding_plans import PLANS_VERSIONS
 from planners.dqn.target_encodings import TARGET_ENCODINGS
 from simulator.app.console import err_console, fail, scenario_or_exit
 
@@ -59,7 +60,7 @@ def train(
     end_window_p: float = typer.Option(_RUN.end_window_p, "--end-window-p", min=0.0, max=1.0, help="share of training windows that end at the horizon"),
     reward: str = typer.Option("", "--reward", show_default=False, help="paper, efficiency or (dqn-target) relative (default: paper for dqn, efficiency for dqn-target)"),
     price_share: float = typer.Option(_RUN.price_share, "--price-share", min=0.0, max=10.0, help="relative reward: energy priced at this share of lookahead's foreseen bits/J"),
-    encoding: str = typer.Option(_RUN.encoding, "--encoding", help="dqn-target: targets-v2 or plans-v1 (default: targets-v2)"),
+    encoding: str = typer.Option(_RUN.encoding, "--encoding", help="dqn-target: targets-v2, plans-v1 or plans-v2 (default: targets-v2)"),
     hover: str = typer.Option({True: "always", False: "never", None: "random"}[_RUN.hover], "--hover", help="random worlds: hover always, never or random (drawn per world)"),
     energy_price: float = typer.Option(_RUN.energy_price, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
     drop_penalty: float = typer.Option(_RUN.drop_penalty, "--drop-penalty", min=0.0, help="efficiency reward: penalty per buffer-full of dropped data"),
@@ -75,8 +76,11 @@ def train(
     lr: float = typer.Option(_CFG.lr, "--lr", min=0.0),
     gamma: float = typer.Option(_CFG.gamma, "--gamma", min=0.0, max=1.0, help="per-step discount (four-move DQN)"),
     slot_gamma: float = typer.Option(_RUN.slot_gamma, "--slot-gamma", min=0.0, max=1.0, help="per-slot discount (target DQN)"),
+    eps_start: float = typer.Option(_CFG.eps_start, "--eps-start", min=0.0, max=1.0, help="epsilon at the start"),
     eps_decay: float = typer.Option(_CFG.eps_decay, "--eps-decay", min=0.0, max=1.0, help="epsilon factor per episode"),
     eps_expt: float = typer.Option(_CFG.eps_expt, "--eps-expt", min=0.0, max=1.0, help="stop exploring below this epsilon"),
+    expert_margin: float = typer.Option(_CFG.expert_margin, "--expert-margin", min=0.0, max=100.0, help="dqn-target with a plans encoding: weight of the margin loss towards lookahead's pick (DQfD); 0: none"),
+    margin: float = typer.Option(_CFG.margin, "--margin", min=0.0, max=100.0, help="the margin loss's margin l(a_E, a)"),
     learning_starts: int = typer.Option(_CFG.learning_starts, "--learning-starts", min=0),
     eval_every: int = typer.Option(_RUN.eval_every, "--eval-every", min=1),
     eval_seeds: str = typer.Option(_widths(_RUN.eval_seeds), "--eval-seeds", help="comma-separated evaluation seeds"),
@@ -136,8 +140,10 @@ def train(
             )
             cfg = DQNConfig(hidden=widths, dueling=dueling, double=double, gamma=gamma, lr=lr, batch=batch,
                             memory=memory, target_every=target_every, train_every=train_every,
-                            learning_starts=learning_starts, n_step=n_step, eps_decay=eps_decay,
-                            eps_expt=eps_expt, envs=envs)
+                            learning_starts=learning_starts, n_step=n_step, eps_start=eps_start, eps_decay=eps_decay,
+                            eps_expt=eps_expt, expert_margin=expert_margin, margin=margin, envs=envs)
+            if expert_margin > 0 and (kind != "targets" or encoding not in PLANS_VERSIONS):
+                fail("--expert-margin: needs -p dqn-target --encoding plans-v2 or plans-v1 (lookahead's pick is read from its features)")
             out.mkdir(parents=True, exist_ok=True)
             trainer = Trainer(spec, cfg, out, command, on_progress=tick)
     except CheckpointError as e:
