@@ -258,6 +258,7 @@ class Trainer:
         row = {"step": self.step, "episodes": self.episodes, "updates": self.agent.updates, "epsilon": eps,
                "loss": self.last_loss, "train_return": self.train_return()}
         if evaluate:
+            self.export_model(self.out / f"model-{self.step:09d}")  # a snapshot to select among afterwards
             row.update(self.evaluate())
             score = row.get("eval_return")
             if score is not None and (self.best_score is None or score > self.best_score):
