@@ -277,8 +277,14 @@ def test_every_default_has_one_source():
     env = inspect.signature(CollectorSimEnv.__init__).parameters
     for name in ("end_window_p", "energy_price", "drop_penalty", "world_episodes"):
         assert env[name].default == getattr(run, name), name
+    for name in ("expert_margin", "margin", "eps_start"):
+        assert options[name] == getattr(cfg, name), name
+    # the target model was trained on the defaults but for the options its command names; a field
+    # newer than the model is absent from its record and its default is the behaviour from before
     shipped = json.loads((Path(__file__).parents[1] / "planners/dqn/models/target.json").read_text())
-    assert shipped["config"] == cfg.to_json()  # the target model was trained on the defaults
+    for key, value in cfg.to_json().items():
+        if key in shipped["config"] and shipped["config"][key] != value:
+            assert "--" + key.replace("_", "-") in shipped["command"], key
 
 
 def test_adam_moments_never_become_denormal():

@@ -56,44 +56,72 @@ def test_the_expert_action_is_lookaheads_best_plan(world_seed):
 
 def _agent(expert_margin: float, margin: float = 0.8) -> DQNAgent:
     cfg = DQNConfig(hidden=(32,), batch=32, lr=3e-3, expert_margin=expert_margin, margin=margin)
-    return DQNAgent(cfg, PLANS_DIM, N_TARGET_ACTIONS, seed=0, kind="targets", expert=lookahead_actions)
+    return DQNAgent(cfg, PLANS_DIM, N_TARGET_ACTIONS, seed=0, kind="targets")
 
 
 def _batch(rng: np.random.Generator, g: int = 32):
+    """A minibatch of random plans features labelled with lookahead's pick read from them; every
+    fourth row unlabelled (-1)."""
     obs = rng.uniform(0, 1, size=(g, PLANS_DIM)).astype(np.float32)
-    obs[:, -PLANS_DIM:] *= rng.uniform(size=(g, PLANS_DIM)) < 0.3  # sparse, so some rows name no pick
+    obs *= rng.uniform(size=(g, PLANS_DIM)) < 0.3  # sparse, so some rows name no pick
     zeros = np.zeros(g, dtype=np.float32)
     mask = np.ones((g, N_TARGET_ACTIONS), dtype=bool)
-    return obs, rng.integers(N_TARGET_ACTIONS, size=g), zeros, zeros, obs, mask
+    expert = lookahead_actions(obs)
+    expert[::4] = -1
+    return obs, rng.integers(N_TARGET_ACTIONS, size=g), zeros, zeros, obs, mask, expert
 
 
 def test_the_margin_loss_makes_the_greedy_policy_the_experts():
-    rng = np.random.default_rng(0)
+    batch = _batch(np.random.default_rng(0))
+    obs, mask, expert = batch[0], batch[5], batch[6]
+    labelled = expert >= 0
+    assert len(set(expert[labelled].tolist())) > 2
     agent = _agent(expert_margin=1.0)
-    batch = _batch(rng)
-    expert = lookahead_actions(batch[0])
-    assert len(set(expert.tolist())) > 2
-    before = (agent.greedy(batch[0], batch[5]) == expert).mean()
+    before = (agent.greedy(obs, mask) == expert)[labelled].mean()
     for _ in range(400):
         agent.update(*batch)
-    assert (agent.greedy(batch[0], batch[5]) == expert).all() and before < 1.0
-    with torch.no_grad():  # every other action ends at least (nearly) the margin below the expert's
-        q = agent.policy(torch.from_numpy(batch[0])).numpy()
-    gap = q[np.arange(len(q)), expert][:, None] - np.where(np.eye(N_TARGET_ACTIONS, dtype=bool)[expert], -np.inf, q)
-    assert gap.min() > 0.5
+    assert (agent.greedy(obs, mask) == expert)[labelled].all() and before < 1.0
+    with torch.no_grad():  # every other action ends (nearly) the margin below the expert's
+        q = agent.policy(torch.from_numpy(obs[labelled])).numpy()
+    e = expert[labelled]
+    others = np.where(np.eye(N_TARGET_ACTIONS, dtype=bool)[e], -np.inf, q)
+    assert (q[np.arange(len(q)), e][:, None] - others).min() > 0.5
 
 
-def test_the_margin_loss_is_zero_once_the_expert_leads_by_the_margin():
+def test_the_margin_loss_is_zero_once_the_expert_leads_by_the_margin_and_skips_unlabelled_rows():
     agent = _agent(expert_margin=1.0, margin=0.5)
-    obs = _batch(np.random.default_rng(1))[0]
-    agent.batch.fill(*_batch(np.random.default_rng(1)))
-    expert = torch.from_numpy(lookahead_actions(obs))
-    q = torch.zeros(len(obs), N_TARGET_ACTIONS)
-    q[torch.arange(len(obs)), expert] = 0.5
-    assert agent.margin_loss(q, agent.batch).item() == pytest.approx(0.0)
-    q[torch.arange(len(obs)), expert] = 0.0
-    assert agent.margin_loss(q, agent.batch).item() == pytest.approx(0.5)
+    batch = _batch(np.random.default_rng(1))
+    b = agent.batch.fill(*batch)
+    expert = torch.from_numpy(batch[6])
+    rows = torch.arange(len(expert))[expert >= 0]
+    q = torch.zeros(len(expert), N_TARGET_ACTIONS)
+    q[expert < 0] = 100.0 * torch.randn(int((expert < 0).sum()), N_TARGET_ACTIONS)  # unlabelled: ignored
+    q[rows, expert[rows]] = 0.5
+    assert agent.margin_loss(q, b).item() == pytest.approx(0.0)
+    q[rows, expert[rows]] = 0.0
+    assert agent.margin_loss(q, b).item() == pytest.approx(0.5)
 
 
-def test_no_expert_no_margin_term():
-    assert _agent(expert_margin=0.0).expert is None
+@pytest.mark.parametrize("kind, encoding", [("moves", ""), ("targets", "plans-v2")])
+def test_the_env_labels_every_state_with_lookaheads_action(kind, encoding):
+    from planners.dqn.config import RunSpec
+    from planners.dqn.train import make_env
+    from simulator.moves import MOVE_ORDER
+
+    spec = RunSpec(kind=kind, encoding=encoding, reward="efficiency", hover=None)
+    env = make_env(spec, window_s=3600.0, expert=True)
+    la = LookaheadPlanner()
+    features, info = env.reset(seed=4)
+    labelled = 0
+    for _ in range(40):
+        label = info["expert_action"]
+        if kind == "moves":
+            wanted = MOVE_ORDER.index(la.decide(env.obs).move)
+            assert label in (wanted, -1) and (label == -1) == (not info["action_mask"][wanted])
+        else:
+            assert label == int(lookahead_actions(features[None])[0])
+        labelled += label >= 0
+        features, _, term, trunc, info = env.step(int(np.flatnonzero(info["action_mask"])[0]))
+        if term or trunc:
+            break
+    assert labelled > 0

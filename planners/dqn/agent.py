@@ -9,11 +9,12 @@ is the n-step (or macro) return and discount gamma^n, 0 at a terminal:
                                             a* = argmax over open a of Q(s', a; theta') (plain DQN)
     loss = mean Huber(Q(s, a; theta) - T),  theta <- Adam(clip(grad loss))
 
-With an ``expert`` (a function of the states giving an action per row) and ``expert_margin``
-lambda_E > 0 the loss gains DQfD's large-margin term (Hester et al. 2018, "Deep Q-learning from
-Demonstrations"), here on every sampled state since the expert's pick is a function of it:
+With ``expert_margin`` lambda_E > 0 the loss gains DQfD's large-margin term (Hester et al. 2018,
+"Deep Q-learning from Demonstrations") on the sampled transitions that carry the expert's action
+a_E in s (the env labels every state it visits, so that is all of them, not a demonstration set):
 
-    lambda_E * mean( max_a [Q(s, a; theta) + l(a_E, a)] - Q(s, a_E; theta) ),  l = margin for a != a_E, 0 for a_E
+    lambda_E * mean over labelled rows of ( max_a [Q(s, a; theta) + l(a_E, a)] - Q(s, a_E; theta) ),
+    l = margin for a != a_E, 0 for a_E
 
 so the greedy policy starts as the expert's and leaves it only where the TD error says another
 action is worth more than the margin.
@@ -25,8 +26,6 @@ The learner's defaults are ``DQNConfig`` (planners/dqn/config.py, re-exported he
 
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
 import torch
 from torch.nn import functional as F
@@ -34,8 +33,6 @@ from torch.nn import functional as F
 from planners.dqn.config import DQNConfig
 from planners.dqn.network import make_network
 from planners.dqn.replay import Minibatch, ReplayMemory
-
-Expert = Callable[[np.ndarray], np.ndarray]
 
 __all__ = ["DQNAgent", "DQNConfig", "epsilon"]
 
@@ -50,10 +47,8 @@ def epsilon(cfg: DQNConfig, episodes: int) -> float:
 
 
 class DQNAgent:
-    def __init__(self, cfg: DQNConfig, obs_dim: int, n_actions: int, seed: int = 0, kind: str = "moves",
-                 expert: Expert | None = None):
-        """``kind`` picks the network (``network.make_network``): the MLP, or the map CNN for ``map-moves``;
-        ``expert``: the margin loss's demonstrator (used when ``cfg.expert_margin`` > 0)."""
+    def __init__(self, cfg: DQNConfig, obs_dim: int, n_actions: int, seed: int = 0, kind: str = "moves"):
+        """``kind`` picks the network (``network.make_network``): the MLP, or the map CNN for ``map-moves``."""
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(seed)
         self.cfg = cfg
@@ -71,7 +66,6 @@ class DQNAgent:
             p.grad = self.grads[a:z].view_as(p)
         self.optimizer = torch.optim.Adam(self.params, lr=cfg.lr, fused=True)
         self.updates = 0
-        self.expert = expert if cfg.expert_margin > 0 else None
         self.batch = Minibatch(obs_dim, n_actions, cfg.batch)
 
     def greedy(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -93,9 +87,9 @@ class DQNAgent:
         """One gradient update on the memory's transitions ``idx``; returns the Huber loss."""
         return self.learn(memory.gather(idx, self.batch))
 
-    def update(self, obs, action, ret, discount, next_obs, next_mask) -> float:
-        """One gradient update on a minibatch given as NumPy arrays; returns the Huber loss."""
-        return self.learn(self.batch.fill(obs, action, ret, discount, next_obs, next_mask))
+    def update(self, obs, action, ret, discount, next_obs, next_mask, expert=-1) -> float:
+        """One gradient update on a minibatch given as NumPy arrays; returns the loss."""
+        return self.learn(self.batch.fill(obs, action, ret, discount, next_obs, next_mask, expert))
 
     def td_target(self, b: Minibatch) -> torch.Tensor:
         """T = R + discount * Q(s', a*; theta'), a* the best open action by theta (double) or theta'."""
@@ -116,7 +110,7 @@ class DQNAgent:
         q = self.policy(b.s)
         chosen = q.gather(1, b.action[:, None])  # Q(s, a; theta), (G, 1)
         loss = F.huber_loss(chosen, target, delta=self.cfg.huber_delta)
-        if self.expert is not None:
+        if self.cfg.expert_margin > 0:
             loss = loss + self.cfg.expert_margin * self.margin_loss(q, b)
         self.grads.zero_()  # optimizer.zero_grad(set_to_none=False), on the flat buffer
         loss.backward()
@@ -130,10 +124,12 @@ class DQNAgent:
         return loss.item()
 
     def margin_loss(self, q: torch.Tensor, b: Minibatch) -> torch.Tensor:
-        """DQfD's supervised term: mean over rows of max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)."""
-        a_e = torch.from_numpy(self.expert(b.views["obs"]))[:, None]
+        """DQfD's supervised term: mean over the labelled rows of max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)."""
+        labelled = b.expert >= 0
+        a_e = b.expert.clamp(min=0)[:, None]
         margins = torch.full_like(q, self.cfg.margin).scatter_(1, a_e, 0.0)
-        return ((q + margins).amax(dim=1, keepdim=True) - q.gather(1, a_e)).mean()
+        per_row = (q + margins).amax(dim=1, keepdim=True) - q.gather(1, a_e)
+        return per_row[labelled].sum() / labelled.sum().clamp(min=1)
 
     def flush_tiny_moments(self) -> None:
         """Set Adam's moments below ``TINY`` to 0, so that none decays into a float32 denormal.

@@ -221,9 +221,9 @@ def save_run(t) -> Path:
     opt_tensors = {f"{i}.{k}": v for i, st in opt["state"].items() for k, v in st.items()}
     queues = {}
     for i, s in enumerate(t.slots):
-        for j, (o, act, r, g) in enumerate(s.queue):
+        for j, (o, act, r, g, expert) in enumerate(s.queue):
             queues[f"q{i}.{j}.obs"] = np.asarray(o, dtype=np.float32)
-            queues[f"q{i}.{j}.arg"] = np.array([act, r, g], dtype=np.float64)
+            queues[f"q{i}.{j}.arg"] = np.array([act, r, g, expert], dtype=np.float64)
     meta = t.model_meta()
     meta.update(
         step=t.step, episodes=t.episodes, updates=a.updates, last_loss=t.last_loss,
@@ -279,6 +279,6 @@ def _restore(t, folder: Path, meta: dict) -> None:
     for i, (s, rec) in enumerate(zip(t.slots, meta["envs"])):
         queue = []
         for j in range(meta["queue_lengths"][i]):
-            act, r, g = queues[f"q{i}.{j}.arg"]
-            queue.append((queues[f"q{i}.{j}.obs"], int(act), float(r), float(g)))
+            act, r, g, *expert = queues[f"q{i}.{j}.arg"]  # no label in checkpoints from before them
+            queue.append((queues[f"q{i}.{j}.obs"], int(act), float(r), float(g), int(expert[0]) if expert else -1))
         s.restore(rec, queue)

@@ -15,6 +15,10 @@ Rewards: ``"paper"`` (default) is the scenario's threshold reward, exactly as th
 move-slot of energy, minus dropped data (times ``drop_penalty``), minus data left in the buffers when the horizon ends,
 plus the scenario's depletion penalty; see docs/dqn.md for why.
 
+With ``expert=True``, ``info["expert_action"]`` (at reset and every step) is lookahead's action in
+the new state (``planners.lookahead``; -1 where its move is masked), the label of DQfD's margin
+loss (docs/dqn.md, "Learning from lookahead").
+
 ``info["elapsed_slots"]`` is the simulated time a step took, in slots: 1 for a slot flown, more
 when the slot ended in a recharge (which takes simulated time inside the same step). A learner
 discounts the next state by ``gamma ** elapsed_slots`` (an SMDP), so recharging is not free.
@@ -67,6 +71,7 @@ class CollectorSimEnv(gym.Env):
         world_episodes: int = _RUN.world_episodes,
         world_horizon_s: float = 43200.0,
         hover: bool | None = _RUN.hover,
+        expert: bool = False,
     ):
         if reward not in REWARDS:
             raise ValueError(f"reward: must be one of {REWARDS}, got {reward!r}")
@@ -83,6 +88,8 @@ class CollectorSimEnv(gym.Env):
         self.world_episodes = world_episodes
         self.world_horizon_s = world_horizon_s
         self.hover = hover
+        self.expert = expert
+        self._lookahead = None
         self.observation_space = gym.spaces.Box(-5.0, 5.0, shape=(self.obs_dim(),), dtype=np.float32)
         self.action_space = gym.spaces.Discrete(self.n_actions())
         self.sim: Simulation | None = None
@@ -101,6 +108,21 @@ class CollectorSimEnv(gym.Env):
 
     def encode(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         return encode_moves(obs)
+
+    def expert_action(self, obs: Observation, features: np.ndarray, mask: np.ndarray) -> int:
+        """Lookahead's move in ``obs`` as an action (-1 if the mask closes it)."""
+        if self._lookahead is None:
+            from planners.lookahead import LookaheadPlanner
+
+            self._lookahead = LookaheadPlanner()
+        action = MOVE_ORDER.index(self._lookahead.decide(obs).move)
+        return action if mask[action] else -1
+
+    def _info(self, obs: Observation, features: np.ndarray, mask: np.ndarray) -> dict:
+        info = {"action_mask": mask.astype(np.int8)}
+        if self.expert:
+            info["expert_action"] = self.expert_action(obs, features, mask)
+        return info
 
     # --- world ---------------------------------------------------------------------------------
 
@@ -153,7 +175,7 @@ class CollectorSimEnv(gym.Env):
             raise ValueError(f"scenario {s.name}: the window [{start}, {stop}) holds no decision slot")
         features, mask = self.encode(self.obs)
         self.mask = mask
-        return features, {"action_mask": mask.astype(np.int8)}
+        return features, self._info(self.obs, features, mask)
 
     # --- one slot --------------------------------------------------------------------------------
 
@@ -191,7 +213,8 @@ class CollectorSimEnv(gym.Env):
         obs = self.obs if self.obs is not None else sim.observe()
         features, mask = self.encode(obs)
         self.mask = mask
-        info = {"action_mask": mask.astype(np.int8), "bits": sim.last_bits, "depleted": sim.depleted}
+        info = self._info(obs, features, mask)
+        info.update(bits=sim.last_bits, depleted=sim.depleted)
         return features, float(reward), terminated, truncated, info
 
     def _check_running(self) -> None:

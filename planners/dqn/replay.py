@@ -6,7 +6,8 @@ minibatch of G contains the newest transition (combined experience replay, Zhang
 plus G - 1 drawn uniformly from the memory.
 
 A transition stores the state, the action, the (n-step or macro) return, the discount to apply
-to the bootstrap (gamma ** steps, 0 at a terminal), the next state and its action mask.
+to the bootstrap (gamma ** steps, 0 at a terminal), the next state and its action mask, and the
+expert's action in the state (-1: none; the margin loss of ``planners.dqn.agent`` reads it).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-FIELDS = ("obs", "action", "ret", "discount", "next_obs", "next_mask")
+FIELDS = ("obs", "action", "ret", "discount", "next_obs", "next_mask", "expert")
 
 
 class ReplayMemory:
@@ -29,6 +30,7 @@ class ReplayMemory:
         self.ret = np.zeros(capacity, dtype=np.float32)
         self.discount = np.zeros(capacity, dtype=np.float32)
         self.next_mask = np.zeros((capacity, n_actions), dtype=bool)
+        self.expert = np.full(capacity, -1, dtype=np.int64)
         self.size = 0
         self.newest = -1
         self.added = 0
@@ -36,7 +38,7 @@ class ReplayMemory:
     def __len__(self) -> int:
         return self.size
 
-    def add(self, obs, action, ret, discount, next_obs, next_mask) -> int:
+    def add(self, obs, action, ret, discount, next_obs, next_mask, expert: int = -1) -> int:
         if self.size < self.capacity:
             i = self.size
             self.size += 1
@@ -48,6 +50,7 @@ class ReplayMemory:
         self.discount[i] = discount
         self.next_obs[i] = next_obs
         self.next_mask[i] = next_mask
+        self.expert[i] = expert
         self.newest = i
         self.added += 1
         return i
@@ -77,6 +80,8 @@ class ReplayMemory:
         size, newest, added = (int(v) for v in arrays["meta"])
         if size > self.capacity:
             raise ValueError(f"replay memory holds {size} transitions, capacity is {self.capacity}")
+        arrays = dict(arrays)
+        arrays.setdefault("expert", np.full(size, -1, dtype=np.int64))  # a checkpoint from before labels
         for f in FIELDS:
             a = arrays[f]
             if a.shape[1:] != getattr(self, f).shape[1:] or len(a) != size:
@@ -107,14 +112,15 @@ class Minibatch:
         self.ret = torch.zeros(g)
         self.discount = torch.zeros(g)
         self.next_mask = torch.zeros(g, self.n_actions, dtype=torch.bool)
+        self.expert = torch.full((g,), -1, dtype=torch.int64)
         self.rows = np.arange(g)
         self.views = {"obs": self.s.numpy(), "action": self.action.numpy(), "ret": self.ret.numpy(),
                       "discount": self.discount.numpy(), "next_obs": self.s_next.numpy(),
-                      "next_mask": self.next_mask.numpy()}
+                      "next_mask": self.next_mask.numpy(), "expert": self.expert.numpy()}
 
-    def fill(self, obs, action, ret, discount, next_obs, next_mask) -> Minibatch:
+    def fill(self, obs, action, ret, discount, next_obs, next_mask, expert=-1) -> Minibatch:
         """Copy a minibatch given as arrays (one per field, same order as ``FIELDS``)."""
         self.resize(len(obs))
-        for f, a in zip(FIELDS, (obs, action, ret, discount, next_obs, next_mask)):
+        for f, a in zip(FIELDS, (obs, action, ret, discount, next_obs, next_mask, expert)):
             self.views[f][...] = a
         return self

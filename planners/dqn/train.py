@@ -35,10 +35,11 @@ LOG_COLUMNS = ("step", "episodes", "updates", "epsilon", "loss", "train_return",
                "eval_return", "eval_bits_per_joule", "eval_collection_ratio", "eval_depletions")
 
 
-def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_episodes=None):
-    """An env for this run; ``window_s`` None runs whole horizons (evaluation)."""
+def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_episodes=None, expert: bool = False):
+    """An env for this run; ``window_s`` None runs whole horizons (evaluation); ``expert``: label
+    every state with lookahead's action (for the margin loss)."""
     kwargs = dict(window_s=window_s, reward=spec.reward, energy_price=spec.energy_price, end_window_p=spec.end_window_p,
-                  drop_penalty=spec.drop_penalty, hover=spec.hover)
+                  drop_penalty=spec.drop_penalty, hover=spec.hover, expert=expert)
     if spec.kind == "targets":
         from planners.dqn.target_env import TargetEnv
 
@@ -47,22 +48,12 @@ def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_
     if spec.kind == "map-moves":
         from planners.dqn.map_env import MapMovesEnv
 
+        if expert:
+            raise ValueError("expert_margin: the map DQN's env has no expert labels")
         return MapMovesEnv(scenario, world_episodes=world_episodes or spec.world_episodes, **kwargs)
     from planners.dqn.env import CollectorSimEnv
 
     return CollectorSimEnv(scenario, world_episodes=world_episodes or spec.world_episodes, **kwargs)
-
-
-def expert_for(spec: RunSpec, cfg: DQNConfig):
-    """The margin loss's demonstrator: lookahead's pick, read from the ``plans`` features."""
-    if cfg.expert_margin <= 0:
-        return None
-    from planners.dqn.encoding_plans import PLANS_VERSIONS, lookahead_actions
-
-    if spec.kind != "targets" or spec.encoding not in PLANS_VERSIONS:
-        raise ValueError(f"expert_margin: needs the targets kind with a plans encoding {PLANS_VERSIONS} "
-                         f"(it reads lookahead's pick from its features), got {spec.kind} / {spec.encoding or 'default'}")
-    return lookahead_actions
 
 
 class EnvSlot:
@@ -78,6 +69,7 @@ class EnvSlot:
         self.ret = 0.0
         self.features = None
         self.mask = None
+        self.expert = -1  # the expert's action in the current state (-1: none)
         self.world: int | None = None
         self.world_uses = 0
 
@@ -86,6 +78,7 @@ class EnvSlot:
         self.queue.clear()
         self.features, info = self.env.reset(seed=seed, options=options)
         self.mask = info["action_mask"].astype(bool)
+        self.expert = int(info.get("expert_action", -1))
 
     def record(self) -> dict:
         """What a checkpoint keeps of this env (the n-step queue is stored beside it)."""
@@ -99,6 +92,7 @@ class EnvSlot:
         for act in rec["actions"]:
             self.features, _, _, _, info = self.env.step(int(act))
             self.mask = info["action_mask"].astype(bool)
+            self.expert = int(info.get("expert_action", -1))
         self.actions, self.ret = list(rec["actions"]), float(rec["ret"])
         self.world, self.world_uses = rec["world"], int(rec["world_uses"])
         self.queue.extend(queue)
@@ -110,16 +104,16 @@ class Trainer:
         self.spec, self.cfg, self.out, self.command = spec, cfg, out, command
         out.mkdir(parents=True, exist_ok=True)
         self.on_progress = on_progress
-        probe = make_env(spec, self._train_scenario(0), window_s=spec.window_s)
+        labels = cfg.expert_margin > 0
+        probe = make_env(spec, self._train_scenario(0), window_s=spec.window_s, expert=labels)
         self.obs_dim, self.n_actions = probe.observation_space.shape[0], probe.action_space.n
-        self.agent = DQNAgent(cfg, self.obs_dim, self.n_actions, seed=spec.seed, kind=spec.kind,
-                              expert=expert_for(spec, cfg))
+        self.agent = DQNAgent(cfg, self.obs_dim, self.n_actions, seed=spec.seed, kind=spec.kind)
         root = np.random.SeedSequence(spec.seed)
         act_ss, replay_ss, env_ss = root.spawn(3)
         self.rng = np.random.default_rng(act_ss)  # exploration
         self.env_rng = np.random.default_rng(env_ss)  # episode seeds and worlds
         self.memory = ReplayMemory(cfg.memory, self.obs_dim, self.n_actions, np.random.default_rng(replay_ss))
-        self.slots = [EnvSlot(make_env(spec, self._train_scenario(i), window_s=spec.window_s), cfg.n_step)
+        self.slots = [EnvSlot(make_env(spec, self._train_scenario(i), window_s=spec.window_s, expert=labels), cfg.n_step)
                       for i in range(cfg.envs)]
         self.step = 0
         self.episodes = 0
@@ -157,16 +151,16 @@ class Trainer:
         """Move finished n-step transitions from the env's queue into the memory."""
         while s.queue and (len(s.queue) >= s.n_step or terminal_or_end):
             ret, disc = 0.0, 1.0
-            for (_, _, r, g) in s.queue:
+            for (_, _, r, g, _) in s.queue:
                 ret += disc * r
                 disc *= g
-            obs, action = s.queue[0][0], s.queue[0][1]
+            obs, action, _, _, expert = s.queue[0]
             discount = 0.0 if done_terminal else disc
-            self.memory.add(obs, action, ret, discount, s.features, s.mask)
+            self.memory.add(obs, action, ret, discount, s.features, s.mask, expert)
             s.queue.popleft()
 
     def _env_step(self, s: EnvSlot, action: int) -> None:
-        prev = s.features
+        prev, prev_expert = s.features, s.expert
         features, reward, terminated, truncated, info = s.env.step(action)
         s.actions.append(int(action))
         s.ret += reward
@@ -175,8 +169,9 @@ class Trainer:
             r, g = info["discounted_reward"], self.spec.slot_gamma ** info["elapsed_slots"]
         else:
             r, g = reward, self.cfg.gamma ** info["elapsed_slots"]
-        s.queue.append((prev, int(action), r, g))
+        s.queue.append((prev, int(action), r, g, prev_expert))
         s.features, s.mask = features, info["action_mask"].astype(bool)
+        s.expert = int(info.get("expert_action", -1))
         ended = terminated or truncated
         self._push(s, ended, terminated)
         if ended:
