@@ -16,7 +16,7 @@ from tests.support import invoke
     (["-p", "dqn", "--reward", "relative"], "--reward"),
     (["--hover", "sometimes"], "--hover"),
     (["-p", "dqn-target", "--expert-margin", "1"], "--expert-margin"),  # needs the plans encoding
-    (["-p", "dqn", "--expert-margin", "1"], "--expert-margin"),
+    (["-p", "dqn-map", "--expert-margin", "1"], "--expert-margin"),
 ])
 def test_bad_training_options_are_refused(tmp_path, args, message):
     result = invoke("train", "--steps", "10", "--out", tmp_path / "run", *args)

@@ -79,7 +79,7 @@ def train(
     eps_start: float = typer.Option(_CFG.eps_start, "--eps-start", min=0.0, max=1.0, help="epsilon at the start"),
     eps_decay: float = typer.Option(_CFG.eps_decay, "--eps-decay", min=0.0, max=1.0, help="epsilon factor per episode"),
     eps_expt: float = typer.Option(_CFG.eps_expt, "--eps-expt", min=0.0, max=1.0, help="stop exploring below this epsilon"),
-    expert_margin: float = typer.Option(_CFG.expert_margin, "--expert-margin", min=0.0, max=100.0, help="dqn-target with a plans encoding: weight of the margin loss towards lookahead's pick (DQfD); 0: none"),
+    expert_margin: float = typer.Option(_CFG.expert_margin, "--expert-margin", min=0.0, max=100.0, help="weight of the margin loss towards lookahead's action (DQfD; dqn, or dqn-target with a plans encoding); 0: none"),
     margin: float = typer.Option(_CFG.margin, "--margin", min=0.0, max=100.0, help="the margin loss's margin l(a_E, a)"),
     learning_starts: int = typer.Option(_CFG.learning_starts, "--learning-starts", min=0),
     eval_every: int = typer.Option(_RUN.eval_every, "--eval-every", min=1),
@@ -142,8 +142,10 @@ def train(
                             memory=memory, target_every=target_every, train_every=train_every,
                             learning_starts=learning_starts, n_step=n_step, eps_start=eps_start, eps_decay=eps_decay,
                             eps_expt=eps_expt, expert_margin=expert_margin, margin=margin, envs=envs)
-            if expert_margin > 0 and (kind != "targets" or encoding not in PLANS_VERSIONS):
-                fail("--expert-margin: needs -p dqn-target --encoding plans-v2 or plans-v1 (lookahead's pick is read from its features)")
+            if expert_margin > 0 and kind == "map-moves":
+                fail("--expert-margin: dqn-map's env has no expert labels; use -p dqn or -p dqn-target")
+            if expert_margin > 0 and kind == "targets" and encoding not in PLANS_VERSIONS:
+                fail("--expert-margin: dqn-target needs --encoding plans-v2 or plans-v1 (lookahead's pick is read from its features)")
             out.mkdir(parents=True, exist_ok=True)
             trainer = Trainer(spec, cfg, out, command, on_progress=tick)
     except CheckpointError as e:
