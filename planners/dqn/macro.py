@@ -3,7 +3,8 @@
 One macro runs from a decision to the next: ``park`` goes to the nearest safe spot or, already
 there, waits parked for ``PARK_SLOTS`` slots (where there is no hover it steps off and back);
 ``relay`` heads into the chosen relay's range by ``navigation.move_toward``, collects on arrival
-and hovers while that relay still holds data (a few slots at most). Every move is checked against
+and dwells while that relay still holds data (a few slots at most): it hovers, or where there is
+no hover it keeps moving within range (off and back with range 0), as greedy dwells. Every move is checked against
 the safety mask; a masked move turns the macro into a trip home. The env and the planner run the
 very same object, so what was trained is what is served.
 """
@@ -93,9 +94,13 @@ class Macro:
             emptied = rel.buffered_bits[i] <= DONE_FILL * rel.capacity_bits[i]
             if self.slots > 0 and (emptied or self.dwell >= MAX_DWELL):
                 return None
-            if Move.hover in obs.allowed_moves and self._open(obs, Move.hover):
+            # without hover a dwell slot is the move that keeps (or soonest brings back) the node
+            # in range, as greedy's dwell; otherwise the macro would leave after one slot in range
+            hover = Move.hover in obs.allowed_moves
+            dwell = Move.hover if hover else move_toward(obs, rx, ry, obs.range_cells)
+            if self._open(obs, dwell):
                 self.dwell += 1
-                return Move.hover
+                return dwell
             return None
         mv = move_toward(obs, rx, ry, obs.range_cells)
         if not self._open(obs, mv):
