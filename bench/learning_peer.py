@@ -3,13 +3,14 @@ worlds and seeds, and both evaluated through our planner classes.
 
     python bench/learning_peer.py --steps 100000 --seed 2 --worlds 20 --out runs/peer
 
-1. Trains ``dqn-target`` with ``planners.dqn.train.Trainer`` (RunSpec/DQNConfig as the shipped
-   model's command: efficiency reward, energy price 0.01, drop penalty 3, 4 h windows, half ending
-   at the horizon, DQNConfig defaults) and MaskablePPO with ``planners.ppo.train`` (same env
-   settings). Both run on random training worlds with hover drawn per world (``hover=None``), from
-   the same episode generator (``SeedSequence(seed).spawn(3)[2]``, see planners/ppo/train.py), for
-   ``--steps`` env steps (macros) each, one after the other, each in a fresh process (its wall
-   time and peak RSS are reported). The final model of each is used (no selection).
+1. Trains ``dqn-target`` with ``planners.dqn.train.Trainer`` on the run settings and learner
+   config the shipped ``dqn-target`` model records (its ``model.json``: reward, price, windows,
+   encoding, hover rule, the margin loss, every DQNConfig field), and MaskablePPO with
+   ``planners.ppo.train`` on the same env settings (its own learner defaults). Both run on random
+   training worlds from the same episode generator (``SeedSequence(seed).spawn(3)[2]``, see
+   planners/ppo/train.py), for ``--steps`` env steps (macros) each, one after the other, each in a
+   fresh process (its wall time and peak RSS are reported). The final model of each is used (no
+   selection).
 2. Evaluates, whole horizon, through ``DQNTargetPlanner(model=...)`` and
    ``PPOTargetPlanner(model=...)`` with ``simulator.episode.run_episode(record=False)``: the first
    ``--worlds`` worlds of ``world_family("validation")`` and the shipped scenario files on
@@ -44,16 +45,26 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _train_dqn(steps: int, seed: int, out: str, queue) -> None:
-    from planners.dqn.agent import DQNConfig
-    from planners.dqn.train import RunSpec, Trainer
+ENV_SETTINGS = ("window_s", "end_window_p", "reward", "energy_price", "drop_penalty", "world_episodes", "hover",
+                "encoding", "price_share")
 
-    spec = RunSpec(kind="targets", random_worlds=True, window_s=4 * 3600.0, end_window_p=0.5, reward="efficiency",
-                   energy_price=0.01, drop_penalty=3.0, slot_gamma=0.999, steps=steps, seed=seed,
-                   eval_every=steps + 1, eval_scenarios=[], checkpoint_every=steps + 1, hover=None)
+
+def _shipped_settings() -> tuple[dict, dict]:
+    """The run spec and learner config the shipped dqn-target model was trained with."""
+    meta = json.loads(SHIPPED_DQN.with_suffix(".json").read_text(encoding="utf-8"))
+    return meta["run"], meta["config"]
+
+
+def _train_dqn(steps: int, seed: int, out: str, queue) -> None:
+    from planners.dqn.config import DQNConfig, RunSpec
+    from planners.dqn.train import Trainer
+
+    run, config = _shipped_settings()
+    spec = RunSpec.from_json({**run, "steps": steps, "seed": seed, "eval_every": steps + 1, "eval_scenarios": [],
+                              "eval_worlds": 0, "checkpoint_every": steps + 1, "random_worlds": True})
     command = ["python", "bench/learning_peer.py", "--steps", str(steps), "--seed", str(seed)]
     t0 = time.perf_counter()
-    trainer = Trainer(spec, DQNConfig(), Path(out), command)
+    trainer = Trainer(spec, DQNConfig.from_json(config), Path(out), command)
     trainer.run()
     queue.put({"wall_s": round(time.perf_counter() - t0, 1), "peak_rss_mb": round(_peak_rss_mb(), 1),
                "model": str(Path(out) / "model")})
@@ -62,7 +73,11 @@ def _train_dqn(steps: int, seed: int, out: str, queue) -> None:
 def _train_ppo(steps: int, seed: int, out: str, queue) -> None:
     from planners.ppo.train import PPOSpec, train
 
-    spec = PPOSpec(steps=steps, seed=seed)
+    run, _ = _shipped_settings()
+    settings = {k: run[k] for k in ENV_SETTINGS if k in run}
+    if not settings.get("encoding"):  # "": the kind's own encoding
+        settings.pop("encoding", None)
+    spec = PPOSpec(steps=steps, seed=seed, **settings)
     command = ["python", "bench/learning_peer.py", "--steps", str(steps), "--seed", str(seed)]
     model = train(spec, Path(out), command)
     queue.put({"wall_s": round(model.wall_s, 1), "peak_rss_mb": round(_peak_rss_mb(), 1),

@@ -25,7 +25,7 @@ from simulator.scenario import Scenario
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Mobile data collection in cluster-based IoT networks.")
 
-DEFAULT_PLANNER = "ppo-target"  # the best learned planner by the numbers of docs/dqn.md ("Results")
+DEFAULT_PLANNER = "dqn-target"  # the best planner on the validation worlds (docs/dqn.md, "Results")
 _SAFE = re.compile(r"[^A-Za-z0-9._:-]")  # a planner name in the default output folder's name
 MAX_PACKETS_HELP = f"work budget: packet draws allowed (default {DEFAULT_LIMITS.max_packets:g}; docs/model.md, Limits)"
 MAX_SLOTS_HELP = f"work budget: slots allowed (default {DEFAULT_LIMITS.max_slots:g}; docs/model.md, Limits)"
