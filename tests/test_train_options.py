@@ -25,22 +25,25 @@ def test_bad_training_options_are_refused(tmp_path, args, message):
     assert not (tmp_path / "run" / "model.json").exists()
 
 
-def test_a_plans_run_records_its_encoding_reward_and_hover_rule(tmp_path):
+def _short_run(tmp_path, steps: int, *options) -> dict:
+    """A short dqn-target run with ``options``; its model.json."""
     out = tmp_path / "run"
-    result = invoke("train", "-p", "dqn-target", "--steps", "200", "--encoding", "plans-v1", "--reward", "relative",
-                    "--price-share", "0.7", "--hover", "never", "--eval-every", "200", "--checkpoint-every", "200",
-                    "--learning-starts", "50", "--out", out)
+    n = str(steps)
+    result = invoke("train", "-p", "dqn-target", "--steps", n, *options, "--eval-every", n, "--checkpoint-every", n,
+                    "--learning-starts", str(steps // 4), "--out", out)
     assert result.exit_code == 0, result.output
-    meta = json.loads((out / "model.json").read_text())
+    return json.loads((out / "model.json").read_text())
+
+
+def test_a_plans_run_records_its_encoding_reward_and_hover_rule(tmp_path):
+    meta = _short_run(tmp_path, 200, "--encoding", "plans-v1", "--reward", "relative", "--price-share", "0.7",
+                      "--hover", "never")
     assert meta["encoding_version"] == "plans-v1" and meta["obs_dim"] == 154
     assert meta["run"]["reward"] == "relative" and meta["run"]["price_share"] == 0.7 and meta["run"]["hover"] is False
 
 
 def test_an_expert_margin_run_records_its_weight_and_margin(tmp_path):
-    out = tmp_path / "run"
-    result = invoke("train", "-p", "dqn-target", "--steps", "120", "--encoding", "plans-v1", "--expert-margin", "0.5",
-                    "--margin", "0.3", "--eps-start", "0.2", "--eval-every", "120", "--checkpoint-every", "120",
-                    "--learning-starts", "40", "--out", out)
-    assert result.exit_code == 0, result.output
-    cfg = json.loads((out / "model.json").read_text())["config"]
-    assert (cfg["expert_margin"], cfg["margin"], cfg["eps_start"]) == (0.5, 0.3, 0.2)
+    meta = _short_run(tmp_path, 120, "--encoding", "plans-v2", "--expert-margin", "0.5", "--margin", "0.3",
+                      "--eps-start", "0.2")
+    assert meta["encoding_version"] == "plans-v2"
+    assert (meta["config"]["expert_margin"], meta["config"]["margin"], meta["config"]["eps_start"]) == (0.5, 0.3, 0.2)
