@@ -98,6 +98,24 @@ def test_export_records_its_metadata(tiny):
     assert run["spec"]["hover"] is None and run["slots_per_macro"] > 1
 
 
+def test_a_plans_v2_policy_is_exported_as_plans_v2(tmp_path):
+    """plans-v1 and plans-v2 have the same width: the export takes the name from the run (or
+    --encoding), and the export command refuses to guess between them."""
+    import shutil
+
+    from planners.ppo.export import main
+    from planners.ppo.train import PPOSpec, train
+
+    train(PPOSpec(**{**TINY, "steps": 128}, encoding="plans-v2"), tmp_path / "run", ["test"])
+    assert json.loads((tmp_path / "run" / "model.json").read_text())["encoding_version"] == "plans-v2"
+    assert main([str(tmp_path / "run" / "ppo.zip"), "--out", str(tmp_path / "a")]) == 0  # from run.json
+    assert json.loads((tmp_path / "a.json").read_text())["encoding_version"] == "plans-v2"
+    shutil.copy(tmp_path / "run" / "ppo.zip", tmp_path / "bare.zip")
+    assert main([str(tmp_path / "bare.zip"), "--out", str(tmp_path / "b")]) == 2  # no run.json: ambiguous
+    assert main([str(tmp_path / "bare.zip"), "--out", str(tmp_path / "b"), "--encoding", "plans-v1"]) == 0
+    assert json.loads((tmp_path / "b.json").read_text())["encoding_version"] == "plans-v1"
+
+
 def test_training_is_deterministic(tiny, tmp_path):
     from planners.ppo.train import PPOSpec, train
 

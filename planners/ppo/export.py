@@ -54,8 +54,11 @@ def actor_from_policy(policy) -> ActorMLP:
     return net
 
 
-def export_model(model, stem: Path, command: list[str] | None = None, extra: dict | None = None) -> tuple[Path, Path]:
-    """Write ``stem.safetensors`` + ``stem.json`` from a MaskablePPO (or the path of its zip)."""
+def export_model(model, stem: Path, command: list[str] | None = None, extra: dict | None = None,
+                 encoding: str | None = None) -> tuple[Path, Path]:
+    """Write ``stem.safetensors`` + ``stem.json`` from a MaskablePPO (or the path of its zip);
+    ``encoding``: the target encoding it was trained on (None: the one of its input width, if only
+    one encoding has that width)."""
     if isinstance(model, (str, Path)):
         from sb3_contrib import MaskablePPO
 
@@ -66,15 +69,17 @@ def export_model(model, stem: Path, command: list[str] | None = None, extra: dic
              if hasattr(model, k)}
     info = {"ppo": hyper, "num_timesteps": int(model.num_timesteps), **(extra or {})}
     meta = actor_meta(tuple(l.out_features for l in net.hidden), net.activation, command or [], info,
-                      _encoding_of(model.observation_space.shape[0]))
+                      _encoding_of(model.observation_space.shape[0], encoding))
     return write_actor(net, meta, Path(stem))
 
 
-def _encoding_of(obs_dim: int) -> str:
-    """The target encoding a policy of that input width reads (their widths differ)."""
-    found = [v for v, e in TARGET_ENCODINGS.items() if e.dim == obs_dim]
+def _encoding_of(obs_dim: int, named: str | None = None) -> str:
+    """The target encoding a policy of that input width reads: ``named`` if its width fits, else the
+    one encoding of that width (plans-v1 and plans-v2 share theirs: name it then)."""
+    found = [v for v, e in TARGET_ENCODINGS.items() if e.dim == obs_dim and named in (None, v)]
     if len(found) != 1:
-        raise ValueError(f"a policy with {obs_dim} inputs reads no known target encoding")
+        known = "no known target encoding" if not found else f"one of {found}: give --encoding"
+        raise ValueError(f"a policy with {obs_dim} inputs reads {known}" + (f" (named: {named})" if named else ""))
     return found[0]
 
 
@@ -86,20 +91,27 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m planners.ppo.export", description=__doc__.splitlines()[0])
     ap.add_argument("zip", type=Path, help="a MaskablePPO .zip")
     ap.add_argument("--out", type=Path, required=True, help="model stem to write (STEM.safetensors, STEM.json)")
+    ap.add_argument("--encoding", default=None, help="the target encoding it was trained on (default: the "
+                    "zip's sidecar run.json, else the one of its input width)")
     ap.add_argument("--command", default=None, help="JSON list: the training command to record (default: "
                     "the zip's sidecar run.json if any)")
     args = ap.parse_args(argv)
     if not args.zip.is_file():
         print(f"error: {args.zip}: no such file", file=sys.stderr)
         return 2
-    command, extra = [], {}
+    command, extra, encoding = [], {}, args.encoding
     sidecar = args.zip.with_name("run.json")
     if sidecar.is_file():
         run = json.loads(sidecar.read_text(encoding="utf-8"))
         command, extra = run.get("command", []), {"run": run.get("spec", {})}
+        encoding = encoding or run.get("spec", {}).get("encoding")
     if args.command:
         command = json.loads(args.command)
-    weights, info = export_model(args.zip, args.out, command, extra)
+    try:
+        weights, info = export_model(args.zip, args.out, command, extra, encoding)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(f"wrote {weights}, {info}")
     return 0
 

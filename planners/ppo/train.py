@@ -199,7 +199,7 @@ def train(spec: PPOSpec, out: Path | None, command: list[str], echo=None) -> Mas
         run = {"command": command, "spec": spec.to_json(), "wall_s": round(wall, 1),
                "slots_per_macro": stats["slots"] / max(stats["macros"], 1)}
         atomic.write_text(out / "run.json", json.dumps(run, indent=2) + "\n")
-        export_model(model, out / "model", command, {"run": spec.to_json()})
+        export_model(model, out / "model", command, {"run": spec.to_json()}, spec.encoding)
     model.wall_s = wall
     model.slots_per_macro = stats["slots"] / max(stats["macros"], 1)
     return model
