@@ -84,7 +84,7 @@ class DQNAgent:
         return actions
 
     def update_from(self, memory: ReplayMemory, idx: np.ndarray) -> float:
-        """One gradient update on the memory's transitions ``idx``; returns the Huber loss."""
+        """One gradient update on the memory's transitions ``idx``; returns the loss."""
         return self.learn(memory.gather(idx, self.batch))
 
     def update(self, obs, action, ret, discount, next_obs, next_mask, expert=-1) -> float:
