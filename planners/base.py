@@ -9,6 +9,7 @@ same planner in-process. ``reset`` exists for planners that do keep state.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from pathlib import Path
 from typing import ClassVar, Sequence
 
 from simulator.moves import Move
@@ -23,6 +24,18 @@ class Planner(ABC):
     # would, so the service may batch an episodic planner's stateless requests.
     fresh_batches: ClassVar[bool] = False
     model_version: str | None = None
+    # A learned planner loads the model models_dir / default_model unless given model=PATH.
+    models_dir: ClassVar[Path | None] = None
+    default_model: ClassVar[str | None] = None
+
+    @classmethod
+    def model_stem(cls, model: str | Path | None = None) -> Path | None:
+        """The stem of the model files an instance made with ``model`` loads (None: no model)."""
+        if model is not None:
+            return Path(model)
+        if cls.models_dir is None or cls.default_model is None:
+            return None
+        return cls.models_dir / cls.default_model
 
     def reset(self, seed: int | None = None) -> None:
         """Start a new episode. Stateless planners need not override this."""

@@ -4,6 +4,7 @@ points (``name = "package.module:PlannerClass"``). The one planner loader: a reg
 
 from __future__ import annotations
 
+import hashlib
 from importlib import import_module
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -73,6 +74,20 @@ def planner_class(name: str, extra: dict[str, str] | None = None) -> type[Planne
             return load_reference(name)
         raise UnknownPlannerError(name)
     return load_reference(target)
+
+
+def model_fingerprint(spec: str) -> str:
+    """A digest of the model files the planner of ``spec`` loads ("" for a planner without a model):
+    so a sweep can tell that a NAME or NAME@MODEL now names other weights."""
+    name, model = split_spec(spec)
+    stem = planner_class(name).model_stem(model)
+    if stem is None:
+        return ""
+    digest = hashlib.sha256()
+    for suffix in (".safetensors", ".json"):
+        path = stem.with_suffix(suffix)
+        digest.update(path.read_bytes() if path.is_file() else b"missing:" + suffix.encode())
+    return digest.hexdigest()[:16]
 
 
 def make_planner(spec: str, **options) -> Planner:

@@ -119,3 +119,31 @@ def test_resume_after_ctrl_c_and_sigkill_runs_only_the_missing_episodes(tmp_path
     assert (fresh / "results.csv").read_text() == (out / "results.csv").read_text()
     assert (fresh / "summary.json").read_text() == (out / "summary.json").read_text()
     assert len(read_csv(out / "results.csv")) == total
+
+
+def test_resume_reruns_the_episodes_of_a_planner_whose_model_changed(tmp_path):
+    """A planner name (or NAME@MODEL) that names other weights than the stored episodes were run
+    with is run again; planners without a model and unchanged models are reused."""
+    import shutil
+
+    from simulator.app.compare.store import EpisodeStore
+    from simulator.app.compare.sweep import pending_specs
+
+    models = tmp_path / "models"
+    models.mkdir()
+    for suffix in (".safetensors", ".json"):
+        shutil.copy(ROOT / "planners" / "dqn" / "models" / f"target{suffix}", models / f"t{suffix}")
+    scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=1800)
+    planners = ["greedy", f"dqn-target@{models / 't'}"]
+    plan = lambda: build_plan([(scenario, load_scenario(scenario))], planners, 2)  # noqa: E731
+    out = tmp_path / "cmp"
+    run_sweep(plan(), out, workers=1)
+    store = EpisodeStore(out)
+    todo, done = pending_specs(plan(), store)
+    assert not todo and len(done) == 4
+    meta = json.loads((models / "t.json").read_text())
+    meta["command"] = [*meta["command"], "--retouched"]  # other bytes, the same loadable model
+    (models / "t.json").write_text(json.dumps(meta))
+    todo, done = pending_specs(plan(), store)
+    assert sorted((s.planner, s.seed) for s in todo) == sorted((planners[1], s.seed) for s in plan().specs[:2])
+    assert all(rec["planner"] == "greedy" for rec in done.values())

@@ -48,10 +48,12 @@ class DQNMapPlanner(Planner):
     description = "four-move DQN over a map-centred observation with a visit history (CNN), greedy, safety-masked"
     learned = True
     fresh_batches = True
+    models_dir = MODELS
+    default_model = "map"
 
     def __init__(self, model: str | Path | None = None, threads: int = 1):
         torch.set_num_threads(threads)
-        self.model_path = Path(model) if model is not None else MODELS / "map"
+        self.model_path = self.model_stem(model)
         self.net, self.meta = load_map_network(self.model_path)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
         self.history = VisitHistory()

@@ -46,11 +46,11 @@ def load_network(path: str | Path, kind: str) -> tuple[QNetwork, dict]:
 class _Learned(Planner):
     learned = True
     kind: str
-    default_model: str
+    models_dir = MODELS
 
     def __init__(self, model: str | Path | None = None, threads: int = 1):
         torch.set_num_threads(threads)
-        self.model_path = Path(model) if model is not None else MODELS / self.default_model
+        self.model_path = self.model_stem(model)
         self.net, self.meta = load_network(self.model_path, self.kind)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
 

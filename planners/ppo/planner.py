@@ -26,12 +26,13 @@ MODELS = Path(__file__).parent / "models"
 class PPOTargetPlanner(DQNTargetPlanner):
     name = "ppo-target"
     description = "masked PPO choosing the next target (a relay, or parking at a safe spot); a path follower flies the moves"
+    models_dir = MODELS
     default_model = "target"
 
     def __init__(self, model: str | Path | None = None, threads: int = 1):
         # not DQNTargetPlanner.__init__: that loads a Q-network; the rest of its state is the macro
         torch.set_num_threads(threads)
-        self.model_path = Path(model) if model is not None else MODELS / self.default_model
+        self.model_path = self.model_stem(model)
         self.net, self.meta, _ = read_actor(self.model_path)
         self.model_version = f"{self.meta['encoding_version']}@ppo-{self.model_path.stem}"
         self.encoding = target_encoding(self.meta["encoding_version"])

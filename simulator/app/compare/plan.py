@@ -68,13 +68,19 @@ class EpisodeSpec:
     seed: int
     order: tuple[int, int, int]  # (scenario index, planner index, seed index): the report order
     showcase: bool = False
+    model_sha: str = ""  # digest of the planner's model files ("" for a planner without a model)
 
     @property
     def key(self) -> str:
         return f"{_safe(self.scenario_name)}__{_safe(self.planner)}__{self.seed}"
 
     def identity(self) -> dict:
-        return {"scenario": self.scenario_name, "planner": self.planner, "seed": self.seed, "scenario_sha": self.sha}
+        """What a stored episode must match to be reused by --resume: a scenario edit or other model
+        weights under the same planner name run the episode again."""
+        out = {"scenario": self.scenario_name, "planner": self.planner, "seed": self.seed, "scenario_sha": self.sha}
+        if self.model_sha:
+            out["model_sha"] = self.model_sha
+        return out
 
 
 @dataclass(frozen=True)
@@ -102,6 +108,17 @@ class SweepPlan:
         }
 
 
+def _model_sha(planner: str) -> str:
+    """``registry.model_fingerprint``, or "" when the planner cannot be resolved here (its episodes
+    then fail in the worker with the loader's own message, as before)."""
+    from planners.registry import model_fingerprint
+
+    try:
+        return model_fingerprint(planner)
+    except (LookupError, TypeError, OSError):
+        return ""
+
+
 def build_plan(scenarios: list[tuple[Path, Scenario]], planners: list[str], n_seeds: int) -> SweepPlan:
     if n_seeds < 1:
         raise PlanError(f"--seeds {n_seeds}: need at least 1 seed per scenario and planner")
@@ -115,6 +132,7 @@ def build_plan(scenarios: list[tuple[Path, Scenario]], planners: list[str], n_se
                 "scenario name, so give each scenario file its own name"
             )
         names[s.name] = path
+    models = {p: _model_sha(p) for p in planners}
     specs = []
     for si, (path, s) in enumerate(scenarios):
         sha = scenario_sha(s)
@@ -123,7 +141,7 @@ def build_plan(scenarios: list[tuple[Path, Scenario]], planners: list[str], n_se
                 specs.append(
                     EpisodeSpec(
                         scenario=s.with_seed(seed), scenario_name=s.name, scenario_file=str(path), sha=sha,
-                        planner=planner, seed=seed, order=(si, pi, ki), showcase=ki == 0,
+                        planner=planner, seed=seed, order=(si, pi, ki), showcase=ki == 0, model_sha=models[planner],
                     )
                 )
     return SweepPlan([(s.name, p, s) for p, s in scenarios], list(planners), n_seeds, specs)
