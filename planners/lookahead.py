@@ -74,6 +74,12 @@ from simulator.observation import Decision, Observation
 NEG = -np.inf
 
 
+def _best_plan(value: np.ndarray) -> tuple[int, int] | None:
+    """(row, column) of the best score (the first of equals), None when no plan has a score."""
+    row, col = divmod(int(np.argmax(value)), value.shape[1])
+    return None if value[row, col] == NEG else (row, col)
+
+
 @lru_cache(maxsize=64)
 def _reduction(radius: float) -> tuple[int, np.ndarray]:
     """navigation's reduction table as an array: reduction[dx, dy] for offsets clipped to floor(r)."""
@@ -165,13 +171,11 @@ class LookaheadPlanner(Planner):
         """The best plan: (column index of its first stop, or None when no plan collects anything;
         whether it starts now rather than from a safe spot; its score)."""
         scored = self.scores(obs)
-        if scored is None:
+        best = None if scored is None else _best_plan(scored[2])
+        if best is None:
             return None, False, NEG
         cand, lead, value = scored
-        best = int(np.argmax(value))
-        row, col = divmod(best, value.shape[1])
-        if value[row, col] == NEG:
-            return None, False, NEG
+        row, col = best
         return int(cand[lead[col]]), row == 0, float(value[row, col])
 
     def first_stop_values(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -192,8 +196,8 @@ class LookaheadPlanner(Planner):
         np.maximum.at(now, lead, value[0])
         if len(value) > 1:
             np.maximum.at(later, lead, value[1:].max(axis=0))
-        row, col = divmod(int(np.argmax(value)), value.shape[1])
-        pick = int(lead[col]) if row == 0 and value[row, col] > NEG else None
+        best = _best_plan(value)
+        pick = int(lead[best[1]]) if best is not None and best[0] == 0 else None
         return cand, now, later, pick
 
     def scores(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

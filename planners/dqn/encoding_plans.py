@@ -16,18 +16,19 @@ are worth a trip, not the 8 fullest. Then per candidate, after the 14 ``targets`
 - the same for the best plan that first parks on the nearest safe spot;
 - whether it is the first stop of lookahead's best plan, started now.
 
-and two global features: the best plan parks first; some plan collects anything.
-
-``plans-v2`` has the same features but for the pick, which is exactly the first stop lookahead
-heads for (v1 flags the higher-ranked of two tied first stops, and nothing when the best plan
-nets a loss, where lookahead still heads for the stop that loses least), and it opens the action of lookahead's pick even where the
-``targets`` mask closes it (the relay is empty now but lookahead expects data by arrival, or the
-mask's energy slack is stricter than lookahead's guard: 2.7% of its relay picks over twelve random
-worlds); the macros guard every move, so the pick is as safe as lookahead's own move. So the pick
-is always an action the agent can take, which the margin loss needs (``lookahead_actions``). Shares are 0 where
+and two global features: the best plan parks first; some plan collects anything. Shares are 0 where
 no such plan fits the energy or the plan loses data on balance. Scores are bits per joule of one
 observation, so shares are comparable across worlds. Lookahead is stateless and deterministic, so
 this encoding is a pure function of the observation, like the others.
+
+``plans-v2`` has the same features but for the pick, which is exactly the first stop lookahead
+heads for (v1 flags the higher-ranked of two tied first stops, and nothing when the best plan nets
+a loss, where lookahead still heads for the stop that loses least), and it opens the action of
+lookahead's pick even where the ``targets`` mask closes it (the relay is empty now but lookahead
+expects data by arrival, or the mask's energy slack is stricter than lookahead's guard: 2.7% of its
+relay picks over twelve random worlds); the macros guard every move, so the pick is as safe as
+lookahead's own move. So the pick is always an action the agent can take, which the margin loss
+needs (``lookahead_actions``).
 """
 
 from __future__ import annotations
@@ -40,8 +41,8 @@ from planners.dqn.encoding import CANDIDATES, N_TARGET_ACTIONS, PARK, TARGETS_DI
 from planners.lookahead import LookaheadPlanner
 from simulator.observation import Observation
 
-__all__ = ["PLANS_DIM", "PLANS_V2", "PLANS_VERSION", "PLANS_VERSIONS", "encode_plans", "encode_plans_batch", "foreseen_best", "lookahead_actions",
-           "plan_features"]
+__all__ = ["PLANS_DIM", "PLANS_V2", "PLANS_VERSION", "PLANS_VERSIONS", "encode_plans", "encode_plans_batch",
+           "encode_plans_v2", "encode_plans_v2_batch", "foreseen_best", "lookahead_actions", "plan_features"]
 
 PLANS_VERSION = "plans-v1"
 PLANS_V2 = "plans-v2"

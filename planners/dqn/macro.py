@@ -4,8 +4,8 @@ One macro runs from a decision to the next: ``park`` goes to the nearest safe sp
 there, waits parked for ``PARK_SLOTS`` slots (where there is no hover it steps off and back);
 ``relay`` heads into the chosen relay's range by ``navigation.move_toward``, collects on arrival
 and dwells while that relay still holds data (a few slots at most): it hovers, or where there is
-no hover it keeps moving within range (off and back with range 0), as greedy dwells. Every move is checked against
-the safety mask; a masked move turns the macro into a trip home. The env and the planner run the
+no hover it keeps moving within range (off and back with range 0), as greedy dwells. Every move
+is checked against the safety mask; a masked move turns the macro into a trip home. The env and the planner run the
 very same object, so what was trained is what is served.
 """
 
@@ -96,8 +96,7 @@ class Macro:
                 return None
             # without hover a dwell slot is the move that keeps (or soonest brings back) the node
             # in range, as greedy's dwell; otherwise the macro would leave after one slot in range
-            hover = Move.hover in obs.allowed_moves
-            dwell = Move.hover if hover else move_toward(obs, rx, ry, obs.range_cells)
+            dwell = Move.hover if Move.hover in obs.allowed_moves else move_toward(obs, rx, ry, obs.range_cells)
             if self._open(obs, dwell):
                 self.dwell += 1
                 return dwell

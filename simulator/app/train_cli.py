@@ -41,6 +41,7 @@ def _seeds(text: str) -> list[int]:
 
 _CFG, _RUN = DQNConfig(), RunSpec()  # the one source of every default below
 HOVER_RULES = {"always": True, "never": False, "random": None}
+HOVER_NAMES = {rule: name for name, rule in HOVER_RULES.items()}
 
 
 def _widths(values) -> str:
@@ -61,7 +62,7 @@ def train(
     reward: str = typer.Option("", "--reward", show_default=False, help="paper, efficiency or (dqn-target) relative (default: paper for dqn, efficiency for dqn-target)"),
     price_share: float = typer.Option(_RUN.price_share, "--price-share", min=0.0, max=10.0, help="relative reward: energy priced at this share of lookahead's foreseen bits/J"),
     encoding: str = typer.Option(_RUN.encoding, "--encoding", help="dqn-target: targets-v2, plans-v1 or plans-v2 (default: targets-v2)"),
-    hover: str = typer.Option({True: "always", False: "never", None: "random"}[_RUN.hover], "--hover", help="random worlds: hover always, never or random (drawn per world)"),
+    hover: str = typer.Option(HOVER_NAMES[_RUN.hover], "--hover", help="random worlds: hover always, never or random (drawn per world)"),
     energy_price: float = typer.Option(_RUN.energy_price, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
     drop_penalty: float = typer.Option(_RUN.drop_penalty, "--drop-penalty", min=0.0, help="efficiency reward: penalty per buffer-full of dropped data"),
     envs: int = typer.Option(_CFG.envs, "--envs", min=1, help="envs stepped together"),
