@@ -52,6 +52,15 @@ class CellTables:
         arrays = [f.name for f in fields(self) if f.name != "grid_size"]
         return replace(self, **{name: getattr(self, name).tolist() for name in arrays})
 
+    def cell_lists(self, row: int, per_relay: dict) -> CellTables:
+        """``row``'s tables as lists, at row 0; ``per_relay`` the cell-independent fields as lists."""
+        cells = {f.name: getattr(self, f.name)[row:row + 1].tolist() for f in fields(self)
+                 if f.name not in PER_RELAY and f.name != "grid_size"}
+        return replace(self, **cells, **per_relay)
+
+
+PER_RELAY = ("relay_x", "relay_y", "relay_back")  # the CellTables fields without a cell axis
+
 
 def tabulate(m: int, relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequence[Sequence[int]], radius: float,
              cell_x: np.ndarray, cell_y: np.ndarray) -> CellTables:
@@ -98,7 +107,10 @@ class Layout:
     def __init__(self, m: int, relay_x: tuple, relay_y: tuple, spots: tuple, radius: float):
         self.m, self.relay_x, self.relay_y, self.spots, self.radius = m, relay_x, relay_y, spots, radius
         self.tables: CellTables | None = None
-        self._lists: CellTables | None = None
+        # One observation's path reads a cell's rows as lists; converted per cell as cells are
+        # visited (a whole table costs ~1 s to convert on big layouts, most cells never visited).
+        self._cell_lists: dict[int, CellTables] = {}
+        self._per_relay: dict | None = None
         if m * m * (len(relay_x) + 1) <= TABLE_LIMIT:
             cell_x, cell_y = np.divmod(np.arange(m * m, dtype=np.int64), m)  # row = x * m + y
             self.tables = tabulate(m, relay_x, relay_y, spots, radius, cell_x, cell_y)
@@ -114,9 +126,13 @@ class Layout:
         x, y = obs.position
         if self.tables is None:
             return self._tabulate(np.array([x]), np.array([y])).as_lists(), 0
-        if self._lists is None:
-            self._lists = self.tables.as_lists()
-        return self._lists, x * self.m + y
+        r = x * self.m + y
+        found = self._cell_lists.get(r)
+        if found is None:
+            if self._per_relay is None:
+                self._per_relay = {name: getattr(self.tables, name).tolist() for name in PER_RELAY}
+            found = self._cell_lists[r] = self.tables.cell_lists(r, self._per_relay)
+        return found, 0
 
     def _tabulate(self, cell_x: np.ndarray, cell_y: np.ndarray) -> CellTables:
         return tabulate(self.m, self.relay_x, self.relay_y, self.spots, self.radius, cell_x, cell_y)
