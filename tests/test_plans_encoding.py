@@ -10,7 +10,7 @@ import pytest
 from planners.dqn.encoding import CANDIDATE_FEATURES, CANDIDATES, N_GLOBAL, TARGETS_DIM, encode_targets
 from planners.dqn.encoding_plans import PLAN_FEATURES, PLANS_DIM, encode_plans, encode_plans_batch, foreseen_best
 from planners.dqn.env import CollectorSimEnv
-from planners.dqn.target_encodings import target_encoding
+from planners.dqn.encodings import target_encoding
 from planners.dqn.target_env import TargetEnv
 from planners.dqn.worlds import random_world
 from planners.greedy import GreedyPlanner

@@ -22,7 +22,7 @@ from safetensors.torch import load_file, save_file
 
 from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
 from planners.dqn.map_encoding import MAP_DIM, MAP_VERSION
-from planners.dqn.target_encodings import TARGET_ENCODINGS
+from planners.dqn.encodings import MOVE_ENCODINGS, TARGET_ENCODINGS
 from simulator import atomic
 
 KINDS = {
@@ -81,10 +81,12 @@ def read_arrays(path: Path) -> dict[str, np.ndarray]:
 
 def _input(kind: str, version: str | None) -> tuple[str, int]:
     """(encoding version, input width) of a model of that kind: a target-picking model may read
-    any target encoding (planners.dqn.target_encodings); the others have one each."""
+    any target encoding, a four-move model any move encoding (planners.dqn.encodings); the map
+    model has its own."""
     spec = KINDS[kind]
-    if kind == "targets" and version in TARGET_ENCODINGS:
-        return version, TARGET_ENCODINGS[version].dim
+    known = {"targets": TARGET_ENCODINGS, "moves": MOVE_ENCODINGS}.get(kind, {})
+    if version in known:
+        return version, known[version].dim
     return spec["version"], spec["obs_dim"]
 
 

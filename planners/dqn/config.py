@@ -84,7 +84,7 @@ class RunSpec:
     checkpoint_every: int = 20_000
     world_episodes: int = 3
     hover: bool | None = True  # random worlds allow hover (True), never (False) or draw it per world (None)
-    encoding: str = ""  # targets: the target encoding (planners.dqn.target_encodings); "" the kind's own
+    encoding: str = ""  # the encoding of a targets or moves model (planners.dqn.encodings); "" the kind's own
     price_share: float = 0.5  # the "relative" reward's energy price, a share of lookahead's foreseen bits/J
 
     def __post_init__(self) -> None:

@@ -10,6 +10,9 @@ else the env's own scenario, else a random training world. With ``window_s`` an 
 window of the horizon starting at a random time (the node starts charged at its start cell) and
 ends ``truncated`` when the window closes; without it, the whole horizon is run (evaluation).
 
+``encoding`` names the observation encoding (``planners.dqn.encodings``: ``moves-v1``, or
+``moves-plans-v1`` with lookahead's move and target in it).
+
 Rewards: ``"paper"`` (default) is the scenario's threshold reward, exactly as the model books it.
 ``"efficiency"`` is an alternative for learning: collected data in buffer-fulls, minus a price per
 move-slot of energy, minus dropped data (times ``drop_penalty``), minus data left in the buffers when the horizon ends,
@@ -32,7 +35,9 @@ import gymnasium as gym
 import numpy as np
 
 from planners.dqn.config import RunSpec
-from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, encode_moves
+from planners.dqn.encoding import MOVES_VERSION, N_MOVES
+from planners.dqn.encoding_move_plans import MOVE_PLANS_VERSION, lookahead_moves
+from planners.dqn.encodings import Encoding, move_encoding
 from planners.dqn.worlds import random_world
 from simulator.model import Simulation
 from simulator.moves import MOVE_ORDER, Move
@@ -56,7 +61,6 @@ def as_scenario(value: Scenario | str | Path) -> Scenario:
 
 class CollectorSimEnv(gym.Env):
     metadata = {"render_modes": []}
-    encoding_version = MOVES_VERSION
     relative_price = False  # the "relative" reward needs lookahead's plans (TargetEnv)
 
     def __init__(
@@ -72,7 +76,9 @@ class CollectorSimEnv(gym.Env):
         world_horizon_s: float = 43200.0,
         hover: bool | None = _RUN.hover,
         expert: bool = False,
+        encoding: str = MOVES_VERSION,
     ):
+        self._encoding = self._encoding_for(encoding)
         if reward not in REWARDS:
             raise ValueError(f"reward: must be one of {REWARDS}, got {reward!r}")
         if reward == "relative" and not self.relative_price:
@@ -100,17 +106,26 @@ class CollectorSimEnv(gym.Env):
 
     # --- subclass hooks (the target env changes these) -----------------------------------------
 
+    def _encoding_for(self, version: str) -> Encoding:
+        return move_encoding(version)
+
+    @property
+    def encoding_version(self) -> str:
+        return self._encoding.version
+
     def obs_dim(self) -> int:
-        return MOVES_DIM
+        return self._encoding.dim
 
     def n_actions(self) -> int:
         return N_MOVES
 
     def encode(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
-        return encode_moves(obs)
+        return self._encoding.encode(obs)
 
     def expert_action(self, obs: Observation, features: np.ndarray, mask: np.ndarray) -> int:
         """Lookahead's move in ``obs`` as an action (-1 if the mask closes it)."""
+        if self.encoding_version == MOVE_PLANS_VERSION:  # in the features, and always open
+            return int(lookahead_moves(features[None])[0])
         if self._lookahead is None:
             from planners.lookahead import LookaheadPlanner
 

@@ -22,14 +22,14 @@ from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_VERSION
 from planners.dqn.encoding_plans import PLANS_V2, PLANS_VERSIONS, foreseen_best, lookahead_actions, plan_features
 from planners.dqn.env import TARGET_ENV_ID, CollectorSimEnv
 from planners.dqn.macro import Macro, macro_for
-from planners.dqn.target_encodings import target_encoding
+from planners.dqn.encodings import Encoding, target_encoding
 from simulator.observation import Observation
 
 __all__ = ["TARGET_ENV_ID", "TargetEnv"]
 
 
 class TargetEnv(CollectorSimEnv):
-    """``encoding``: the version of the target encoding the agent reads (planners.dqn.target_encodings)."""
+    """``encoding``: the version of the target encoding the agent reads (planners.dqn.encodings)."""
 
     relative_price = True
 
@@ -40,16 +40,14 @@ class TargetEnv(CollectorSimEnv):
         self.gamma = gamma
         self.price_share = price_share
         self._foreseen = [0.0, 0]  # sum and count of the positive best-plan scores this episode
-        self._encoding = target_encoding(encoding)
-        self.encoding_version = self._encoding.version
         self.candidates = np.zeros(0, dtype=np.int64)
-        super().__init__(*args, **kwargs)
+        super().__init__(*args, encoding=encoding, **kwargs)
         if self.expert and self.encoding_version not in PLANS_VERSIONS:
             raise ValueError(f"expert: lookahead's pick is read from a plans encoding {PLANS_VERSIONS}, "
                              f"not {self.encoding_version}")
 
-    def obs_dim(self) -> int:
-        return self._encoding.dim
+    def _encoding_for(self, version: str) -> Encoding:
+        return target_encoding(version)
 
     def n_actions(self) -> int:
         return N_TARGET_ACTIONS

@@ -26,7 +26,7 @@ import numpy as np
 from planners.dqn import checkpoint as ck
 from planners.dqn.agent import DQNAgent, epsilon
 from planners.dqn.config import DQNConfig, RunSpec
-from planners.dqn.encoding import TARGETS_VERSION
+from planners.dqn.encoding import MOVES_VERSION, TARGETS_VERSION
 from planners.dqn.replay import ReplayMemory
 from simulator import atomic
 from simulator.metrics import episode_metrics
@@ -53,7 +53,8 @@ def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_
         return MapMovesEnv(scenario, world_episodes=world_episodes or spec.world_episodes, **kwargs)
     from planners.dqn.env import CollectorSimEnv
 
-    return CollectorSimEnv(scenario, world_episodes=world_episodes or spec.world_episodes, **kwargs)
+    return CollectorSimEnv(scenario, world_episodes=world_episodes or spec.world_episodes,
+                           encoding=spec.encoding or MOVES_VERSION, **kwargs)
 
 
 class EnvSlot:

@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from planners.dqn.target_encodings import TARGET_ENCODINGS
+from planners.dqn.encodings import TARGET_ENCODINGS
 from planners.ppo.network import ActorMLP, actor_meta, write_actor
 
 ACTIVATION_NAMES = {nn.Tanh: "tanh", nn.ReLU: "relu"}

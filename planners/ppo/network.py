@@ -22,7 +22,7 @@ from torch.nn import functional as F
 
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, model_files, read_json, read_tensors, save_tensors
 from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_VERSION
-from planners.dqn.target_encodings import TARGET_ENCODINGS
+from planners.dqn.encodings import TARGET_ENCODINGS
 from simulator import atomic
 
 FORMAT = "collector-sim-ppo/1"

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from planners.dqn.planner import DQNTargetPlanner
-from planners.dqn.target_encodings import target_encoding
+from planners.dqn.encodings import target_encoding
 from planners.ppo.network import read_actor
 
 MODELS = Path(__file__).parent / "models"

@@ -44,7 +44,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from planners.dqn.encoding import TARGETS_VERSION
-from planners.dqn.target_encodings import TARGET_ENCODINGS
+from planners.dqn.encodings import TARGET_ENCODINGS
 from planners.dqn.target_env import TargetEnv
 from planners.ppo.export import export_model
 from simulator import atomic
@@ -72,7 +72,7 @@ class PPOSpec:
     clip: float = 0.2
     hidden: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
-    encoding: str = TARGETS_VERSION  # the target encoding (planners.dqn.target_encodings)
+    encoding: str = TARGETS_VERSION  # the target encoding (planners.dqn.encodings)
     price_share: float = 0.5  # the relative reward's price, a share of lookahead's foreseen bits/J
 
     def to_json(self) -> dict:

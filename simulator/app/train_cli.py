@@ -12,7 +12,7 @@ import typer
 
 from planners.dqn.config import DQNConfig, RunSpec, default_reward
 from planners.dqn.encoding_plans import PLANS_VERSIONS
-from planners.dqn.target_encodings import TARGET_ENCODINGS
+from planners.dqn.encodings import MOVE_ENCODINGS, TARGET_ENCODINGS
 from simulator.app.console import err_console, fail, scenario_or_exit
 
 KIND_OF = {"dqn": "moves", "dqn-target": "targets", "dqn-map": "map-moves"}
@@ -61,7 +61,7 @@ def train(
     end_window_p: float = typer.Option(_RUN.end_window_p, "--end-window-p", min=0.0, max=1.0, help="share of training windows that end at the horizon"),
     reward: str = typer.Option("", "--reward", show_default=False, help="paper, efficiency or (dqn-target) relative (default: paper for dqn, efficiency for dqn-target)"),
     price_share: float = typer.Option(_RUN.price_share, "--price-share", min=0.0, max=10.0, help="relative reward: energy priced at this share of lookahead's foreseen bits/J"),
-    encoding: str = typer.Option(_RUN.encoding, "--encoding", help="dqn-target: targets-v2, plans-v1 or plans-v2 (default: targets-v2)"),
+    encoding: str = typer.Option(_RUN.encoding, "--encoding", help="dqn-target: targets-v2, plans-v1 or plans-v2 (default: targets-v2); dqn: moves-v1 or moves-plans-v1 (default: moves-v1)"),
     hover: str = typer.Option(HOVER_NAMES[_RUN.hover], "--hover", help="random worlds: hover always, never or random (drawn per world)"),
     energy_price: float = typer.Option(_RUN.energy_price, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
     drop_penalty: float = typer.Option(_RUN.drop_penalty, "--drop-penalty", min=0.0, help="efficiency reward: penalty per buffer-full of dropped data"),
@@ -128,8 +128,10 @@ def train(
             rewards = ("paper", "efficiency", "relative") if kind == "targets" else ("paper", "efficiency")
             if chosen_reward not in rewards:
                 fail(f"--reward: must be one of {', '.join(rewards)} for --planner {planner}, got {reward!r}")
-            if encoding and (kind != "targets" or encoding not in TARGET_ENCODINGS):
-                fail(f"--encoding: dqn-target reads one of {', '.join(sorted(TARGET_ENCODINGS))}, got {encoding!r}")
+            readable = {"targets": TARGET_ENCODINGS, "moves": MOVE_ENCODINGS}.get(kind, {})
+            if encoding and encoding not in readable:
+                fail(f"--encoding: {planner} reads one of {', '.join(sorted(readable)) or 'its own encoding only'}, "
+                     f"got {encoding!r}")
             if hover not in HOVER_RULES:
                 fail(f"--hover: must be one of {', '.join(HOVER_RULES)}, got {hover!r}")
             spec = RunSpec(
