@@ -16,6 +16,8 @@ from planners.dqn.planner import DQNPlanner, DQNTargetPlanner
 from simulator.moves import MOVE_ORDER
 from tests.test_dqn_encoding import GOLDEN, Golden
 
+MOVES_V1_MODEL = DQNPlanner.models_dir / "moves-v1"  # dqn's model before moves-plans-v1, kept to compare
+
 
 @pytest.fixture(scope="module")
 def golden() -> Golden:
@@ -35,9 +37,19 @@ def _module_best(net, features: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def test_dqn_planner_decides_on_golden_features(golden, recorded):
-    p = DQNPlanner(epsilon=0.0)  # the shipped model, purely greedy
+    p = DQNPlanner(model=MOVES_V1_MODEL, epsilon=0.0)  # the moves-v1 model the golden features are for
     observations = [golden.observations[i] for i in recorded]
     features, mask = golden["moves_features"][recorded], golden["moves_mask"][recorded]
+    want = [MOVE_ORDER[int(a)] for a in _module_best(p.net, features, mask)]
+    assert [d.move for d in p.decide_batch(observations)] == want
+    assert [p.decide(o).move for o in observations] == want
+
+
+def test_shipped_dqn_planner_decides_on_its_encoding_greedily(golden, recorded):
+    p = DQNPlanner()  # the shipped model (moves-plans-v1), greedy by default
+    assert p.epsilon == 0.0 and p.encoding.version == "moves-plans-v1"
+    observations = [golden.observations[i] for i in recorded]
+    features, mask = p.encoding.encode_batch(observations)
     want = [MOVE_ORDER[int(a)] for a in _module_best(p.net, features, mask)]
     assert [d.move for d in p.decide_batch(observations)] == want
     assert [p.decide(o).move for o in observations] == want

@@ -15,15 +15,14 @@ import torch
 from planners.base import Planner, SeededPlanner
 from planners.navigation import decision
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
-from planners.dqn.encoding import encode_moves, encode_moves_batch
-from planners.dqn.target_encodings import target_encoding
+from planners.dqn.encodings import move_encoding, target_encoding
 from planners.dqn.macro import Macro, macro_for
 from planners.dqn.network import QNetwork
 from simulator.moves import MOVE_ORDER
 from simulator.observation import Decision, Observation
 
 MODELS = Path(__file__).parent / "models"
-DEFAULT_EPSILON = 0.2  # the four-move planner's exploring share when deciding (see DQNPlanner)
+DEFAULT_EPSILON = 0.0  # the four-move planner acts greedily by default (see DQNPlanner)
 # One read-only Decision per move: the four-move planner has no target to report.
 _MOVE_DECISIONS = [decision(mv) for mv in MOVE_ORDER]
 
@@ -61,17 +60,19 @@ class _Learned(Planner):
 
 
 class DQNPlanner(SeededPlanner, _Learned):
-    """The four-move DQN, acting epsilon-greedily (``epsilon``; 0 is purely greedy).
+    """The four-move DQN, acting greedily by default (``epsilon`` 0; up to 1 explores).
 
-    Acting purely greedily the shipped model falls into short cycles (north, south, north, ...)
-    that a little randomness breaks, as DQN is evaluated with epsilon = 0.05 in Mnih et al. (2015);
-    0.2 was chosen on validation seeds (docs/dqn.md). The draw is a hash of the episode seed, the
-    time and the position, as in ``random``: the same observation always gets the same move,
-    in-process or over HTTP, and an exploring move is a uniformly drawn open (safe) one.
+    The shipped model reads ``moves-plans-v1`` (lookahead's move and target beside the
+    ``moves-v1`` features, ``planners.dqn.encoding_move_plans``) and acts greedily. The model it
+    replaced (``models/moves-v1.*``, the ``moves-v1`` encoding alone) fell into short cycles next
+    to its pad when acting greedily and was served with epsilon = 0.2 (docs/dqn.md). With epsilon
+    > 0 the draw is a hash of the episode seed, the time and the position, as in ``random``: the
+    same observation always gets the same move, in-process or over HTTP, and an exploring move is
+    a uniformly drawn open (safe) one.
     """
 
     name = "dqn"
-    description = "the paper's DQN over north/east/south/west(/hover), safety-masked, epsilon-greedy (0.2)"
+    description = "the paper's DQN over north/east/south/west(/hover), safety-masked, greedy; reads lookahead's advice"
     kind = "moves"
     default_model = "default"
 
@@ -80,6 +81,7 @@ class DQNPlanner(SeededPlanner, _Learned):
         if not 0.0 <= epsilon <= 1.0:
             raise ValueError(f"epsilon: must be between 0 and 1, got {epsilon}")
         super().__init__(model, threads)
+        self.encoding = move_encoding(self.meta["encoding_version"])
         self.epsilon, self.seed = float(epsilon), seed
 
     def decide(self, obs: Observation) -> Decision:
@@ -89,10 +91,10 @@ class DQNPlanner(SeededPlanner, _Learned):
         if not observations:
             return []
         if len(observations) == 1:
-            features, mask = encode_moves(observations[0])
+            features, mask = self.encoding.encode(observations[0])
             features, mask = features[None], mask[None]
         else:  # one vectorised encoding of the whole batch, one forward pass
-            features, mask = encode_moves_batch(observations)
+            features, mask = self.encoding.encode_batch(observations)
         best = self._best(features, mask)
         if self.epsilon > 0:
             for i, obs in enumerate(observations):
