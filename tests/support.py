@@ -42,3 +42,26 @@ def invoke(*args):
     from simulator.app.cli import app
 
     return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def greedy_visited(seed: int, count: int, most_steps: int) -> list:
+    """One observation from each of ``count`` random training worlds (UAV and UGV, hover and not):
+    where greedy is after 1..``most_steps`` slots (a reachable state, drawn by ``seed``)."""
+    import numpy as np
+
+    from planners.dqn.worlds import random_world
+    from planners.greedy import GreedyPlanner
+    from simulator.model import Simulation
+
+    rng = np.random.default_rng(seed)
+    greedy, out = GreedyPlanner(), []
+    for _ in range(count):
+        sim = Simulation(random_world(rng, horizon_s=7200.0), None, record=False)
+        obs = sim.begin()
+        for _ in range(int(rng.integers(1, most_steps))):
+            later = sim.step(greedy.decide(obs).move)
+            if later is None:
+                break
+            obs = later
+        out.append(obs)
+    return out

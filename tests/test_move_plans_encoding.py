@@ -17,28 +17,10 @@ from planners.dqn.encoding_move_plans import (
 )
 from planners.dqn.encodings import move_encoding
 from planners.dqn.env import CollectorSimEnv
-from planners.dqn.worlds import random_world
-from planners.greedy import GreedyPlanner
 from planners.lookahead import LookaheadPlanner
-from simulator.model import Simulation
 from simulator.moves import MOVE_ORDER
+from tests.support import greedy_visited
 from tests.test_lookahead import observation
-
-
-def _visited(seed: int, count: int) -> list:
-    """Observations along greedy's episodes on random worlds (UAV and UGV, hover and not)."""
-    rng = np.random.default_rng(seed)
-    greedy, out = GreedyPlanner(), []
-    for _ in range(count):
-        sim = Simulation(random_world(rng, horizon_s=7200.0), None, record=False)
-        obs = sim.begin()
-        for _ in range(int(rng.integers(1, 60))):
-            later = sim.step(greedy.decide(obs).move)
-            if later is None:
-                break
-            obs = later
-        out.append(obs)
-    return out
 
 
 def test_lookaheads_move_and_target_are_in_the_features():
@@ -62,7 +44,7 @@ def test_lookaheads_move_and_target_are_in_the_features():
 
 
 def test_batch_equals_one_at_a_time_and_the_move_is_always_open():
-    observations = _visited(seed=11, count=6)
+    observations = greedy_visited(seed=11, count=6, most_steps=60)
     features, masks = encode_move_plans_batch(observations)
     assert features.shape == (len(observations), MOVE_PLANS_DIM)
     for i, obs in enumerate(observations):

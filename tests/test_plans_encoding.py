@@ -12,10 +12,8 @@ from planners.dqn.encoding_plans import PLAN_FEATURES, PLANS_DIM, encode_plans, 
 from planners.dqn.env import CollectorSimEnv
 from planners.dqn.encodings import target_encoding
 from planners.dqn.target_env import TargetEnv
-from planners.dqn.worlds import random_world
-from planners.greedy import GreedyPlanner
 from planners.lookahead import LookaheadPlanner
-from simulator.model import Simulation
+from tests.support import greedy_visited
 from tests.test_lookahead import observation
 
 
@@ -59,18 +57,7 @@ def test_nothing_to_collect_gives_zero_plan_features():
 
 
 def test_batch_equals_one_at_a_time_on_random_worlds():
-    rng = np.random.default_rng(5)
-    greedy = GreedyPlanner()
-    observations = []
-    for _ in range(4):
-        sim = Simulation(random_world(rng, horizon_s=7200.0), None, record=False)
-        obs = sim.begin()
-        for _ in range(int(rng.integers(1, 40))):
-            later = sim.step(greedy.decide(obs).move)
-            if later is None:
-                break
-            obs = later
-        observations.append(obs)
+    observations = greedy_visited(seed=5, count=4, most_steps=40)
     features, masks, cands = encode_plans_batch(observations)
     for i, obs in enumerate(observations):
         f, m, c = encode_plans(obs)
