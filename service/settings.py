@@ -35,10 +35,10 @@ class ServiceSettings(BaseSettings):
     max_body_bytes: int = Field(524_288, gt=0, description="larger request bodies get 413")
     max_batch: int = Field(256, gt=0, description="most observations in one /v1/next-moves request")
     planner_max_batch: dict[str, int] = Field(
-        default_factory=lambda: {"lookahead": 8, "dqn-target": 8},
+        default_factory=lambda: {"lookahead": 8, "dqn-target": 8, "dqn": 8},
         description='JSON {"planner": n}: smaller batch limits for planners that decide one observation at a '
-        "time at a high cost (lookahead, and dqn-target, whose shipped model reads lookahead's plan scores: "
-        "about 0.5 ms per observation against 0.01-0.05 for the others)",
+        "time at a high cost (lookahead, and dqn-target and dqn, whose shipped models read lookahead's plan "
+        "scores or move: about 0.5 ms per observation against 0.01-0.05 for the others)",
     )
     cors_origins: list[str] = Field(
         default_factory=list, description='JSON list of allowed origins; empty (default): CORS off'
@@ -57,9 +57,9 @@ class ServiceSettings(BaseSettings):
         "layouts of a request: the size of the range tables a planner builds for a new layout"
     )
     planner_max_points: dict[str, int] = Field(
-        default_factory=lambda: {"lookahead": 512, "dqn-target": 512},
+        default_factory=lambda: {"lookahead": 512, "dqn-target": 512, "dqn": 512},
         description='JSON {"planner": n}: smaller limits of relays plus safe spots per request for planners '
-        "whose cost per observation grows with the relays (lookahead and dqn-target: about 10 us per relay)",
+        "whose cost per observation grows with the relays (lookahead, dqn-target, dqn: about 10 us per relay)",
     )
     max_request_points: int = Field(
         2048, gt=0, description="relays plus safe spots, summed over the observations of one request"

@@ -69,10 +69,11 @@ def test_remote_planner_episode_is_identical_to_in_process(svc, tmp_path, scenar
     assert metrics_json(over_http) == metrics_json(local)
 
 
-def test_exploring_dqn_batch_answers_as_in_process_with_the_seed(svc):
+def test_dqn_batch_answers_as_in_process_and_as_singles(svc):
     from service.testing import sample_observations
 
-    observations = sample_observations(count=30, horizon_s=20000)
+    # 8: the service's batch limit for dqn, whose shipped model runs lookahead per observation
+    observations = sample_observations(count=8, horizon_s=20000)
     local = make_planner("dqn")
     local.reset(seed=9)
     want = [d.move.value for d in local.decide_batch(observations)]
@@ -155,7 +156,7 @@ def test_dqn_over_http_matches_in_process_and_batches_answer_as_singles(dqn_svc,
     _, in_process = run_episode(s, local, record=False)
     with RemotePlanner.connect(dqn_svc.url, "dqn") as remote:
         _, over_http = run_episode(s, remote, record=False)
-        observations = sample_observations(count=40, horizon_s=20000)
+        observations = sample_observations(count=8, horizon_s=20000)  # the batch limit for dqn
         batch = remote.decide_batch(observations)
         singles = [remote.decide(o) for o in observations]
     assert metrics_json(over_http) == metrics_json(in_process)
