@@ -216,8 +216,8 @@ class Service:
         if problem is not None:
             return problem, self.label(req.planner), 0
         entry, planner = found
-        cap = self.settings.planner_max_batch.get(req.planner)
-        if cap is not None and n > cap:
+        cap = self.settings.batch_limit(req.planner)
+        if n > cap:
             return error_response(422, [{
                 "loc": ["body", "observations"],
                 "msg": f"{n} observations; at most {cap} per request for planner {req.planner!r}",

@@ -101,6 +101,10 @@ class ServiceSettings(BaseSettings):
             raise ValueError("is empty: unset it to serve without authentication, or set a key")
         return v
 
+    def batch_limit(self, planner: str) -> int:
+        """Most observations in one /v1/next-moves request for ``planner``."""
+        return min(self.max_batch, self.planner_max_batch.get(planner, self.max_batch))
+
     def model_path_for(self, planner: str) -> Path | None:
         if planner == "dqn" and self.dqn_model_path is not None:
             return self.dqn_model_path

@@ -10,7 +10,7 @@ import httpx
 import pytest
 
 from planners.registry import make_planner, planner_names
-from tests.service_support import EXTRA, body, one_obs_batch, shared_observations, shared_svc  # noqa: F401
+from tests.service_support import EXTRA, LIMITS, body, one_obs_batch, shared_observations, shared_svc  # noqa: F401
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +67,9 @@ def test_planners_lists_every_registered_and_extra_planner(client):
     assert not by_name["ckpt_corrupt"]["available"]
     assert "FileNotFoundError" in by_name["ckpt_missing"]["error"]
     assert by_name["random"]["episodic"] and not by_name["greedy"]["episodic"]
+    # the batch limits the client chunks by: the global one (50 here, LIMITS), or a planner's own (8)
+    assert greedy["max_batch"] == int(LIMITS["COLLECTOR_SIM_MAX_BATCH"]) == 50
+    assert by_name["lookahead"]["max_batch"] == by_name["dqn"]["max_batch"] == 8
 
 
 # --- decisions -----------------------------------------------------------------------------------

@@ -156,8 +156,11 @@ def test_dqn_over_http_matches_in_process_and_batches_answer_as_singles(dqn_svc,
     _, in_process = run_episode(s, local, record=False)
     with RemotePlanner.connect(dqn_svc.url, "dqn") as remote:
         _, over_http = run_episode(s, remote, record=False)
-        observations = sample_observations(count=8, horizon_s=20000)  # the batch limit for dqn
+        observations = sample_observations(count=20, horizon_s=20000)
+        assert remote.max_batch == 8  # dqn's batch limit: the client sends three requests
+        before = remote.requests
         batch = remote.decide_batch(observations)
+        assert remote.requests - before == 3
         singles = [remote.decide(o) for o in observations]
     assert metrics_json(over_http) == metrics_json(in_process)
     assert [d.move for d in batch] == [d.move for d in singles] == [d.move for d in local.decide_batch(observations)]

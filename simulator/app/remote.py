@@ -57,6 +57,7 @@ class RemotePlanner:
         self._client = client or httpx.Client(base_url=self.url, headers=headers, timeout=timeout_s)
         self._name_json = orjson.dumps(planner)
         self.model_version: str | None = None
+        self.max_batch: int | None = None  # the service's batch limit for this planner (check())
         self.requests = 0
 
     @classmethod
@@ -104,10 +105,16 @@ class RemotePlanner:
         return Move(self._answer(observation)["move"])
 
     def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
-        self.requests += 1
-        items = b",".join(o.model_dump_json().encode() for o in observations)
-        body = self._post("/v1/next-moves", b'"observations":[' + items + b"]")
-        return [Decision(**d) for d in body["decisions"]]
+        """One /v1/next-moves request per ``max_batch`` observations (the service's limit for this
+        planner, read by ``check``; one request when unknown)."""
+        size = self.max_batch or max(1, len(observations))
+        out = []
+        for i in range(0, len(observations), size):
+            self.requests += 1
+            items = b",".join(o.model_dump_json().encode() for o in observations[i:i + size])
+            body = self._post("/v1/next-moves", b'"observations":[' + items + b"]")
+            out += [Decision(**d) for d in body["decisions"]]
+        return out
 
     # --- the service ---------------------------------------------------------------------------
 
@@ -125,6 +132,7 @@ class RemotePlanner:
                 f"planner {self.planner!r} is unavailable at {self.url}: {entry.get('error') or 'failed to load'}"
             )
         self.model_version = entry.get("model_version")
+        self.max_batch = entry.get("max_batch")
         if self.use_session is None:
             self.use_session = bool(entry.get("episodic", False))
         return entry
