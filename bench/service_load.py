@@ -110,8 +110,7 @@ def hostile_requests(kind: str, obs: dict, count: int = 48) -> list[bytes]:
             out.append(http_request("/v1/next-move", body))
             continue
         planner = kind.split("-")[0]
-        n = min(s.max_batch, s.planner_max_batch.get(planner, s.max_batch))
-        points = min(s.max_request_points, s.planner_max_points.get(planner, s.max_request_points))
+        n, points = s.batch_limit(planner), s.points_limit(planner)
         per = min(s.max_relays + 2, points // n)  # relays + safe spots per observation
         relays, few = per - 2, 2
         if kind == "tsp-batch":  # as many new tours as allowed, each as big as allowed
@@ -298,12 +297,14 @@ def main() -> None:
             print(f"{name:>8}: {r['rps']:>8.0f} req/s  p50 {r['p50_ms']:.2f} ms  p99 {r['p99_ms']:.2f} ms  "
                   f"statuses {r['statuses']}", flush=True)
         if planners.get("dqn", {}).get("available"):
-            bodies = [batch_body("dqn", (observations * 2)[i:i + BATCH]) for i in range(0, len(observations), 64)]
+            size = min(BATCH, planners["dqn"]["max_batch"])  # the service's batch limit for dqn
+            bodies = [batch_body("dqn", (observations * 2)[i:i + size]) for i in range(0, len(observations), 64)]
             reqs = [http_request("/v1/next-moves", b) for b in bodies]
             r = drive(svc.port, reqs, args.batch_connections, args.seconds, tmp, "dqn_batch")
-            r["obs_per_s"] = round(r["rps"] * BATCH, 1)
+            answered = r["statuses"].get("200", 0) / max(1, sum(r["statuses"].values()))
+            r["obs_per_s"] = round(r["rps"] * size * answered, 1)  # observations answered, not refused
             results["dqn_batch"] = r
-            print(f"dqn batch {BATCH}: {r['obs_per_s']:>8.0f} obs/s  ({r['rps']:.1f} req/s, p50 {r['p50_ms']:.1f} ms, "
+            print(f"dqn batch {size}: {r['obs_per_s']:>8.0f} obs/s  ({r['rps']:.1f} req/s, p50 {r['p50_ms']:.1f} ms, "
                   f"{args.batch_connections} connections) statuses {r['statuses']}", flush=True)
         if "greedy" in results:
             attack_cases(svc, observations, args, tmp, results, notes)

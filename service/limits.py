@@ -85,7 +85,7 @@ def check(observations, s, planner: str, where, learned: bool = False) -> dict |
         layouts: dict[tuple, int] = {}
         tours: set[tuple] = set()
         points = 0
-        most = min(s.max_request_points, s.planner_max_points.get(planner, s.max_request_points))
+        most = s.points_limit(planner)
         for i, obs in enumerate(observations):
             cells = _one(obs, s, planner, list(where(i)), learned)
             rel = obs.relays

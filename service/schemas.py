@@ -94,7 +94,9 @@ class PlannerInfo(_Strict):
                                        "for in-process behaviour; stateless requests get a fresh planner")
     available: bool
     error: str | None = Field(None, description="why the planner is unavailable (its requests get 503)")
-    max_batch: int = Field(description="most observations in one /v1/next-moves request for this planner")
+    max_batch: int = Field(ge=1, description="most observations in one /v1/next-moves request for this planner")
+    max_points: int = Field(ge=1, description="most relays plus safe spots, summed over the observations of one "
+                                              "request, for this planner")
 
 
 class PlannersResponse(_Strict):

@@ -101,9 +101,21 @@ class ServiceSettings(BaseSettings):
             raise ValueError("is empty: unset it to serve without authentication, or set a key")
         return v
 
+    @field_validator("planner_max_batch", "planner_max_points")
+    @classmethod
+    def _positive_limits(cls, v: dict[str, int]) -> dict[str, int]:
+        bad = {name: n for name, n in v.items() if n < 1}
+        if bad:
+            raise ValueError(f"every limit must be at least 1, got {bad}")
+        return v
+
     def batch_limit(self, planner: str) -> int:
         """Most observations in one /v1/next-moves request for ``planner``."""
         return min(self.max_batch, self.planner_max_batch.get(planner, self.max_batch))
+
+    def points_limit(self, planner: str) -> int:
+        """Most relays plus safe spots, summed over the observations of one request, for ``planner``."""
+        return min(self.max_request_points, self.planner_max_points.get(planner, self.max_request_points))
 
     def model_path_for(self, planner: str) -> Path | None:
         if planner == "dqn" and self.dqn_model_path is not None:

@@ -70,6 +70,7 @@ def test_planners_lists_every_registered_and_extra_planner(client):
     # the batch limits the client chunks by: the global one (50 here, LIMITS), or a planner's own (8)
     assert greedy["max_batch"] == int(LIMITS["COLLECTOR_SIM_MAX_BATCH"]) == 50
     assert by_name["lookahead"]["max_batch"] == by_name["dqn"]["max_batch"] == 8
+    assert greedy["max_points"] == 2048 and by_name["dqn"]["max_points"] == 512
 
 
 # --- decisions -----------------------------------------------------------------------------------

@@ -85,6 +85,26 @@ def test_dqn_batch_answers_as_in_process_and_as_singles(svc):
     assert singles == want
 
 
+def test_remote_batch_is_split_within_both_request_limits():
+    from service.testing import sample_observations
+
+    observations = sample_observations(count=20, horizon_s=20000)
+    remote = RemotePlanner("http://127.0.0.1:9", "dqn")  # no request is sent
+    try:
+        assert [len(p) for p in remote._parts(observations)] == [20] and remote._parts([]) == []
+        remote.max_batch = 8
+        assert [len(p) for p in remote._parts(observations)] == [8, 8, 4]
+        points = [len(o.relays.id) + len(o.safe_spots) for o in observations]
+        remote.max_points = 3 * max(points)
+        parts = remote._parts(observations)
+        assert [o for p in parts for o in p] == list(observations)  # in order, none lost
+        assert all(len(p) <= 8 and sum(len(o.relays.id) + len(o.safe_spots) for o in p) <= remote.max_points
+                   for p in parts)
+        assert len(parts) > 3
+    finally:
+        remote.close()
+
+
 def test_remote_batch_answers_as_in_process(svc):
     from service.testing import sample_observations
 

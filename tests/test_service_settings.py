@@ -74,3 +74,13 @@ def test_python_m_service_refuses_a_missing_model(tmp_path):
     r = subprocess.run([sys.executable, "-m", "service", "--dqn-model", str(tmp_path / "nope")],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "does not exist" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_per_planner_limits_must_be_positive():
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="at least 1"):
+        ServiceSettings(planner_max_batch={"dqn": 0})
+    s = ServiceSettings(planner_max_batch={"dqn": 3}, planner_max_points={"dqn": 100})
+    assert s.batch_limit("dqn") == 3 and s.points_limit("dqn") == 100
+    assert s.batch_limit("greedy") == s.max_batch and s.points_limit("greedy") == s.max_request_points

@@ -22,7 +22,9 @@ from simulator.moves import MOVE_ORDER
 from simulator.observation import Decision, Observation
 
 MODELS = Path(__file__).parent / "models"
-DEFAULT_EPSILON = 0.0  # the four-move planner acts greedily by default (see DQNPlanner)
+# The four-move planner's exploring share when deciding, by the encoding its model reads: greedy,
+# but a moves-v1 model cycles next to its pad when greedy and was served with 0.2 (see DQNPlanner).
+DEFAULT_EPSILON = {"moves-v1": 0.2}
 # One read-only Decision per move: the four-move planner has no target to report.
 _MOVE_DECISIONS = [decision(mv) for mv in MOVE_ORDER]
 
@@ -60,28 +62,33 @@ class _Learned(Planner):
 
 
 class DQNPlanner(SeededPlanner, _Learned):
-    """The four-move DQN, acting greedily by default (``epsilon`` 0; up to 1 explores).
+    """The four-move DQN, acting epsilon-greedily (``epsilon``; 0 is purely greedy).
 
     The shipped model reads ``moves-plans-v1`` (lookahead's move and target beside the
-    ``moves-v1`` features, ``planners.dqn.encoding_move_plans``) and acts greedily. The model it
-    replaced (``models/moves-v1.*``, the ``moves-v1`` encoding alone) fell into short cycles next
-    to its pad when acting greedily and was served with epsilon = 0.2 (docs/dqn.md). With epsilon
+    ``moves-v1`` features, ``planners.dqn.encoding_move_plans``) and acts greedily. A ``moves-v1``
+    model (the encoding alone, e.g. ``models/moves-v1.*``, shipped before) falls into short cycles
+    next to its pad when acting greedily, so it explores with epsilon = 0.2 by default, as it was
+    served (docs/dqn.md). With epsilon
     > 0 the draw is a hash of the episode seed, the time and the position, as in ``random``: the
     same observation always gets the same move, in-process or over HTTP, and an exploring move is
     a uniformly drawn open (safe) one.
     """
 
     name = "dqn"
-    description = "the paper's DQN over north/east/south/west(/hover), safety-masked, greedy; reads lookahead's advice"
+    description = ("the paper's DQN over north/east/south/west(/hover), safety-masked; the shipped model reads "
+                   "lookahead's advice and acts greedily")
     kind = "moves"
     default_model = "default"
 
-    def __init__(self, model: str | Path | None = None, threads: int = 1, epsilon: float = DEFAULT_EPSILON,
+    def __init__(self, model: str | Path | None = None, threads: int = 1, epsilon: float | None = None,
                  seed: int = 0):
-        if not 0.0 <= epsilon <= 1.0:
+        """``epsilon`` None: the default of the model's encoding (``DEFAULT_EPSILON``, else 0)."""
+        if epsilon is not None and not 0.0 <= epsilon <= 1.0:
             raise ValueError(f"epsilon: must be between 0 and 1, got {epsilon}")
         super().__init__(model, threads)
         self.encoding = move_encoding(self.meta["encoding_version"])
+        if epsilon is None:
+            epsilon = DEFAULT_EPSILON.get(self.encoding.version, 0.0)
         self.epsilon, self.seed = float(epsilon), seed
 
     def decide(self, obs: Observation) -> Decision:

@@ -57,7 +57,8 @@ class RemotePlanner:
         self._client = client or httpx.Client(base_url=self.url, headers=headers, timeout=timeout_s)
         self._name_json = orjson.dumps(planner)
         self.model_version: str | None = None
-        self.max_batch: int | None = None  # the service's batch limit for this planner (check())
+        self.max_batch: int | None = None  # the service's request limits for this planner (check())
+        self.max_points: int | None = None
         self.requests = 0
 
     @classmethod
@@ -105,16 +106,31 @@ class RemotePlanner:
         return Move(self._answer(observation)["move"])
 
     def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
-        """One /v1/next-moves request per ``max_batch`` observations (the service's limit for this
-        planner, read by ``check``; one request when unknown)."""
-        size = self.max_batch or max(1, len(observations))
+        """As few /v1/next-moves requests as the service's limits for this planner allow (its
+        ``max_batch`` observations and ``max_points`` relays plus safe spots, read by ``check``; one
+        request when they are unknown). An observation over the points limit on its own is sent
+        alone, and the service's 422 names the limit."""
         out = []
-        for i in range(0, len(observations), size):
+        for part in self._parts(observations):
             self.requests += 1
-            items = b",".join(o.model_dump_json().encode() for o in observations[i:i + size])
+            items = b",".join(o.model_dump_json().encode() for o in part)
             body = self._post("/v1/next-moves", b'"observations":[' + items + b"]")
             out += [Decision(**d) for d in body["decisions"]]
         return out
+
+    def _parts(self, observations: Sequence[Observation]) -> list[list[Observation]]:
+        most_obs = self.max_batch or len(observations)
+        most_points = self.max_points or float("inf")
+        parts: list[list[Observation]] = []
+        points = 0
+        for obs in observations:
+            n = len(obs.relays.id) + len(obs.safe_spots)
+            if not parts or len(parts[-1]) >= most_obs or points + n > most_points:
+                parts.append([])
+                points = 0
+            parts[-1].append(obs)
+            points += n
+        return parts
 
     # --- the service ---------------------------------------------------------------------------
 
@@ -132,7 +148,7 @@ class RemotePlanner:
                 f"planner {self.planner!r} is unavailable at {self.url}: {entry.get('error') or 'failed to load'}"
             )
         self.model_version = entry.get("model_version")
-        self.max_batch = entry.get("max_batch")
+        self.max_batch, self.max_points = entry.get("max_batch"), entry.get("max_points")
         if self.use_session is None:
             self.use_session = bool(entry.get("episodic", False))
         return entry
