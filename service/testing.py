@@ -107,8 +107,9 @@ def sample_observations(scenario_path: str | Path = ROOT / "scenarios/diurnal.ya
 
 
 def untrained_dqn_model(folder: Path) -> Path:
-    """A four-move DQN model with the default architecture and untrained (seeded) weights: the same
-    cost per forward pass as a trained one, for tests and benchmarks before a trained model ships.
+    """A four-move DQN model on the ``moves-v1`` encoding with a 256x256 network and untrained
+    (seeded) weights: the cost of a network-only DQN (the shipped ``dqn`` also runs lookahead per
+    decision), for tests and benchmarks that need a ``dqn`` model of their own.
     Returns the model's stem (``folder/untrained``), which the ``dqn`` planner loads with ``model=``."""
     import torch
 

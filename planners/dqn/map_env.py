@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from planners.dqn.encoding import MOVES_VERSION
+from planners.dqn.encodings import Encoding
 from planners.dqn.env import CollectorSimEnv
 from planners.dqn.map_encoding import MAP_DIM, MAP_VERSION, VisitHistory, encode_map
 from simulator.observation import Observation
@@ -15,6 +17,11 @@ from simulator.observation import Observation
 
 class MapMovesEnv(CollectorSimEnv):
     encoding_version = MAP_VERSION
+
+    def _encoding_for(self, version: str) -> Encoding:
+        if version != MOVES_VERSION:
+            raise ValueError(f"encoding: the map env reads {MAP_VERSION} only, got {version!r}")
+        return super()._encoding_for(version)  # the base env's; this env encodes with encode_map
 
     def obs_dim(self) -> int:
         return MAP_DIM
