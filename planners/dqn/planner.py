@@ -68,10 +68,9 @@ class DQNPlanner(SeededPlanner, _Learned):
     ``moves-v1`` features, ``planners.dqn.encoding_move_plans``) and acts greedily. A ``moves-v1``
     model (the encoding alone, e.g. ``models/moves-v1.*``, shipped before) falls into short cycles
     next to its pad when acting greedily, so it explores with epsilon = 0.2 by default, as it was
-    served (docs/dqn.md). With epsilon
-    > 0 the draw is a hash of the episode seed, the time and the position, as in ``random``: the
-    same observation always gets the same move, in-process or over HTTP, and an exploring move is
-    a uniformly drawn open (safe) one.
+    served (docs/dqn.md). With epsilon > 0 the draw is a hash of the episode seed, the time and the
+    position, as in ``random``: the same observation always gets the same move, in-process or over
+    HTTP, and an exploring move is a uniformly drawn open (safe) one.
     """
 
     name = "dqn"
