@@ -22,7 +22,7 @@ from safetensors.torch import load_file, save_file
 
 from planners.dqn.encoding import MOVES_DIM, MOVES_VERSION, N_MOVES, N_TARGET_ACTIONS, TARGETS_DIM, TARGETS_VERSION
 from planners.dqn.map_encoding import MAP_DIM, MAP_VERSION
-from planners.dqn.encodings import MOVE_ENCODINGS, TARGET_ENCODINGS
+from planners.dqn.encodings import encodings_of
 from simulator import atomic
 
 KINDS = {
@@ -84,7 +84,7 @@ def _input(kind: str, version: str | None) -> tuple[str, int]:
     any target encoding, a four-move model any move encoding (planners.dqn.encodings); the map
     model has its own."""
     spec = KINDS[kind]
-    known = {"targets": TARGET_ENCODINGS, "moves": MOVE_ENCODINGS}.get(kind, {})
+    known = encodings_of(kind)
     if version in known:
         return version, known[version].dim
     return spec["version"], spec["obs_dim"]

@@ -30,6 +30,7 @@ from planners.dqn.encoding_move_plans import (
     MOVE_PLANS_VERSION,
     encode_move_plans,
     encode_move_plans_batch,
+    lookahead_moves,
 )
 from planners.dqn.encoding_plans import (
     PLANS_DIM,
@@ -39,6 +40,7 @@ from planners.dqn.encoding_plans import (
     encode_plans_batch,
     encode_plans_v2,
     encode_plans_v2_batch,
+    lookahead_actions,
 )
 
 
@@ -52,19 +54,26 @@ class Encoding:
     dim: int
     encode: Callable
     encode_batch: Callable
+    expert: Callable | None = None  # features (n, dim) -> lookahead's action per row, where they carry it
 
 
 TARGET_ENCODINGS = {
     TARGETS_VERSION: Encoding(TARGETS_VERSION, TARGETS_DIM, encode_targets, encode_targets_batch),
-    PLANS_VERSION: Encoding(PLANS_VERSION, PLANS_DIM, encode_plans, encode_plans_batch),
-    PLANS_V2: Encoding(PLANS_V2, PLANS_DIM, encode_plans_v2, encode_plans_v2_batch),
+    PLANS_VERSION: Encoding(PLANS_VERSION, PLANS_DIM, encode_plans, encode_plans_batch, lookahead_actions),
+    PLANS_V2: Encoding(PLANS_V2, PLANS_DIM, encode_plans_v2, encode_plans_v2_batch, lookahead_actions),
 }
 
 
 MOVE_ENCODINGS = {
     MOVES_VERSION: Encoding(MOVES_VERSION, MOVES_DIM, encode_moves, encode_moves_batch),
-    MOVE_PLANS_VERSION: Encoding(MOVE_PLANS_VERSION, MOVE_PLANS_DIM, encode_move_plans, encode_move_plans_batch),
+    MOVE_PLANS_VERSION: Encoding(MOVE_PLANS_VERSION, MOVE_PLANS_DIM, encode_move_plans, encode_move_plans_batch,
+                                 lookahead_moves),
 }
+
+
+def encodings_of(kind: str) -> dict[str, Encoding]:
+    """The encodings a model of that kind may read ({} for a kind with its own, the map model)."""
+    return {"targets": TARGET_ENCODINGS, "moves": MOVE_ENCODINGS}.get(kind, {})
 
 
 def target_encoding(version: str) -> Encoding:

@@ -12,7 +12,7 @@ import typer
 
 from planners.dqn.config import DQNConfig, RunSpec, default_reward
 from planners.dqn.encoding_plans import PLANS_VERSIONS
-from planners.dqn.encodings import MOVE_ENCODINGS, TARGET_ENCODINGS
+from planners.dqn.encodings import encodings_of
 from simulator.app.console import err_console, fail, scenario_or_exit
 
 KIND_OF = {"dqn": "moves", "dqn-target": "targets", "dqn-map": "map-moves"}
@@ -128,7 +128,7 @@ def train(
             rewards = ("paper", "efficiency", "relative") if kind == "targets" else ("paper", "efficiency")
             if chosen_reward not in rewards:
                 fail(f"--reward: must be one of {', '.join(rewards)} for --planner {planner}, got {reward!r}")
-            readable = {"targets": TARGET_ENCODINGS, "moves": MOVE_ENCODINGS}.get(kind, {})
+            readable = encodings_of(kind)
             if encoding and encoding not in readable:
                 fail(f"--encoding: {planner} reads one of {', '.join(sorted(readable)) or 'its own encoding only'}, "
                      f"got {encoding!r}")
