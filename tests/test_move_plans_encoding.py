@@ -1,6 +1,6 @@
 """The ``moves-plans`` four-move encoding: ``moves-v1`` plus lookahead's move and target, lookahead's
-move always open; one at a time equals the batch; the env labels exactly the flagged move; a model
-trained on it loads and decides the same in-process and in the env."""
+move always open; one at a time equals the batch; the env labels exactly the flagged move (the
+shipped model deciding on it: tests/test_dqn_encoding_planners.py)."""
 
 from __future__ import annotations
 

@@ -36,7 +36,6 @@ import numpy as np
 
 from planners.dqn.config import RunSpec
 from planners.dqn.encoding import MOVES_VERSION, N_MOVES
-from planners.dqn.encoding_move_plans import MOVE_PLANS_VERSION, lookahead_moves
 from planners.dqn.encodings import Encoding, move_encoding
 from planners.dqn.worlds import random_world
 from simulator.model import Simulation
@@ -123,9 +122,11 @@ class CollectorSimEnv(gym.Env):
         return self._encoding.encode(obs)
 
     def expert_action(self, obs: Observation, features: np.ndarray, mask: np.ndarray) -> int:
-        """Lookahead's move in ``obs`` as an action (-1 if the mask closes it)."""
-        if self.encoding_version == MOVE_PLANS_VERSION:  # in the features, and always open
-            return int(lookahead_moves(features[None])[0])
+        """Lookahead's action in ``obs`` (-1 if the mask closes it): read back from the features where
+        the encoding carries it (``Encoding.expert``), else lookahead's move, decided here."""
+        if self._encoding.expert is not None:
+            action = int(self._encoding.expert(features[None])[0])
+            return action if mask[action] else -1
         if self._lookahead is None:
             from planners.lookahead import LookaheadPlanner
 

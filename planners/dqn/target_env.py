@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_VERSION
-from planners.dqn.encoding_plans import PLANS_V2, PLANS_VERSIONS, foreseen_best, lookahead_actions, plan_features
+from planners.dqn.encoding_plans import PLANS_V2, PLANS_VERSIONS, foreseen_best, plan_features
 from planners.dqn.env import TARGET_ENV_ID, CollectorSimEnv
 from planners.dqn.macro import Macro, macro_for
 from planners.dqn.encodings import Encoding, target_encoding
@@ -42,7 +42,7 @@ class TargetEnv(CollectorSimEnv):
         self._foreseen = [0.0, 0]  # sum and count of the positive best-plan scores this episode
         self.candidates = np.zeros(0, dtype=np.int64)
         super().__init__(*args, encoding=encoding, **kwargs)
-        if self.expert and self.encoding_version not in PLANS_VERSIONS:
+        if self.expert and self._encoding.expert is None:  # lookahead's move is no target action
             raise ValueError(f"expert: lookahead's pick is read from a plans encoding {PLANS_VERSIONS}, "
                              f"not {self.encoding_version}")
 
@@ -62,11 +62,6 @@ class TargetEnv(CollectorSimEnv):
             self._foreseen[0] += best
             self._foreseen[1] += 1
         return features, mask
-
-    def expert_action(self, obs: Observation, features: np.ndarray, mask: np.ndarray) -> int:
-        """Lookahead's pick as a target action, read from the plans features (-1 if masked: plans-v1)."""
-        action = int(lookahead_actions(features[None])[0])
-        return action if mask[action] else -1
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._foreseen = [0.0, 0]
