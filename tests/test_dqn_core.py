@@ -197,6 +197,48 @@ def test_update_from_memory_equals_update_on_gathered_arrays():
     assert all(torch.equal(p, q) for p, q in zip(a.policy.parameters(), b.policy.parameters()))
 
 
+@pytest.mark.parametrize("double", [True, False])
+@pytest.mark.parametrize("batch, hidden", [(64, (256, 256)), (128, (256, 256)), (8, (16,))])
+def test_cached_target_values_change_no_number(double, batch, hidden):
+    """Learning from the memory (Q(s', .; theta') cached between target copies, only the stale
+    rows computed) gives bit for bit the losses and weights of computing every minibatch's
+    Q(s', .; theta') whole, across target copies, overwritten slots and repeated indices."""
+    dim, actions = 40, 5
+    cfg = DQNConfig(hidden=hidden, batch=batch, lr=1e-3, double=double, target_every=7)
+    cached, whole = DQNAgent(cfg, dim, actions, seed=4), DQNAgent(cfg, dim, actions, seed=4)
+    rng = np.random.default_rng(9)
+    m = ReplayMemory(300, dim, actions, np.random.default_rng(1))
+    for _ in range(300):
+        m.add(*(a[0] for a in _random_batch(rng, 1, dim, actions)))
+    computed = 0
+    for step in range(40):
+        for _ in range(int(rng.integers(0, 4))):  # overwrites random slots
+            m.add(*(a[0] for a in _random_batch(rng, 1, dim, actions)))
+        i = m.sample_indices(batch) if step % 5 else np.repeat(m.sample_indices(2), batch // 2)
+        computed += int((m.target_key[i] != cached.target_key).sum())
+        assert cached.update_from(m, i) == whole.update(m.obs[i], m.action[i], m.ret[i], m.discount[i],
+                                                        m.next_obs[i], m.next_mask[i], m.expert[i])
+    assert computed < 40 * batch  # the cache did serve rows
+    for p, q in zip(list(cached.policy.parameters()) + list(cached.target.parameters()),
+                    list(whole.policy.parameters()) + list(whole.target.parameters())):
+        assert torch.equal(p, q)
+
+
+def test_target_cache_is_cleared_by_a_copy_a_write_and_a_load():
+    agent = DQNAgent(DQNConfig(hidden=(16,), batch=8, target_every=1000), DIM, ACTIONS, seed=0)
+    m = filled(20, 20)
+    agent.update_from(m, np.arange(8))
+    assert (m.target_key[:8] == agent.target_key).all() and (m.target_key[8:] == -1).all()
+    key = agent.target_key
+    agent.sync_target()
+    assert agent.target_key != key and not (m.target_key == agent.target_key).any()
+    agent.update_from(m, np.arange(8))
+    slot = m.add(np.zeros(DIM, np.float32), 0, 0.0, 0.9, np.zeros(DIM, np.float32), np.ones(ACTIONS, bool))
+    assert m.target_key[slot] == -1
+    m.load_state(m.state())
+    assert (m.target_key == -1).all()
+
+
 @pytest.mark.parametrize("dueling", [False, True])
 def test_greedy_is_the_masked_argmax_of_the_policy_network(dueling):
     agent = DQNAgent(DQNConfig(hidden=(16, 8), dueling=dueling), DIM, 5, seed=1)

@@ -19,12 +19,20 @@ a_E in s (the env labels every state it visits, so that is all of them, not a de
 so the greedy policy starts as the expert's and leaves it only where the TD error says another
 action is worth more than the margin.
 
+Q(s', .; theta') is the same for a transition until theta' is next copied, so it is kept in the
+replay memory's cache (``ReplayMemory.target_q``) and only the transitions not computed under the
+current theta' go through the target network. The numbers are the ones the whole minibatch would
+give: a row of a matrix product does not depend on the other rows, except that fewer than
+``MIN_ROWS`` rows take another kernel (measured; then the whole minibatch is computed, as before).
+
 All of it is public torch: autograd (``loss.backward()``) and ``torch.optim.Adam(fused=True)``;
 the gradients live in one flat buffer so that zeroing and clipping them are one operation each.
 The learner's defaults are ``DQNConfig`` (planners/dqn/config.py, re-exported here).
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 import torch
@@ -38,6 +46,8 @@ __all__ = ["DQNAgent", "DQNConfig", "epsilon"]
 
 TINY = 1e-30  # Adam moments below this are set to 0 (see DQNAgent.flush_tiny_moments)
 FLUSH_EVERY = 64  # updates
+MIN_ROWS = 4  # fewer rows in a product take another BLAS kernel, with other roundings (measured)
+_TARGET_KEYS = itertools.count()  # one key per target network state, unique in the process
 
 
 def epsilon(cfg: DQNConfig, episodes: int) -> float:
@@ -57,6 +67,7 @@ class DQNAgent:
         self.target = make_network(kind, obs_dim, n_actions, cfg.hidden, cfg.dueling)
         self.target.load_state_dict(self.policy.state_dict())
         self.target.requires_grad_(False)
+        self.target_key = next(_TARGET_KEYS)
         self.params = list(self.policy.parameters())
         # Every parameter's .grad is a view into one flat buffer: backward accumulates into the
         # views in place, so zeroing and the gradient-norm clip are one operation each.
@@ -85,16 +96,35 @@ class DQNAgent:
 
     def update_from(self, memory: ReplayMemory, idx: np.ndarray) -> float:
         """One gradient update on the memory's transitions ``idx``; returns the loss."""
-        return self.learn(memory.gather(idx, self.batch))
+        b = memory.gather(idx, self.batch)
+        return self.learn(b, self.cached_target_q(memory, idx, b))
 
     def update(self, obs, action, ret, discount, next_obs, next_mask, expert=-1) -> float:
         """One gradient update on a minibatch given as NumPy arrays; returns the loss."""
         return self.learn(self.batch.fill(obs, action, ret, discount, next_obs, next_mask, expert))
 
-    def td_target(self, b: Minibatch) -> torch.Tensor:
-        """T = R + discount * Q(s', a*; theta'), a* the best open action by theta (double) or theta'."""
+    def cached_target_q(self, memory: ReplayMemory, idx: np.ndarray, b: Minibatch) -> np.ndarray:
+        """Q(s', .; theta') of the transitions ``idx`` (gathered in ``b``), computing only the rows
+        the memory's cache does not hold for the current theta'."""
+        key = self.target_key
+        stale = np.flatnonzero(memory.target_key[idx] != key)
+        if len(stale):
+            slots, first = np.unique(idx[stale], return_index=True)
+            with torch.inference_mode():
+                if len(slots) < MIN_ROWS:
+                    slots, q = idx, self.target(b.s_next).numpy()
+                else:
+                    q = self.target(b.s_next[torch.from_numpy(stale[first])]).numpy()
+            memory.target_q[slots] = q
+            memory.target_key[slots] = key
+        return memory.target_q[idx]
+
+    def td_target(self, b: Minibatch, q_next_target: np.ndarray | None = None) -> torch.Tensor:
+        """T = R + discount * Q(s', a*; theta'), a* the best open action by theta (double) or theta'
+        (``q_next_target``: Q(s', .; theta') already known)."""
         with torch.inference_mode():
-            q_next_target = self.target(b.s_next).numpy()
+            if q_next_target is None:
+                q_next_target = self.target(b.s_next).numpy()
             chooser = self.policy(b.s_next).numpy() if self.cfg.double else q_next_target
         # The rest is a handful of elementwise operations on G x actions numbers, done in NumPy on
         # the same memory: cheaper than as torch operations, each of which costs its dispatch.
@@ -103,10 +133,10 @@ class DQNAgent:
         best = np.where(v["next_mask"], chooser, -np.inf).argmax(axis=1)
         return torch.from_numpy(v["ret"] + v["discount"] * q_next_target[b.rows, best])[:, None]  # (G, 1)
 
-    def learn(self, b: Minibatch) -> float:
+    def learn(self, b: Minibatch, q_next_target: np.ndarray | None = None) -> float:
         """One gradient step on the minibatch: Huber(Q(s, a; theta), T), clipped, Adam; theta' copied
         every ``target_every`` updates."""
-        target = self.td_target(b)
+        target = self.td_target(b, q_next_target)
         q = self.policy(b.s)
         chosen = q.gather(1, b.action[:, None])  # Q(s, a; theta), (G, 1)
         loss = F.huber_loss(chosen, target, delta=self.cfg.huber_delta)
@@ -158,3 +188,8 @@ class DQNAgent:
 
     def sync_target(self) -> None:
         self.target.load_state_dict(self.policy.state_dict())
+        self.target_changed()
+
+    def target_changed(self) -> None:
+        """theta' was set: a new key, so the memory's cached Q(s', .; theta') no longer applies."""
+        self.target_key = next(_TARGET_KEYS)

@@ -259,6 +259,7 @@ def _restore(t, folder: Path, meta: dict) -> None:
     a = t.agent
     load_state_dict(a.policy, read_tensors(folder / "policy.safetensors"), folder / "policy.safetensors")
     load_state_dict(a.target, read_tensors(folder / "target.safetensors"), folder / "target.safetensors")
+    a.target_changed()
     state: dict = {}
     for key, v in read_tensors(folder / "optimizer.safetensors").items():
         if key != "empty":

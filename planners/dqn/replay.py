@@ -8,6 +8,11 @@ plus G - 1 drawn uniformly from the memory.
 A transition stores the state, the action, the (n-step or macro) return, the discount to apply
 to the bootstrap (gamma ** steps, 0 at a terminal), the next state and its action mask, and the
 expert's action in the state (-1: none; the margin loss of ``planners.dqn.agent`` reads it).
+
+Beside each transition the memory keeps a cache for the learner: Q(s', .; theta') and the key of
+the target network that computed it (``target_key``, -1: none). The target network changes only
+every U updates, so a transition sampled again before then needs no new forward pass; writing a
+transition, or loading a memory, clears its entry.
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ class ReplayMemory:
         self.discount = np.zeros(capacity, dtype=np.float32)
         self.next_mask = np.zeros((capacity, n_actions), dtype=bool)
         self.expert = np.full(capacity, -1, dtype=np.int64)
+        self.target_q = np.zeros((capacity, n_actions), dtype=np.float32)
+        self.target_key = np.full(capacity, -1, dtype=np.int64)
         self.size = 0
         self.newest = -1
         self.added = 0
@@ -51,6 +58,7 @@ class ReplayMemory:
         self.next_obs[i] = next_obs
         self.next_mask[i] = next_mask
         self.expert[i] = expert
+        self.target_key[i] = -1
         self.newest = i
         self.added += 1
         return i
@@ -87,6 +95,7 @@ class ReplayMemory:
             if a.shape[1:] != getattr(self, f).shape[1:] or len(a) != size:
                 raise ValueError(f"replay memory field {f}: shape {a.shape} does not fit this network")
             getattr(self, f)[:size] = a
+        self.target_key[:] = -1
         self.size, self.newest, self.added = size, newest, added
 
 
