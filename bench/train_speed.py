@@ -7,7 +7,7 @@ Both learn on the four-move Gymnasium env (``collector_sim/CollectorSim-v0``, ra
 covers everything both do per step: acting, env, storing, updating.
 
 Ours runs twice, with double-DQN targets (our default; one more forward pass per update than
-plain DQN) and with plain DQN targets (what SB3's DQN computes); SB3 runs once in between.
+plain DQN) and with plain DQN targets (what SB3's DQN computes); SB3 runs in between.
 ``ms_per_update`` is our update alone (gathering the minibatch from the memory included), timed
 one by one over fresh minibatches after the run; the median is reported (robust to the other
 jobs of a shared machine preempting us), the mean next to it.
@@ -16,7 +16,12 @@ Both see the same worlds: the n-th env reset first gets the n-th world sequence 
 every 3 episodes, as in training), so neither draws cheaper worlds to build or simulate by chance.
 
 The last line printed is a JSON object: ours_sps, sb3_sps, ratio, ms_per_update (double DQN), the
-same for plain DQN (``*_plain``) and the mean update times.
+same for plain DQN (``*_plain``) and the mean update times, each the best of the repeats; and the
+ratio of each repeat (ours in it over SB3 in it), ``ratios_per_repeat`` (``ratios_plain_per_repeat``).
+
+Each trainer runs ``--repeat`` times (interleaved: double, SB3, plain, double, ...) and the best
+run of each counts, as ``timeit`` takes the best: on a shared machine other jobs only ever slow a
+run down, and one run each moved the ratio by 0.3 between two invocations (measured).
 
 ``--clock cpu`` times with the process's CPU time instead of the wall clock (both trainers run
 single-threaded in this process): on a machine shared with other jobs the wall-clock ratio moves
@@ -120,23 +125,32 @@ def main() -> None:
     ap.add_argument("--learning-starts", type=int, default=1000)
     ap.add_argument("--no-double", action="store_true", help="ignored: double and plain DQN are both always run")
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall", help="time by the wall clock or by CPU time")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each trainer, interleaved; the best of each counts")
     a = ap.parse_args()
     global clock
     clock = time.process_time if a.clock == "cpu" else time.perf_counter
     torch.set_num_threads(1)
-    res = {}
-    for name, double in (("double", True), ("sb3", None), ("plain", False)):
-        if double is None:
-            torch.set_num_threads(1)
-            res["sb3"] = sb3(a.steps, a.ratio, a.learning_starts)
-            print(f"sb3 (plain DQN): {res['sb3']:.0f} env steps/s, {torch.get_num_threads()} thread", flush=True)
-            continue
-        res[name] = ours(a.steps, a.ratio, a.learning_starts, double=double)
-        sps, med, mean = res[name]
-        print(f"ours ({name} DQN): {sps:.0f} env steps/s, {med:.3f} ms per update (median; mean {mean:.3f}), "
-              f"{torch.get_num_threads()} thread", flush=True)
-    (d_sps, d_med, d_mean), (p_sps, p_med, p_mean), s_sps = res["double"], res["plain"], res["sb3"]
+    runs: dict[str, list] = {"double": [], "sb3": [], "plain": []}
+    for rep in range(a.repeat):
+        for name, double in (("double", True), ("sb3", None), ("plain", False)):
+            if double is None:
+                torch.set_num_threads(1)
+                runs["sb3"].append(sb3(a.steps, a.ratio, a.learning_starts))
+                print(f"[{rep + 1}/{a.repeat}] sb3 (plain DQN): {runs['sb3'][-1]:.0f} env steps/s, "
+                      f"{torch.get_num_threads()} thread", flush=True)
+                continue
+            runs[name].append(ours(a.steps, a.ratio, a.learning_starts, double=double))
+            sps, med, mean = runs[name][-1]
+            print(f"[{rep + 1}/{a.repeat}] ours ({name} DQN): {sps:.0f} env steps/s, {med:.3f} ms per update "
+                  f"(median; mean {mean:.3f}), {torch.get_num_threads()} thread", flush=True)
+    # Best of the repeats for each trainer: other jobs only ever slow a run down.
+    s_sps = max(runs["sb3"])
+    (d_sps, d_med, d_mean), (p_sps, p_med, p_mean) = (
+        (max(r[0] for r in runs[k]), min(r[1] for r in runs[k]), min(r[2] for r in runs[k])) for k in ("double", "plain"))
+    paired = [round(d[0] / s, 3) for d, s in zip(runs["double"], runs["sb3"])]
+    paired_plain = [round(p[0] / s, 3) for p, s in zip(runs["plain"], runs["sb3"])]
     print(json.dumps({"ours_sps": round(d_sps, 1), "sb3_sps": round(s_sps, 1), "ratio": round(d_sps / s_sps, 3),
+                      "ratios_per_repeat": paired, "ratios_plain_per_repeat": paired_plain,
                       "ms_per_update": round(d_med, 3), "ours_plain_sps": round(p_sps, 1),
                       "ratio_plain": round(p_sps / s_sps, 3), "ms_per_update_plain": round(p_med, 3),
                       "ms_per_update_mean": round(d_mean, 3), "ms_per_update_plain_mean": round(p_mean, 3)}))
