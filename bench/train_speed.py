@@ -17,7 +17,8 @@ every 3 episodes, as in training), so neither draws cheaper worlds to build or s
 
 The last line printed is a JSON object: ours_sps, sb3_sps, ratio, ms_per_update (double DQN), the
 same for plain DQN (``*_plain``) and the mean update times, each the best of the repeats; and the
-ratio of each repeat (ours in it over SB3 in it), ``ratios_per_repeat`` (``ratios_plain_per_repeat``).
+ratio of each repeat (ours in it over SB3 in it), ``ratios_per_repeat`` (``ratios_plain_per_repeat``),
+and their median, ``ratio_median_of_repeats`` (``ratio_plain_median_of_repeats``).
 
 Each trainer runs ``--repeat`` times (interleaved: double, SB3, plain, double, ...) and the best
 run of each counts, as ``timeit`` takes the best: on a shared machine other jobs only ever slow a
@@ -151,6 +152,8 @@ def main() -> None:
     paired_plain = [round(p[0] / s, 3) for p, s in zip(runs["plain"], runs["sb3"])]
     print(json.dumps({"ours_sps": round(d_sps, 1), "sb3_sps": round(s_sps, 1), "ratio": round(d_sps / s_sps, 3),
                       "ratios_per_repeat": paired, "ratios_plain_per_repeat": paired_plain,
+                      "ratio_median_of_repeats": float(np.median(paired)),
+                      "ratio_plain_median_of_repeats": float(np.median(paired_plain)),
                       "ms_per_update": round(d_med, 3), "ours_plain_sps": round(p_sps, 1),
                       "ratio_plain": round(p_sps / s_sps, 3), "ms_per_update_plain": round(p_med, 3),
                       "ms_per_update_mean": round(d_mean, 3), "ms_per_update_plain_mean": round(p_mean, 3)}))
