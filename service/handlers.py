@@ -14,6 +14,7 @@ from pydantic import ValidationError
 from starlette.responses import Response
 
 from planners import navigation
+from planners.dqn import encoding_geometry
 from service import limits
 from service.errors import error_response, json_response, validation_response
 from service.metrics import ServiceMetrics
@@ -71,6 +72,7 @@ class Service:
         paths = {n: s.model_path_for(n) for n in names_with_models if s.model_path_for(n) is not None}
         self.pool = PlannerPool(paths, s.extra_planners, s.planners).load()
         navigation.set_cache_budget(s.layout_cache_bytes)
+        encoding_geometry.set_cache_budget(s.layout_cache_bytes)
 
     def served(self) -> list[str]:
         """The planners this worker answers for: the loaded ones, or (before start-up) those it will load."""
@@ -82,7 +84,9 @@ class Service:
     def endpoint(self, label: str, decide):
         """``body -> Response`` for one decision endpoint: timed, counted, and never raising."""
         record = self.metrics.record
-        built = navigation.layouts_built
+        def built() -> int:  # new tables of the static planners or of the learned planners' encoder
+            return navigation.layouts_built() + encoding_geometry.layouts_built()
+
         seen = [built()]
 
         def handle(body: bytes) -> Response:

@@ -18,8 +18,9 @@ CONTENT_TYPE = CONTENT_TYPE_LATEST
 
 def _layout_cache_bytes() -> float:
     from planners import navigation
+    from planners.dqn import encoding_geometry
 
-    return navigation.cache_bytes()
+    return navigation.cache_bytes() + encoding_geometry.cache_bytes()
 
 
 class ServiceMetrics:

@@ -79,7 +79,8 @@ class ServiceSettings(BaseSettings):
         "may take: after one that took c seconds, its next waits c x (1/fair_share - 1); 1: off"
     )
     layout_cache_bytes: int = Field(
-        64 * 2**20, gt=0, description="bytes of per-layout planner tables kept per worker (least recently used "
+        64 * 2**20, gt=0, description="bytes of per-layout planner tables kept per worker, in each of the two "
+        "caches: the static planners' geometry and the learned planners' encoder tables (least recently used "
         "layouts are dropped first)"
     )
     # --- sessions

@@ -10,6 +10,7 @@ come with a new encoding version and a regenerated file.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -108,8 +109,7 @@ def test_layouts_too_big_to_tabulate_are_golden(golden, monkeypatch):
     limit = int(np.median(sizes))
     assert any(s > limit for s in sizes) and any(s <= limit for s in sizes)
     monkeypatch.setattr(encoding_geometry, "TABLE_LIMIT", limit)
-    monkeypatch.setattr(encoding_geometry, "_LAYOUTS", {})
-    monkeypatch.setattr(encoding_geometry, "_last", [(None,) * 6])
+    _fresh_cache(monkeypatch)
     rows = np.arange(len(golden.observations))[::4]
     features, mask = encoding.encode_moves_batch(obs)
     _exactly(features, golden["moves_features"][rows])
@@ -123,6 +123,42 @@ def test_layouts_too_big_to_tabulate_are_golden(golden, monkeypatch):
         _exactly(encoding.encode_targets(o)[0], golden["targets_features"][i])
         _exactly(encoding.move_mask(o), golden["move_mask"][i])
     assert any(lay.tables is None for lay in encoding_geometry._LAYOUTS.values())
+
+
+def _fresh_cache(monkeypatch, budget: int | None = None) -> None:
+    monkeypatch.setattr(encoding_geometry, "_LAYOUTS", OrderedDict())
+    monkeypatch.setattr(encoding_geometry, "_cached_bytes", [0])
+    monkeypatch.setattr(encoding_geometry, "_last", [(None,) * 6])
+    if budget is not None:
+        monkeypatch.setattr(encoding_geometry, "CACHE_BUDGET_BYTES", budget)
+
+
+def test_the_layout_cache_stays_within_its_budget_and_changes_no_number(golden, monkeypatch):
+    """The encoder's per-layout tables are an LRU bounded in bytes: with a budget of about two
+    layouts, encoding every golden observation (one at a time and as batches, twice over) keeps the
+    counted bytes under it, evicts, and gives the golden numbers; the layout in use stays."""
+    obs = golden.observations
+    _fresh_cache(monkeypatch)
+    for o in obs:
+        encoding.encode_moves(o)
+    sizes = sorted(lay.nbytes for lay in encoding_geometry._LAYOUTS.values())
+    budget = sizes[-1] + sizes[-2]
+    _fresh_cache(monkeypatch, budget)
+    for _ in range(2):
+        for i, o in enumerate(obs):
+            _exactly(encoding.encode_moves(o)[0], golden["moves_features"][i])
+            _exactly(encoding.encode_targets(o)[0], golden["targets_features"][i])
+            assert encoding_geometry.cache_bytes() <= budget
+            assert encoding_geometry.layout_of(o).cached
+        _exactly(encoding.encode_moves_batch(obs)[0], golden["moves_features"])
+    cached = list(encoding_geometry._LAYOUTS.values())
+    assert len(cached) < len({(o.grid_size, tuple(o.relays.x), tuple(o.relays.y)) for o in obs})
+    assert encoding_geometry.cache_bytes() == sum(lay.nbytes for lay in cached)
+    encoding_geometry.set_cache_budget(1)  # below one layout: every layout is evicted ...
+    assert encoding_geometry.cache_bytes() == 0 and not encoding_geometry._LAYOUTS
+    _exactly(encoding.encode_moves(obs[0])[0], golden["moves_features"][0])
+    lay = encoding_geometry.layout_of(obs[0])
+    assert lay.cached and not lay._cell_lists  # ... and the one in use is kept, without its cell lists
 
 
 def test_empty_batch_and_versions():

@@ -105,6 +105,21 @@ def test_many_layouts_at_the_limit_keep_memory_bounded(client, base):
     assert metric(client, "process_resident_memory_bytes") - rss < 120e6
 
 
+def test_many_learned_layouts_keep_memory_bounded(client, base):
+    """The learned planners' encoder tables are an LRU bounded in bytes too (64 MiB by default):
+    a new maximal layout for dqn-target every request (128 x 128 cells x 2 = the learned-table limit,
+    about 4 MB of tables each) cannot grow the worker past it (before: +4.5 MB a layout, all
+    kept up to 64 layouts, and 2.5 kB more per cell visited)."""
+    rss = metric(client, "process_resident_memory_bytes")
+    for i in range(60):
+        obs = layout(base, 1, 128, 0.0, seed=2000 + i)
+        batch = [{**obs, "position": [i, j]} for j in range(0, 128, 16)]  # cells visited too
+        r = client.post("/v1/next-moves", json={"planner": "dqn-target", "observations": batch})
+        assert r.status_code == 200, r.text
+    assert metric(client, "collector_sim_layout_cache_bytes") <= 2 * 64 * 2**20  # static + learned caches
+    assert metric(client, "process_resident_memory_bytes") - rss < 150e6
+
+
 def raw(port: int) -> socket.socket:
     s = socket.create_connection((HOST, port))
     s.settimeout(10)

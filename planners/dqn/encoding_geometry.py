@@ -5,12 +5,15 @@ spot, where each move lands - depends only on the cell and the layout (grid size
 safe spots, range), not on energy, time or buffers. It is tabulated once per layout for every cell
 of the grid, so encoding an observation only looks its cell's row up. A layout too big to tabulate
 (a foreign observation may claim any grid) is tabulated for the cells asked about only, with the
-same code, so both give the same numbers.
+same code, so both give the same numbers. Layouts are kept in an LRU bounded in bytes
+(``set_cache_budget``; the service sets it to its ``layout_cache_bytes``), as the static
+planners' geometry is (``planners.navigation``).
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, fields, replace
 from typing import Any, Sequence
 
@@ -25,6 +28,12 @@ N_MOVES = len(MOVE_ORDER)
 # A full table holds about grid_size**2 * (relays + 1) * 6 integers; a bigger layout is tabulated
 # per observed cell instead.
 TABLE_LIMIT = 1_000_000
+# Bytes of one visited cell's tables as lists (measured with tracemalloc on CPython 3.11: 2.4 kB
+# plus 112 B per relay), and of a layout besides its arrays; the LRU below bounds their sum. The
+# service sets the budget to its layout_cache_bytes. In process, 64 MiB holds the worlds a
+# training run steps at once (the shipped trainings: the same time, 570-600 MB peak RSS).
+CELL_LIST_BYTES, CELL_LIST_RELAY_BYTES, LAYOUT_BYTES = 2400, 112, 2048
+CACHE_BUDGET_BYTES = 64 * 2**20
 
 
 @dataclass(frozen=True)
@@ -111,9 +120,13 @@ class Layout:
         # visited (a whole table costs ~1 s to convert on big layouts, most cells never visited).
         self._cell_lists: dict[int, CellTables] = {}
         self._per_relay: dict | None = None
+        self._cell_bytes = CELL_LIST_BYTES + CELL_LIST_RELAY_BYTES * len(relay_x)
+        self.nbytes = LAYOUT_BYTES  # what this layout holds, as counted by the cache
+        self.cached = False  # in the cache (its bytes counted); an evicted one stores no more cell lists
         if m * m * (len(relay_x) + 1) <= TABLE_LIMIT:
             cell_x, cell_y = np.divmod(np.arange(m * m, dtype=np.int64), m)  # row = x * m + y
             self.tables = tabulate(m, relay_x, relay_y, spots, radius, cell_x, cell_y)
+            self.nbytes += sum(v.nbytes for v in vars(self.tables).values() if isinstance(v, np.ndarray))
 
     def rows(self, x: np.ndarray, y: np.ndarray) -> tuple[CellTables, np.ndarray]:
         """Tables (as arrays) holding the cells (x[i], y[i]), and each cell's row."""
@@ -131,14 +144,29 @@ class Layout:
         if found is None:
             if self._per_relay is None:
                 self._per_relay = {name: getattr(self.tables, name).tolist() for name in PER_RELAY}
-            found = self._cell_lists[r] = self.tables.cell_lists(r, self._per_relay)
+            found = self.tables.cell_lists(r, self._per_relay)
+            if self.cached:
+                self._keep_cell(r, found)
         return found, 0
+
+    def _keep_cell(self, r: int, lists: CellTables) -> None:
+        self._cell_lists[r] = lists
+        self.nbytes += self._cell_bytes
+        _cached_bytes[0] += self._cell_bytes
+        _evict(self)
+        if _cached_bytes[0] > CACHE_BUDGET_BYTES:  # this layout alone is over the budget
+            dropped = self._cell_bytes * len(self._cell_lists)
+            self._cell_lists.clear()
+            self.nbytes -= dropped
+            _cached_bytes[0] -= dropped
 
     def _tabulate(self, cell_x: np.ndarray, cell_y: np.ndarray) -> CellTables:
         return tabulate(self.m, self.relay_x, self.relay_y, self.spots, self.radius, cell_x, cell_y)
 
 
-_LAYOUTS: dict[tuple, Layout] = {}
+_LAYOUTS: OrderedDict[tuple, Layout] = OrderedDict()  # least recently used first
+_cached_bytes = [0]
+_built = [0]  # layouts built so far (cache misses)
 # The previous call's (relay x list, relay y list, safe spots, grid size, range, layout): the
 # simulator hands the same lists to every observation of a run, so identity finds the layout
 # without building the key. One tuple, read once: safe if another thread replaces it meanwhile.
@@ -154,11 +182,46 @@ def layout_of(obs: Observation) -> Layout:
     key = (obs.grid_size, tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells)
     found = _LAYOUTS.get(key)
     if found is None:
-        if len(_LAYOUTS) >= 64:
-            _LAYOUTS.clear()
         found = _LAYOUTS[key] = Layout(*key)
+        found.cached = True
+        _built[0] += 1
+        _cached_bytes[0] += found.nbytes
+        _evict(found)
+    else:
+        _LAYOUTS.move_to_end(key)
     _last[0] = (rel.x, rel.y, obs.safe_spots, obs.grid_size, obs.range_cells, found)
     return found
+
+
+def set_cache_budget(nbytes: int) -> None:
+    """Bound the bytes of cached encoder tables (per process); drops least recently used layouts."""
+    global CACHE_BUDGET_BYTES
+    CACHE_BUDGET_BYTES = int(nbytes)
+    _evict(None)
+
+
+def cache_bytes() -> int:
+    """Estimated bytes of the encoder tables cached now."""
+    return _cached_bytes[0]
+
+
+def layouts_built() -> int:
+    """How many layouts were built (cache misses) in this process (``navigation.layouts_built``'s twin)."""
+    return _built[0]
+
+
+def _evict(keep: Layout | None) -> None:
+    """Drop least recently used layouts, never ``keep`` (the one in use), while over the budget."""
+    while _cached_bytes[0] > CACHE_BUDGET_BYTES and len(_LAYOUTS) > (keep is not None):
+        key, oldest = next(iter(_LAYOUTS.items()))
+        if oldest is keep:
+            _LAYOUTS.move_to_end(key)
+            continue
+        del _LAYOUTS[key]
+        oldest.cached = False
+        _cached_bytes[0] -= oldest.nbytes
+        if _last[0][5] is oldest:
+            _last[0] = (None,) * 6
 
 
 _ALLOWED: dict[tuple, list[bool]] = {}
