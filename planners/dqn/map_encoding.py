@@ -37,6 +37,8 @@ numbers in the env, in-process and through a service session.
 
 from __future__ import annotations
 
+from weakref import WeakKeyDictionary
+
 import numpy as np
 
 from planners.dqn.encoding import N_MOVES, move_mask
@@ -109,16 +111,16 @@ def _pool_matrix(n: int, g: int) -> np.ndarray:
     return np.clip(np.minimum(hi, i + 1) - np.maximum(lo, i), 0.0, None).astype(np.float32)
 
 
-_STATIC: dict[int, tuple[Layout, _Static]] = {}
+# Layout -> its _Static, alive as long as the layout is: the encoder's byte-bounded layout cache
+# (encoding_geometry) decides how many are kept.
+_STATIC: WeakKeyDictionary = WeakKeyDictionary()
 
 
 def _static(lay: Layout) -> _Static:
-    found = _STATIC.get(id(lay))
-    if found is None or found[0] is not lay:
-        if len(_STATIC) >= 64:
-            _STATIC.clear()
-        found = _STATIC[id(lay)] = (lay, _Static(lay))
-    return found[1]
+    found = _STATIC.get(lay)
+    if found is None:
+        found = _STATIC[lay] = _Static(lay)
+    return found
 
 
 def _grid_channels(obs: Observation, st: _Static, visits: np.ndarray) -> np.ndarray:
