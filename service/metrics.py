@@ -18,9 +18,14 @@ CONTENT_TYPE = CONTENT_TYPE_LATEST
 
 def _layout_cache_bytes() -> float:
     from planners import navigation
+
+    return navigation.cache_bytes()
+
+
+def _encoder_cache_bytes() -> float:
     from planners.dqn import encoding_geometry
 
-    return navigation.cache_bytes() + encoding_geometry.cache_bytes()
+    return encoding_geometry.cache_bytes()
 
 
 class ServiceMetrics:
@@ -34,6 +39,8 @@ class ServiceMetrics:
               registry=self.registry).set_function(lambda: self.in_flight)
         Gauge("collector_sim_layout_cache_bytes", "estimated bytes of per-layout planner geometry cached",
               registry=self.registry).set_function(_layout_cache_bytes)
+        Gauge("collector_sim_encoder_cache_bytes", "estimated bytes of the learned planners' per-layout encoder tables cached",
+              registry=self.registry).set_function(_encoder_cache_bytes)
         self.requests = Counter(
             "collector_sim_requests",
             "planner requests by endpoint, planner and HTTP status",

@@ -152,6 +152,7 @@ def test_metrics_count_requests_and_latency_per_planner(client, observations):
     assert value(text, "process_resident_memory_bytes") > 10e6 and value(text, "process_open_fds") >= 3
     assert value(text, "collector_sim_requests_in_flight") >= 1  # this request
     assert "collector_sim_open_sessions" in text and "collector_sim_layout_cache_bytes" in text
+    assert "collector_sim_encoder_cache_bytes" in text
 
 
 # --- concurrency -----------------------------------------------------------------------------------

@@ -116,7 +116,7 @@ def test_many_learned_layouts_keep_memory_bounded(client, base):
         batch = [{**obs, "position": [i, j]} for j in range(0, 128, 16)]  # cells visited too
         r = client.post("/v1/next-moves", json={"planner": "dqn-target", "observations": batch})
         assert r.status_code == 200, r.text
-    assert metric(client, "collector_sim_layout_cache_bytes") <= 2 * 64 * 2**20  # static + learned caches
+    assert 0 < metric(client, "collector_sim_encoder_cache_bytes") <= 64 * 2**20
     assert metric(client, "process_resident_memory_bytes") - rss < 150e6
 
 
