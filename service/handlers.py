@@ -84,6 +84,7 @@ class Service:
     def endpoint(self, label: str, decide):
         """``body -> Response`` for one decision endpoint: timed, counted, and never raising."""
         record = self.metrics.record
+
         def built() -> int:  # new tables of the static planners or of the learned planners' encoder
             return navigation.layouts_built() + encoding_geometry.layouts_built()
 
