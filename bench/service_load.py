@@ -96,6 +96,7 @@ def _layout(obs: dict, rng: random.Random, relays: int, grid: int, range_cells: 
 
 def hostile_requests(kind: str, obs: dict, count: int = 48) -> list[bytes]:
     """``count`` distinct requests (each a new layout: no cache helps) at the default limits."""
+    from planners import make_planner
     from service.limits import disk_cells
     from service.settings import ServiceSettings
 
@@ -110,7 +111,8 @@ def hostile_requests(kind: str, obs: dict, count: int = 48) -> list[bytes]:
             out.append(http_request("/v1/next-move", body))
             continue
         planner = kind.split("-")[0]
-        n, points = s.batch_limit(planner), s.points_limit(planner)
+        costly = make_planner(planner).costly  # the service's smaller limits apply to it (lookahead)
+        n, points = s.batch_limit(planner, costly), s.points_limit(planner, costly)
         per = min(s.max_relays + 2, points // n)  # relays + safe spots per observation
         relays, few = per - 2, 2
         if kind == "tsp-batch":  # as many new tours as allowed, each as big as allowed

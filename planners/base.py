@@ -23,6 +23,9 @@ class Planner(ABC):
     # True when ``decide_batch`` answers every observation as a freshly reset planner (same seed)
     # would, so the service may batch an episodic planner's stateless requests.
     fresh_batches: ClassVar[bool] = False
+    # True when one decision costs about what lookahead's search costs (about 0.5 ms, growing with
+    # the relays) instead of 0.01-0.05 ms: the service gives such planners smaller request limits.
+    costly: bool = False
     model_version: str | None = None
     # A learned planner loads the model models_dir / default_model unless given model=PATH.
     models_dir: ClassVar[Path | None] = None

@@ -136,6 +136,7 @@ def _levels(n: int, depth: int) -> tuple[list[tuple[np.ndarray | None, np.ndarra
 
 class LookaheadPlanner(Planner):
     name = "lookahead"
+    costly = True
     description = (
         "receding horizon: best expected bits per joule over the next 1..3 stops (or parking on a "
         "safe spot until waiting would lose data), from per-relay inflow estimates; greedy's energy guard"

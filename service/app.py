@@ -123,7 +123,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     async def list_planners() -> Response:
         """Every planner this worker serves: description, learned or not, model version, moves."""
         return json_response({"planners": [
-            {**e.info(), "max_batch": settings.batch_limit(e.name), "max_points": settings.points_limit(e.name)}
+            {**e.info(), "max_batch": settings.batch_limit(e.name, e.costly),
+             "max_points": settings.points_limit(e.name, e.costly)}
             for e in service.pool.entries.values()]})
 
     decide_errors = {k: ERROR_RESPONSES[k] for k in (400, 401, 404, 408, 413, 415, 422, 503)}

@@ -43,8 +43,8 @@ def _decision_dict(decision, allowed, where: str) -> dict:
     return {"move": move, "target": decision.target, "target_kind": decision.target_kind}
 
 
-def _over_limit(observations, settings, planner: str, where, learned: bool) -> Response | None:
-    issue = limits.check(observations, settings, planner, where, learned)
+def _over_limit(observations, settings, entry, where) -> Response | None:
+    issue = limits.check(observations, settings, entry.name, where, entry.learned, entry.costly)
     return None if issue is None else error_response(422, [issue])
 
 
@@ -131,7 +131,7 @@ class Service:
             return problem, self.label(req.planner), 0
         entry, planner = found
         obs = req.observation
-        problem = _over_limit((obs,), self.settings, req.planner, _single, entry.learned)
+        problem = _over_limit((obs,), self.settings, entry, _single)
         if problem is not None:
             return problem, req.planner, 0
         try:
@@ -185,7 +185,7 @@ class Service:
         name = session.entry.name
         if not repeat:
             obs = req.observation
-            problem = _over_limit((obs,), self.settings, name, _single, session.entry.learned)
+            problem = _over_limit((obs,), self.settings, session.entry, _single)
             if problem is not None:
                 return problem, name, 0
             try:
@@ -221,14 +221,14 @@ class Service:
         if problem is not None:
             return problem, self.label(req.planner), 0
         entry, planner = found
-        cap = self.settings.batch_limit(req.planner)
+        cap = self.settings.batch_limit(req.planner, entry.costly)
         if n > cap:
             return error_response(422, [{
                 "loc": ["body", "observations"],
                 "msg": f"{n} observations; at most {cap} per request for planner {req.planner!r}",
                 "type": "too_long",
             }]), req.planner, 0
-        problem = _over_limit(req.observations, self.settings, req.planner, _batch, entry.learned)
+        problem = _over_limit(req.observations, self.settings, entry, _batch)
         if problem is not None:
             return problem, req.planner, 0
         try:

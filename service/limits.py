@@ -75,7 +75,7 @@ def _one(obs, s, planner: str, where: list, learned: bool = False) -> int:
     return cells
 
 
-def check(observations, s, planner: str, where, learned: bool = False) -> dict | None:
+def check(observations, s, planner: str, where, learned: bool = False, costly: bool = False) -> dict | None:
     """None, or the 422 issue of the first limit the request exceeds. ``where(i)`` is the location
     of observation i in the body."""
     try:
@@ -85,7 +85,7 @@ def check(observations, s, planner: str, where, learned: bool = False) -> dict |
         layouts: dict[tuple, int] = {}
         tours: set[tuple] = set()
         points = 0
-        most = s.points_limit(planner)
+        most = s.points_limit(planner, costly)
         for i, obs in enumerate(observations):
             cells = _one(obs, s, planner, list(where(i)), learned)
             rel = obs.relays

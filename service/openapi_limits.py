@@ -22,10 +22,12 @@ def _limits_text(s) -> str:
             f"<= {s.max_layout_cells} (summed over the distinct layouts of a request), at most "
             f"{s.max_request_points} relays plus safe spots per request, for tsp at most {s.max_tsp_relays} relays and "
             f"{s.max_tsp_tours} distinct relay sets per request, for learned planners grid_size^2 x (relays + 1) <= "
-            f"{s.max_learned_table_cells}; batches of at most {s.max_batch} observations"
+            f"{s.max_learned_table_cells}; batches of at most {s.max_batch} observations ({s.costly_max_batch} "
+            f"for planners that decide at lookahead's cost, {s.costly_max_points} relays plus safe spots per "
+            f"request for them; GET /v1/planners gives each planner's max_batch and max_points)"
             + "".join(f", {n} for {p}" for p, n in sorted(s.planner_max_batch.items()))
-            + "; relays plus safe spots per request" + "".join(
-                f", at most {n} for {p}" for p, n in sorted(s.planner_max_points.items()))
+            + "".join(f"; relays plus safe spots per request at most {n} for {p}"
+                      for p, n in sorted(s.planner_max_points.items()))
             + f"; every number finite. Over a limit: 422.")
 
 

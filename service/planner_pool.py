@@ -45,6 +45,7 @@ class PlannerEntry:
     error: str | None = None
     description: str = ""
     learned: bool = False
+    costly: bool = False  # Planner.costly of the loaded planner: the service's smaller limits apply
     episodic: bool = False
     moves: tuple[str, ...] = tuple(m.value for m in MOVE_ORDER)
 
@@ -108,6 +109,7 @@ class PlannerPool:
             entry.learned = bool(getattr(cls, "learned", False))
             entry.episodic = cls.reset is not Planner.reset
             entry.planner = _construct(cls, name, self.model_paths.get(name))
+            entry.costly = bool(getattr(entry.planner, "costly", False))
             moves = getattr(entry.planner, "moves", None) or getattr(cls, "moves", None)
             if moves:
                 entry.moves = tuple(getattr(m, "value", m) for m in moves)

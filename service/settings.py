@@ -34,11 +34,14 @@ class ServiceSettings(BaseSettings):
     )
     max_body_bytes: int = Field(524_288, gt=0, description="larger request bodies get 413")
     max_batch: int = Field(256, gt=0, description="most observations in one /v1/next-moves request")
+    costly_max_batch: int = Field(
+        8, ge=1, description="most observations in one request for a costly planner: one that decides at about "
+        "lookahead's cost (lookahead, and a learned planner whose model reads lookahead's choice, as the shipped "
+        "dqn-target and dqn do: about 0.5 ms per observation against 0.01-0.05 for the others)",
+    )
     planner_max_batch: dict[str, int] = Field(
-        default_factory=lambda: {"lookahead": 8, "dqn-target": 8, "dqn": 8},
-        description='JSON {"planner": n}: smaller batch limits for planners that decide one observation at a '
-        "time at a high cost (lookahead, and dqn-target and dqn, whose shipped models read lookahead's plan "
-        "scores or move: about 0.5 ms per observation against 0.01-0.05 for the others)",
+        default_factory=dict,
+        description='JSON {"planner": n}: batch limits by planner name, in place of max_batch or costly_max_batch',
     )
     cors_origins: list[str] = Field(
         default_factory=list, description='JSON list of allowed origins; empty (default): CORS off'
@@ -56,10 +59,14 @@ class ServiceSettings(BaseSettings):
         4096, gt=0, description="relays x cells of the collection disk (pi r^2), summed over the distinct "
         "layouts of a request: the size of the range tables a planner builds for a new layout"
     )
+    costly_max_points: int = Field(
+        512, ge=1, description="most relays plus safe spots in one request for a costly planner (its cost per "
+        "observation grows with the relays: about 10 us per relay)",
+    )
     planner_max_points: dict[str, int] = Field(
-        default_factory=lambda: {"lookahead": 512, "dqn-target": 512, "dqn": 512},
-        description='JSON {"planner": n}: smaller limits of relays plus safe spots per request for planners '
-        "whose cost per observation grows with the relays (lookahead, dqn-target, dqn: about 10 us per relay)",
+        default_factory=dict,
+        description='JSON {"planner": n}: limits of relays plus safe spots per request by planner name, in place '
+        "of max_request_points or costly_max_points",
     )
     max_request_points: int = Field(
         2048, gt=0, description="relays plus safe spots, summed over the observations of one request"
@@ -110,13 +117,15 @@ class ServiceSettings(BaseSettings):
             raise ValueError(f"every limit must be at least 1, got {bad}")
         return v
 
-    def batch_limit(self, planner: str) -> int:
-        """Most observations in one /v1/next-moves request for ``planner``."""
-        return min(self.max_batch, self.planner_max_batch.get(planner, self.max_batch))
+    def batch_limit(self, planner: str, costly: bool = False) -> int:
+        """Most observations in one /v1/next-moves request for ``planner`` (``costly``: Planner.costly)."""
+        default = self.costly_max_batch if costly else self.max_batch
+        return min(self.max_batch, self.planner_max_batch.get(planner, default))
 
-    def points_limit(self, planner: str) -> int:
+    def points_limit(self, planner: str, costly: bool = False) -> int:
         """Most relays plus safe spots, summed over the observations of one request, for ``planner``."""
-        return min(self.max_request_points, self.planner_max_points.get(planner, self.max_request_points))
+        default = self.costly_max_points if costly else self.max_request_points
+        return min(self.max_request_points, self.planner_max_points.get(planner, default))
 
     def model_path_for(self, planner: str) -> Path | None:
         if planner == "dqn" and self.dqn_model_path is not None:

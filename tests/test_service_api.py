@@ -67,10 +67,11 @@ def test_planners_lists_every_registered_and_extra_planner(client):
     assert not by_name["ckpt_corrupt"]["available"]
     assert "FileNotFoundError" in by_name["ckpt_missing"]["error"]
     assert by_name["random"]["episodic"] and not by_name["greedy"]["episodic"]
-    # the batch limits the client chunks by: the global one (50 here, LIMITS), or a planner's own (8)
+    # the batch limits the client chunks by: the global one (50 here, LIMITS), or a costly planner's (8):
+    # lookahead, and dqn-target, whose shipped model reads lookahead's choice
     assert greedy["max_batch"] == int(LIMITS["COLLECTOR_SIM_MAX_BATCH"]) == 50
-    assert by_name["lookahead"]["max_batch"] == by_name["dqn"]["max_batch"] == 8
-    assert greedy["max_points"] == 2048 and by_name["dqn"]["max_points"] == 512
+    assert by_name["lookahead"]["max_batch"] == by_name["dqn-target"]["max_batch"] == 8
+    assert greedy["max_points"] == 2048 and by_name["dqn-target"]["max_points"] == 512
 
 
 # --- decisions -----------------------------------------------------------------------------------

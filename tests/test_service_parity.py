@@ -158,7 +158,9 @@ def dqn_svc(tmp_path_factory):
     from service.testing import untrained_dqn_model
 
     model = untrained_dqn_model(tmp_path_factory.mktemp("dqn"))  # a changed model format fails here
-    env = {"COLLECTOR_SIM_PLANNERS": '["dqn"]', "COLLECTOR_SIM_DQN_MODEL_PATH": str(model)}
+    # A limit by name (the untrained network alone is not costly): the client must split batches.
+    env = {"COLLECTOR_SIM_PLANNERS": '["dqn"]', "COLLECTOR_SIM_DQN_MODEL_PATH": str(model),
+           "COLLECTOR_SIM_PLANNER_MAX_BATCH": '{"dqn": 8}'}
     with ServiceProcess(env=env) as s:
         s.model = model
         yield s
@@ -177,7 +179,7 @@ def test_dqn_over_http_matches_in_process_and_batches_answer_as_singles(dqn_svc,
     with RemotePlanner.connect(dqn_svc.url, "dqn") as remote:
         _, over_http = run_episode(s, remote, record=False)
         observations = sample_observations(count=20, horizon_s=20000)
-        assert remote.max_batch == 8  # dqn's batch limit: the client sends three requests
+        assert remote.max_batch == 8  # the service's limit for dqn: the client sends three requests
         before = remote.requests
         batch = remote.decide_batch(observations)
         assert remote.requests - before == 3

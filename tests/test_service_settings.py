@@ -83,4 +83,25 @@ def test_per_planner_limits_must_be_positive():
         ServiceSettings(planner_max_batch={"dqn": 0})
     s = ServiceSettings(planner_max_batch={"dqn": 3}, planner_max_points={"dqn": 100})
     assert s.batch_limit("dqn") == 3 and s.points_limit("dqn") == 100
+    assert s.batch_limit("dqn", costly=True) == 3  # a limit by name wins over the costly one
     assert s.batch_limit("greedy") == s.max_batch and s.points_limit("greedy") == s.max_request_points
+    assert s.batch_limit("x", costly=True) == s.costly_max_batch == 8
+    assert s.points_limit("x", costly=True) == s.costly_max_points == 512
+
+
+def test_the_smaller_limits_follow_the_model_served():
+    """A planner is costly when its decisions cost lookahead's: lookahead, and a learned planner whose
+    loaded model reads lookahead's choice. So dqn served with the network-only model gets the
+    general limits, with the shipped (lookahead-reading) one the costly limits."""
+    from planners.dqn.planner import MODELS
+    from service.planner_pool import PlannerPool
+
+    s = ServiceSettings()
+    shipped = PlannerPool(None, None, ["dqn", "dqn-target", "lookahead", "greedy", "ppo-target"]).load().entries
+    network = PlannerPool({"dqn": MODELS / "moves-v1"}, None, ["dqn"]).load().entries["dqn"]
+    costly = {name: e.costly for name, e in shipped.items()}
+    assert costly == {"dqn": True, "dqn-target": True, "lookahead": True, "greedy": False, "ppo-target": False}
+    assert not network.costly and network.planner.encoding.version == "moves-v1"
+    assert [s.batch_limit(n, e.costly) for n, e in shipped.items() if e.costly] == [8, 8, 8]
+    assert s.batch_limit("dqn", network.costly) == s.max_batch == 256
+    assert s.points_limit("dqn", network.costly) == s.max_request_points

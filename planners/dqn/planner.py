@@ -55,6 +55,11 @@ class _Learned(Planner):
         self.net, self.meta = load_network(self.model_path, self.kind)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
 
+    @property
+    def costly(self) -> bool:
+        """A model whose encoding carries lookahead's choice runs lookahead for every observation."""
+        return self.encoding.expert is not None
+
     def _best(self, features: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """The best open action per row: the network's own masked argmax (``QNetwork.greedy_actions``,
         the forward pass training uses), so in-process and served decisions are the trained ones."""
