@@ -13,11 +13,11 @@ Python: the same integers, so the same decisions.
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from functools import lru_cache
 
 import numpy as np
 
+from planners.layout_cache import LayoutCache
 from simulator.grid import disk_offsets
 from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Decision, Observation, trusted
@@ -92,42 +92,31 @@ class Layout:
                        + INDEX_BYTES * (len(rel.x) * len(disk) - len(self.in_range)))
 
 
-_layouts: OrderedDict[tuple, Layout] = OrderedDict()  # least recently used first
-_cached_bytes = [0]
-_built = [0]  # layouts built so far (cache misses)
 _last: list = [None] * 5  # (x list, y list, safe list, Layout, moves list) of the previous call
+
+
+def _dropped(lay: Layout) -> None:
+    if _last[3] is lay:
+        _last[:] = [None] * 5
+
+
+_cache = LayoutCache(CACHE_BUDGET_BYTES, _dropped)
 
 
 def set_cache_budget(nbytes: int) -> None:
     """Bound the bytes of cached layout geometry (per process); drops least recently used layouts."""
-    global CACHE_BUDGET_BYTES
-    CACHE_BUDGET_BYTES = int(nbytes)
-    _evict(None)
+    _cache.set_budget(nbytes)
 
 
 def cache_bytes() -> int:
     """Estimated bytes of the layout geometry cached now."""
-    return _cached_bytes[0]
+    return _cache.nbytes
 
 
 def layouts_built() -> int:
     """How many layouts were built (cache misses) in this process: a server can tell when its
     long-lived heap grew (e.g. to move the new tables out of the garbage collector's way)."""
-    return _built[0]
-
-
-def _evict(keep: Layout | None) -> None:
-    while _cached_bytes[0] > CACHE_BUDGET_BYTES and _layouts:
-        key, oldest = next(iter(_layouts.items()))
-        if oldest is keep:
-            if len(_layouts) == 1:
-                break
-            _layouts.move_to_end(key)
-            continue
-        del _layouts[key]
-        _cached_bytes[0] -= oldest.nbytes
-        if _last[3] is oldest:
-            _last[:] = [None] * 5
+    return _cache.built
 
 
 def layout(obs: Observation) -> Layout:
@@ -139,14 +128,9 @@ def layout(obs: Observation) -> Layout:
         tuple(obs.allowed_moves), obs.move_energy_j, obs.hover_energy_j, obs.park_energy_j,
         obs.link_rate_bps, obs.slot_s, obs.rx_j_per_bit,
     )
-    found = _layouts.get(key)
+    found = _cache.get(key)
     if found is None:
-        found = _layouts[key] = Layout(obs)
-        _built[0] += 1
-        _cached_bytes[0] += found.nbytes
-        _evict(found)
-    else:
-        _layouts.move_to_end(key)
+        found = _cache.add(key, Layout(obs))
     _last[:] = [rel.x, rel.y, obs.safe_spots, found, obs.allowed_moves]
     return found
 
@@ -246,15 +230,11 @@ def heading_to(obs: Observation, tx: int, ty: int, radius: float, kind: str, geo
 
 def _remember(geo: Layout, cache: dict, key, value, entry_bytes: int) -> None:
     """Keep ``value`` in one of the layout's caches, charged to the cache budget."""
-    if geo.nbytes + entry_bytes > CACHE_BUDGET_BYTES:  # this layout alone fills the budget
-        _cached_bytes[0] -= entry_bytes * len(cache)
-        geo.nbytes -= entry_bytes * len(cache)
+    if geo.nbytes + entry_bytes > _cache.budget_bytes:  # this layout alone fills the budget
+        _cache.grew(geo, -entry_bytes * len(cache))
         cache.clear()
     cache[key] = value
-    geo.nbytes += entry_bytes
-    _cached_bytes[0] += entry_bytes
-    if _cached_bytes[0] > CACHE_BUDGET_BYTES:
-        _evict(geo)
+    _cache.grew(geo, entry_bytes)
 
 
 def trips_from(obs: Observation, geo: Layout | None = None) -> tuple[list[int], list[int]]:

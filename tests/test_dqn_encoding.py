@@ -10,7 +10,6 @@ come with a new encoding version and a regenerated file.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planners.dqn import encoding, encoding_geometry
+from planners.layout_cache import LayoutCache
 from simulator.moves import Move
 from simulator.observation import Observation
 
@@ -122,15 +122,16 @@ def test_layouts_too_big_to_tabulate_are_golden(golden, monkeypatch):
         _exactly(encoding.encode_moves(o)[0], golden["moves_features"][i])
         _exactly(encoding.encode_targets(o)[0], golden["targets_features"][i])
         _exactly(encoding.move_mask(o), golden["move_mask"][i])
-    assert any(lay.tables is None for lay in encoding_geometry._LAYOUTS.values())
+    assert any(lay.tables is None for lay in _cached_layouts())
 
 
-def _fresh_cache(monkeypatch, budget: int | None = None) -> None:
-    monkeypatch.setattr(encoding_geometry, "_LAYOUTS", OrderedDict())
-    monkeypatch.setattr(encoding_geometry, "_cached_bytes", [0])
+def _fresh_cache(monkeypatch, budget: int = encoding_geometry.CACHE_BUDGET_BYTES) -> None:
+    monkeypatch.setattr(encoding_geometry, "_cache", LayoutCache(budget, encoding_geometry._dropped))
     monkeypatch.setattr(encoding_geometry, "_last", [(None,) * 6])
-    if budget is not None:
-        monkeypatch.setattr(encoding_geometry, "CACHE_BUDGET_BYTES", budget)
+
+
+def _cached_layouts() -> list:
+    return list(encoding_geometry._cache.items.values())
 
 
 def test_the_layout_cache_stays_within_its_budget_and_changes_no_number(golden, monkeypatch):
@@ -141,7 +142,7 @@ def test_the_layout_cache_stays_within_its_budget_and_changes_no_number(golden, 
     _fresh_cache(monkeypatch)
     for o in obs:
         encoding.encode_moves(o)
-    sizes = sorted(lay.nbytes for lay in encoding_geometry._LAYOUTS.values())
+    sizes = sorted(lay.nbytes for lay in _cached_layouts())
     budget = sizes[-1] + sizes[-2]
     _fresh_cache(monkeypatch, budget)
     for _ in range(2):
@@ -151,11 +152,11 @@ def test_the_layout_cache_stays_within_its_budget_and_changes_no_number(golden, 
             assert encoding_geometry.cache_bytes() <= budget
             assert encoding_geometry.layout_of(o).cached
         _exactly(encoding.encode_moves_batch(obs)[0], golden["moves_features"])
-    cached = list(encoding_geometry._LAYOUTS.values())
+    cached = _cached_layouts()
     assert len(cached) < len({(o.grid_size, tuple(o.relays.x), tuple(o.relays.y)) for o in obs})
     assert encoding_geometry.cache_bytes() == sum(lay.nbytes for lay in cached)
     encoding_geometry.set_cache_budget(1)  # below one layout: every layout is evicted ...
-    assert encoding_geometry.cache_bytes() == 0 and not encoding_geometry._LAYOUTS
+    assert encoding_geometry.cache_bytes() == 0 and not _cached_layouts()
     _exactly(encoding.encode_moves(obs[0])[0], golden["moves_features"][0])
     lay = encoding_geometry.layout_of(obs[0])
     assert lay.cached and not lay._cell_lists  # ... and the one in use is kept, without its cell lists

@@ -13,12 +13,12 @@ planners' geometry is (``planners.navigation``).
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from dataclasses import dataclass, fields, replace
 from typing import Any, Sequence
 
 import numpy as np
 
+from planners.layout_cache import LayoutCache
 from planners.navigation import reduction_table
 from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Observation
@@ -151,26 +151,28 @@ class Layout:
 
     def _keep_cell(self, r: int, lists: CellTables) -> None:
         self._cell_lists[r] = lists
-        self.nbytes += self._cell_bytes
-        _cached_bytes[0] += self._cell_bytes
-        _evict(self)
-        if _cached_bytes[0] > CACHE_BUDGET_BYTES:  # this layout alone is over the budget
-            dropped = self._cell_bytes * len(self._cell_lists)
+        _cache.grew(self, self._cell_bytes)
+        if _cache.nbytes > _cache.budget_bytes:  # this layout alone is over the budget
+            _cache.grew(self, -self._cell_bytes * len(self._cell_lists))
             self._cell_lists.clear()
-            self.nbytes -= dropped
-            _cached_bytes[0] -= dropped
 
     def _tabulate(self, cell_x: np.ndarray, cell_y: np.ndarray) -> CellTables:
         return tabulate(self.m, self.relay_x, self.relay_y, self.spots, self.radius, cell_x, cell_y)
 
 
-_LAYOUTS: OrderedDict[tuple, Layout] = OrderedDict()  # least recently used first
-_cached_bytes = [0]
-_built = [0]  # layouts built so far (cache misses)
 # The previous call's (relay x list, relay y list, safe spots, grid size, range, layout): the
 # simulator hands the same lists to every observation of a run, so identity finds the layout
 # without building the key. One tuple, read once: safe if another thread replaces it meanwhile.
 _last: list = [(None, None, None, None, None, None)]
+
+
+def _dropped(lay: Layout) -> None:
+    lay.cached = False
+    if _last[0][5] is lay:
+        _last[0] = (None,) * 6
+
+
+_cache = LayoutCache(CACHE_BUDGET_BYTES, _dropped)
 
 
 def layout_of(obs: Observation) -> Layout:
@@ -180,48 +182,28 @@ def layout_of(obs: Observation) -> Layout:
             and obs.range_cells == last[4]):
         return last[5]
     key = (obs.grid_size, tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells)
-    found = _LAYOUTS.get(key)
+    found = _cache.get(key)
     if found is None:
-        found = _LAYOUTS[key] = Layout(*key)
+        found = Layout(*key)
         found.cached = True
-        _built[0] += 1
-        _cached_bytes[0] += found.nbytes
-        _evict(found)
-    else:
-        _LAYOUTS.move_to_end(key)
+        _cache.add(key, found)
     _last[0] = (rel.x, rel.y, obs.safe_spots, obs.grid_size, obs.range_cells, found)
     return found
 
 
 def set_cache_budget(nbytes: int) -> None:
     """Bound the bytes of cached encoder tables (per process); drops least recently used layouts."""
-    global CACHE_BUDGET_BYTES
-    CACHE_BUDGET_BYTES = int(nbytes)
-    _evict(None)
+    _cache.set_budget(nbytes)
 
 
 def cache_bytes() -> int:
     """Estimated bytes of the encoder tables cached now."""
-    return _cached_bytes[0]
+    return _cache.nbytes
 
 
 def layouts_built() -> int:
     """How many layouts were built (cache misses) in this process (``navigation.layouts_built``'s twin)."""
-    return _built[0]
-
-
-def _evict(keep: Layout | None) -> None:
-    """Drop least recently used layouts, never ``keep`` (the one in use), while over the budget."""
-    while _cached_bytes[0] > CACHE_BUDGET_BYTES and len(_LAYOUTS) > (keep is not None):
-        key, oldest = next(iter(_LAYOUTS.items()))
-        if oldest is keep:
-            _LAYOUTS.move_to_end(key)
-            continue
-        del _LAYOUTS[key]
-        oldest.cached = False
-        _cached_bytes[0] -= oldest.nbytes
-        if _last[0][5] is oldest:
-            _last[0] = (None,) * 6
+    return _cache.built
 
 
 _ALLOWED: dict[tuple, list[bool]] = {}
