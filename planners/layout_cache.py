@@ -4,8 +4,9 @@ The static planners' geometry (``planners.navigation``) and the learned planners
 (``planners.dqn.encoding_geometry``) each keep one: a client of the service that sends a new
 layout every request cannot grow a worker past the budget (the service sets it from its
 ``layout_cache_bytes``). A value says what it holds in ``nbytes`` and may grow while cached
-(``grew``, which keeps its ``nbytes`` too). The value in use is never dropped, even when it
-alone is over the budget.
+(``grew``, which keeps its ``nbytes`` too; ``remember`` for its memo tables). The cache sets each
+value's ``cached`` (True from ``add`` until dropped). The value in use is never dropped, even
+when it alone is over the budget.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ class LayoutCache:
 
     def add(self, key: Hashable, value: Any) -> Any:
         self.items[key] = value
+        value.cached = True
         self.built += 1
         self.nbytes += value.nbytes
         self._evict(value)
@@ -42,6 +44,18 @@ class LayoutCache:
         self.nbytes += nbytes
         self._evict(value)
 
+    def remember(self, value: Any, table: dict, key: Hashable, entry: Any, entry_bytes: int) -> None:
+        """Keep ``entry`` in ``table``, one of ``value``'s memo tables, charged ``entry_bytes``. Nothing
+        is kept for a value no longer cached; the table is emptied when its value alone is over the
+        budget (the entry is still the caller's to use)."""
+        if not value.cached:
+            return
+        table[key] = entry
+        self.grew(value, entry_bytes)
+        if self.nbytes > self.budget_bytes:  # the others are dropped: this value alone is over it
+            self.grew(value, -entry_bytes * len(table))
+            table.clear()
+
     def set_budget(self, nbytes: int) -> None:
         self.budget_bytes = int(nbytes)
         self._evict(None)
@@ -53,6 +67,7 @@ class LayoutCache:
                 self.items.move_to_end(key)
                 continue
             del self.items[key]
+            oldest.cached = False
             self.nbytes -= oldest.nbytes
             if self.on_drop is not None:
                 self.on_drop(oldest)

@@ -79,6 +79,7 @@ class Layout:
         self.back = [nearest_safe_steps(x, y, obs)[0] + reach for x, y in zip(rel.x, rel.y)]
         self.heading: dict[tuple, Decision] = {}  # (x, y, tx, ty, radius, kind) -> Decision
         self.trips: dict[tuple[int, int], tuple[list[int], list[int]]] = {}  # cell -> trips_from's lists
+        self.cached = False  # in the layout cache (LayoutCache sets it)
         self.fewest = collect_slots(obs)
         self.slot_energy = slot_energy(obs)  # its constants are part of the layout's key
         self.radius = obs.range_cells
@@ -224,17 +225,8 @@ def heading_to(obs: Observation, tx: int, ty: int, radius: float, kind: str, geo
     found = geo.heading.get(key)
     if found is None:
         found = decision(move_toward(obs, tx, ty, radius), [tx, ty], kind)
-        _remember(geo, geo.heading, key, found, HEADING_BYTES)
+        _cache.remember(geo, geo.heading, key, found, HEADING_BYTES)
     return found
-
-
-def _remember(geo: Layout, cache: dict, key, value, entry_bytes: int) -> None:
-    """Keep ``value`` in one of the layout's caches, charged to the cache budget."""
-    if geo.nbytes + entry_bytes > _cache.budget_bytes:  # this layout alone fills the budget
-        _cache.grew(geo, -entry_bytes * len(cache))
-        cache.clear()
-    cache[key] = value
-    _cache.grew(geo, entry_bytes)
 
 
 def trips_from(obs: Observation, geo: Layout | None = None) -> tuple[list[int], list[int]]:
@@ -254,7 +246,7 @@ def trips_from(obs: Observation, geo: Layout | None = None) -> tuple[list[int], 
         fewest = geo.fewest
         need = [(s if s > fewest else fewest) + b for s, b in zip(steps, geo.back)]
         found = (steps, need)
-        _remember(geo, geo.trips, cell, found, TRIP_BYTES + TRIP_RELAY_BYTES * len(steps))
+        _cache.remember(geo, geo.trips, cell, found, TRIP_BYTES + TRIP_RELAY_BYTES * len(steps))
     return found
 
 

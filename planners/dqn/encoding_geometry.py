@@ -122,7 +122,7 @@ class Layout:
         self._per_relay: dict | None = None
         self._cell_bytes = CELL_LIST_BYTES + CELL_LIST_RELAY_BYTES * len(relay_x)
         self.nbytes = LAYOUT_BYTES  # what this layout holds, as counted by the cache
-        self.cached = False  # in the cache (its bytes counted); an evicted one stores no more cell lists
+        self.cached = False  # in the layout cache (LayoutCache sets it); an evicted one keeps no cell lists
         if m * m * (len(relay_x) + 1) <= TABLE_LIMIT:
             cell_x, cell_y = np.divmod(np.arange(m * m, dtype=np.int64), m)  # row = x * m + y
             self.tables = tabulate(m, relay_x, relay_y, spots, radius, cell_x, cell_y)
@@ -145,16 +145,8 @@ class Layout:
             if self._per_relay is None:
                 self._per_relay = {name: getattr(self.tables, name).tolist() for name in PER_RELAY}
             found = self.tables.cell_lists(r, self._per_relay)
-            if self.cached:
-                self._keep_cell(r, found)
+            _cache.remember(self, self._cell_lists, r, found, self._cell_bytes)
         return found, 0
-
-    def _keep_cell(self, r: int, lists: CellTables) -> None:
-        self._cell_lists[r] = lists
-        _cache.grew(self, self._cell_bytes)
-        if _cache.nbytes > _cache.budget_bytes:  # this layout alone is over the budget
-            _cache.grew(self, -self._cell_bytes * len(self._cell_lists))
-            self._cell_lists.clear()
 
     def _tabulate(self, cell_x: np.ndarray, cell_y: np.ndarray) -> CellTables:
         return tabulate(self.m, self.relay_x, self.relay_y, self.spots, self.radius, cell_x, cell_y)
@@ -167,7 +159,6 @@ _last: list = [(None, None, None, None, None, None)]
 
 
 def _dropped(lay: Layout) -> None:
-    lay.cached = False
     if _last[0][5] is lay:
         _last[0] = (None,) * 6
 
@@ -184,9 +175,7 @@ def layout_of(obs: Observation) -> Layout:
     key = (obs.grid_size, tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells)
     found = _cache.get(key)
     if found is None:
-        found = Layout(*key)
-        found.cached = True
-        _cache.add(key, found)
+        found = _cache.add(key, Layout(*key))
     _last[0] = (rel.x, rel.y, obs.safe_spots, obs.grid_size, obs.range_cells, found)
     return found
 
