@@ -339,7 +339,7 @@ def test_adam_moments_never_become_denormal():
         if u >= 100:  # feature 0 is 0 from now on: its column of the first layer gets no gradient
             obs[:, 0] = 0.0
         agent.update(obs, action, ret, disc, nxt, mask)
-    first = agent.optimizer.state[agent.params[0]]["exp_avg"][:, 0]
+    first = agent.optimizer_state()["state"][0]["exp_avg"][:, 0]
     assert bool((first == 0).all())  # decayed and flushed (without the flush: denormals here)
     for state in agent.optimizer.state.values():
         for m in (state["exp_avg"], state["exp_avg_sq"]):

@@ -26,7 +26,8 @@ give: a row of a matrix product does not depend on the other rows, except that f
 ``MIN_ROWS`` rows take another kernel (measured; then the whole minibatch is computed, as before).
 
 All of it is public torch: autograd (``loss.backward()``) and ``torch.optim.Adam(fused=True)``;
-the gradients live in one flat buffer so that zeroing and clipping them are one operation each.
+the parameters and gradients live in flat buffers (``planners.dqn.flat_params``), so zeroing and
+clipping the gradients are one operation each and Adam steps a few tensors, not one per layer.
 The learner's defaults are ``DQNConfig`` (planners/dqn/config.py, re-exported here).
 """
 
@@ -39,6 +40,7 @@ import torch
 from torch.nn import functional as F
 
 from planners.dqn.config import DQNConfig
+from planners.dqn.flat_params import FlatParameters
 from planners.dqn.network import make_network
 from planners.dqn.replay import Minibatch, ReplayMemory
 
@@ -69,13 +71,9 @@ class DQNAgent:
         self.target.requires_grad_(False)
         self.target_key = next(_TARGET_KEYS)
         self.params = list(self.policy.parameters())
-        # Every parameter's .grad is a view into one flat buffer: backward accumulates into the
-        # views in place, so zeroing and the gradient-norm clip are one operation each.
-        self.grads = torch.zeros(sum(p.numel() for p in self.params))
-        offsets = np.cumsum([0] + [p.numel() for p in self.params])
-        for p, a, z in zip(self.params, offsets, offsets[1:]):
-            p.grad = self.grads[a:z].view_as(p)
-        self.optimizer = torch.optim.Adam(self.params, lr=cfg.lr, fused=True)
+        self.flat = FlatParameters(self.params)
+        self.grads = self.flat.grads
+        self.optimizer = torch.optim.Adam(self.flat.stepped, lr=cfg.lr, fused=True)
         self.updates = 0
         self.batch = Minibatch(obs_dim, n_actions, cfg.batch)
 
@@ -185,6 +183,13 @@ class DQNAgent:
         coef = self.cfg.grad_clip / (float(torch.linalg.vector_norm(self.grads)) + 1e-6)
         if coef < 1.0:
             self.grads.mul_(coef)
+
+    def optimizer_state(self) -> dict:
+        """Adam's state as ``Adam(policy.parameters())`` would hold it: one entry per layer."""
+        return self.flat.layer_state(self.optimizer)
+
+    def load_optimizer_state(self, state: dict) -> None:
+        self.flat.load_layer_state(self.optimizer, state)
 
     def sync_target(self) -> None:
         self.target.load_state_dict(self.policy.state_dict())

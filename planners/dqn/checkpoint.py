@@ -219,7 +219,7 @@ def save_run(t) -> Path:
     attributes and does not import it, so the file format stays below the training loop) into its run
     folder (see ``write_checkpoint``)."""
     a = t.agent
-    opt = a.optimizer.state_dict()
+    opt = a.optimizer_state()
     opt_tensors = {f"{i}.{k}": v for i, st in opt["state"].items() for k, v in st.items()}
     queues = {}
     for i, s in enumerate(t.slots):
@@ -265,7 +265,7 @@ def _restore(t, folder: Path, meta: dict) -> None:
         if key != "empty":
             i, name = key.split(".", 1)
             state.setdefault(int(i), {})[name] = v
-    a.optimizer.load_state_dict({"state": state, "param_groups": meta["optimizer_groups"]})
+    a.load_optimizer_state({"state": state, "param_groups": meta["optimizer_groups"]})
     t.memory.load_state(read_arrays(folder / "replay.safetensors"))
     t.rng.bit_generator.state = meta["rng"]["act"]
     t.env_rng.bit_generator.state = meta["rng"]["env"]

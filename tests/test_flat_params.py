@@ -1,0 +1,90 @@
+"""Adam on the flat parameter runs (planners/dqn/flat_params.py) is Adam on the layers, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from planners.dqn.agent import DQNAgent, DQNConfig
+from planners.dqn.flat_params import ALIGN, runs_of
+from planners.dqn.map_encoding import MAP_DIM
+from planners.dqn.replay import ReplayMemory
+
+
+def _memory(dim: int, actions: int, n: int = 300) -> ReplayMemory:
+    rng = np.random.default_rng(3)
+    m = ReplayMemory(n, dim, actions, rng)
+    for _ in range(n):
+        mask = rng.uniform(size=actions) < 0.6
+        mask[rng.integers(actions)] = True
+        m.add(rng.normal(size=dim).astype(np.float32), int(rng.integers(actions)), float(rng.normal()),
+              0.9, rng.normal(size=dim).astype(np.float32), mask)
+    return m
+
+
+def _per_layer(agent: DQNAgent) -> DQNAgent:
+    """The agent stepped as before the runs: one Adam tensor per layer (the layers' own views)."""
+    agent.optimizer = torch.optim.Adam(agent.params, lr=agent.cfg.lr, fused=True)
+    return agent
+
+
+def test_runs_end_after_every_unaligned_layer():
+    assert runs_of([ALIGN * 3, ALIGN, 5 * ALIGN, 5]) == [(0, 4)]
+    assert runs_of([ALIGN * 4, 256, ALIGN, 1, ALIGN * 20, 5]) == [(0, 4), (4, 6)]
+    assert runs_of([7, 7, ALIGN]) == [(0, 1), (1, 2), (2, 3)]
+
+
+@pytest.mark.parametrize(("kind", "dim", "actions", "dueling", "threads"), [
+    ("moves", 116, 5, False, 1),  # the shipped models' shape of network
+    ("moves", 77, 9, True, 2),  # a one-element value bias between two runs, and two threads
+    ("map-moves", MAP_DIM, 5, False, 1),  # convolutions: biases of 8 and 16
+])
+def test_adam_on_runs_gives_the_per_layer_numbers(kind, dim, actions, dueling, threads):
+    cfg = DQNConfig(hidden=(64, 48), batch=32, lr=3e-3, dueling=dueling, threads=threads, target_every=9,
+                    grad_clip=0.5)
+    ours, ref = DQNAgent(cfg, dim, actions, seed=5, kind=kind), _per_layer(DQNAgent(cfg, dim, actions, seed=5, kind=kind))
+    assert len(ours.optimizer.param_groups[0]["params"]) < len(ours.params)
+    m = _memory(dim, actions)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        i = rng.integers(len(m), size=cfg.batch)
+        m.target_key[:] = -1  # each agent computes its own target values
+        loss = ours.update_from(m, i)
+        m.target_key[:] = -1
+        assert loss == ref.update_from(m, i)
+    for a, b in zip(ours.policy.state_dict().values(), ref.policy.state_dict().values()):
+        assert torch.equal(a, b)
+    want = ref.optimizer.state_dict()
+    got = ours.optimizer_state()
+    assert got["param_groups"] == want["param_groups"]
+    assert got["state"].keys() == want["state"].keys()
+    for k, st in want["state"].items():
+        for name, v in st.items():
+            assert torch.equal(got["state"][k][name], v), (k, name)
+
+
+def test_a_saved_layer_state_resumes_the_same_updates():
+    cfg = DQNConfig(hidden=(64, 64), batch=16, lr=1e-2, dueling=True)
+    a, b = DQNAgent(cfg, 12, 4, seed=1), DQNAgent(cfg, 12, 4, seed=1)
+    m = _memory(12, 4)
+    for u in range(5):
+        a.update_from(m, np.arange(16) + u)
+    b.policy.load_state_dict(a.policy.state_dict())
+    b.target.load_state_dict(a.target.state_dict())
+    b.target_changed()
+    b.load_optimizer_state(a.optimizer_state())
+    b.updates = a.updates
+    for u in range(5, 12):
+        assert a.update_from(m, np.arange(16) + u) == b.update_from(m, np.arange(16) + u)
+    assert all(torch.equal(p, q) for p, q in zip(a.policy.parameters(), b.policy.parameters()))
+    assert all(p.grad._base is b.grads for p in b.params)  # still views of the flat buffers
+
+
+def test_a_state_missing_some_layers_of_a_run_is_refused():
+    agent = DQNAgent(DQNConfig(hidden=(64,), batch=8), 6, 3, seed=0)
+    agent.update_from(_memory(6, 3), np.arange(8))
+    state = agent.optimizer_state()
+    del state["state"][1]
+    with pytest.raises(ValueError, match="only some of layers"):
+        agent.load_optimizer_state(state)
