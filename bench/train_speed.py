@@ -18,7 +18,9 @@ every 3 episodes, as in training), so neither draws cheaper worlds to build or s
 The last line printed is a JSON object: ours_sps, sb3_sps, ratio, ms_per_update (double DQN), the
 same for plain DQN (``*_plain``) and the mean update times, each the best of the repeats; and the
 ratio of each repeat (ours in it over SB3 in it), ``ratios_per_repeat`` (``ratios_plain_per_repeat``),
-and their median, ``ratio_median_of_repeats`` (``ratio_plain_median_of_repeats``).
+and their median, ``ratio_median_of_repeats`` (``ratio_plain_median_of_repeats``); the geometric
+mean of the paired ratios, ``ratio_geomean_of_repeats``, with its 95% confidence interval,
+``ratio_ci95`` (a t interval on the logarithms: other jobs slow a run by a factor).
 
 Each trainer runs ``--repeat`` times (interleaved: double, SB3, plain, double, ...) and the best
 run of each counts, as ``timeit`` takes the best: on a shared machine other jobs only ever slow a
@@ -39,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy import stats
 
 clock = time.perf_counter  # --clock cpu: time.process_time
 
@@ -119,6 +122,16 @@ def sb3(steps: int, ratio: int, starts: int) -> float:
     return sps
 
 
+def ratio_interval(paired: list[float]) -> tuple[float | None, float | None]:
+    """95% confidence interval of the geometric mean of the paired ratios (Student's t on their
+    logarithms: a run is slowed by a factor, so the noise is multiplicative); None below 2 repeats."""
+    if len(paired) < 2:
+        return None, None
+    logs = np.log(paired)
+    half = stats.t.ppf(0.975, len(logs) - 1) * logs.std(ddof=1) / np.sqrt(len(logs))
+    return round(float(np.exp(logs.mean() - half)), 3), round(float(np.exp(logs.mean() + half)), 3)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=12_000)
@@ -150,10 +163,13 @@ def main() -> None:
         (max(r[0] for r in runs[k]), min(r[1] for r in runs[k]), min(r[2] for r in runs[k])) for k in ("double", "plain"))
     paired = [round(d[0] / s, 3) for d, s in zip(runs["double"], runs["sb3"])]
     paired_plain = [round(p[0] / s, 3) for p, s in zip(runs["plain"], runs["sb3"])]
+    low, high = ratio_interval(paired)
     print(json.dumps({"ours_sps": round(d_sps, 1), "sb3_sps": round(s_sps, 1), "ratio": round(d_sps / s_sps, 3),
                       "ratios_per_repeat": paired, "ratios_plain_per_repeat": paired_plain,
                       "ratio_median_of_repeats": float(np.median(paired)),
                       "ratio_plain_median_of_repeats": float(np.median(paired_plain)),
+                      "ratio_geomean_of_repeats": round(float(np.exp(np.mean(np.log(paired)))), 3),
+                      "ratio_ci95": [low, high],
                       "ms_per_update": round(d_med, 3), "ours_plain_sps": round(p_sps, 1),
                       "ratio_plain": round(p_sps / s_sps, 3), "ms_per_update_plain": round(p_med, 3),
                       "ms_per_update_mean": round(d_mean, 3), "ms_per_update_plain_mean": round(p_mean, 3)}))
