@@ -7,24 +7,26 @@ Both learn on the four-move Gymnasium env (``collector_sim/CollectorSim-v0``, ra
 covers everything both do per step: acting, env, storing, updating.
 
 Ours runs twice, with double-DQN targets (our default; one more forward pass per update than
-plain DQN) and with plain DQN targets (what SB3's DQN computes); SB3 runs in between.
-``ms_per_update`` is our update alone (gathering the minibatch from the memory included), timed
-one by one over fresh minibatches after the run; the median is reported (robust to the other
-jobs of a shared machine preempting us), the mean next to it.
+plain DQN) and with plain DQN targets (what SB3's DQN computes). The three trainers take turns of
+``--segment`` env steps each (double, SB3, plain, double, ...) until each has made ``--steps``, and
+each one's time is the sum of its turns: a slow spell of a shared machine (other jobs, a noisy
+neighbour of the VM) then falls on all three alike instead of on whichever ran through it. At
+each turn's end ours skips what a run does at its last step (a greedy evaluation, a checkpoint:
+SB3 does neither), and SB3's epsilon is read from the progress of the whole run, not of the
+turn's ``learn()`` call. ``ms_per_update`` is our update alone (gathering the minibatch from the
+memory included), timed one by one over fresh minibatches after the runs; the median is
+reported (robust to the other jobs of a shared machine preempting us), the mean next to it.
 
 Both see the same worlds: the n-th env reset first gets the n-th world sequence (a new random world
 every 3 episodes, as in training), so neither draws cheaper worlds to build or simulate by chance.
 
 The last line printed is a JSON object: ours_sps, sb3_sps, ratio, ms_per_update (double DQN), the
-same for plain DQN (``*_plain``) and the mean update times, each the best of the repeats; and the
-ratio of each repeat (ours in it over SB3 in it), ``ratios_per_repeat`` (``ratios_plain_per_repeat``),
-and their median, ``ratio_median_of_repeats`` (``ratio_plain_median_of_repeats``); the geometric
-mean of the paired ratios, ``ratio_geomean_of_repeats``, with its 95% confidence interval,
-``ratio_ci95`` (a t interval on the logarithms: other jobs slow a run by a factor).
-
-Each trainer runs ``--repeat`` times (interleaved: double, SB3, plain, double, ...) and the best
-run of each counts, as ``timeit`` takes the best: on a shared machine other jobs only ever slow a
-run down, and one run each moved the ratio by 0.3 between two invocations (measured).
+same for plain DQN (``*_plain``) and the mean update times, each the best of the ``--repeat``
+repeats of the whole comparison; the ratio of each repeat (ours over SB3 in it),
+``ratios_per_repeat`` (``ratios_plain_per_repeat``), their median, ``ratio_median_of_repeats``
+(``ratio_plain_median_of_repeats``), and their geometric mean, ``ratio_geomean_of_repeats``, with
+its 95% confidence interval, ``ratio_ci95`` (a t interval on the logarithms: other jobs slow a run
+by a factor).
 
 ``--clock cpu`` times with the process's CPU time instead of the wall clock (both trainers run
 single-threaded in this process): on a machine shared with other jobs the wall-clock ratio moves
@@ -34,6 +36,7 @@ with their load between the three runs, the CPU-time ratio much less.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import tempfile
 import time
@@ -73,53 +76,95 @@ class SameWorlds:
         self.cls._pick_world = self.original
 
 
-def ours(steps: int, ratio: int, starts: int, double: bool = True) -> tuple[float, float, float]:
-    from planners.dqn.agent import DQNConfig
-    from planners.dqn.train import RunSpec, Trainer
+class Ours:
+    """Our trainer, advanced ``advance(n)`` env steps at a time (timed by ``clock``)."""
 
-    spec = RunSpec(kind="moves", random_worlds=True, window_s=3600.0, reward="paper", steps=steps, seed=0,
-                   eval_every=10**12, checkpoint_every=10**12)
-    # Pinned, not the training defaults: the settings this bench has always compared (SB3 has no
-    # n-step returns; lr and the epsilon schedule as in the earlier measurements).
-    cfg = DQNConfig(hidden=(256, 256), batch=128, memory=100_000, train_every=ratio, learning_starts=starts,
-                    target_every=1000, envs=4, threads=1, double=double, n_step=1, lr=5e-4, eps_decay=0.97)
-    with tempfile.TemporaryDirectory() as tmp:
-        t = Trainer(spec, cfg, Path(tmp), ["bench"])
-        t.export_model = lambda stem: None  # not part of the timing
+    def __init__(self, steps: int, ratio: int, starts: int, double: bool):
+        from planners.dqn.agent import DQNConfig
+        from planners.dqn.train import RunSpec, Trainer
+
+        spec = RunSpec(kind="moves", random_worlds=True, window_s=3600.0, reward="paper", steps=0, seed=0,
+                       eval_every=10**12, checkpoint_every=10**12)
+        # Pinned, not the training defaults: the settings this bench has always compared (SB3 has no
+        # n-step returns; lr and the epsilon schedule as in the earlier measurements).
+        cfg = DQNConfig(hidden=(256, 256), batch=128, memory=100_000, train_every=ratio, learning_starts=starts,
+                        target_every=1000, envs=4, threads=1, double=double, n_step=1, lr=5e-4, eps_decay=0.97)
+        self.tmp = tempfile.TemporaryDirectory()
+        t = self.trainer = Trainer(spec, cfg, Path(self.tmp.name), ["bench"])
+        # Not part of the timing, and SB3 does none of it: the model file, the log, and what a
+        # run does at its last step (a greedy evaluation, a checkpoint), which ends every segment here.
+        t.export_model = lambda stem: None
         t._write_log = lambda plot=True: None
-        t0 = clock()
-        with SameWorlds():
+        t._log = lambda eps, evaluate: None
+        t.save_checkpoint = lambda: None
+        self.worlds, self.seconds = SameWorlds(), 0.0
+
+    def advance(self, steps: int) -> None:
+        t = self.trainer
+        t.spec = dataclasses.replace(t.spec, steps=t.step + steps)
+        with self.worlds:
+            t0 = clock()
             t.run()
-        sps = steps / (clock() - t0)
-        m = t.memory
+            self.seconds += clock() - t0
+
+    def update_ms(self) -> tuple[float, float]:
+        """Median and mean ms of one update on the filled memory (the minibatch gather included)."""
+        agent, m = self.trainer.agent, self.trainer.memory
         for _ in range(20):  # warm-up
-            t.agent.update_from(m, m.sample_indices(128))
+            agent.update_from(m, m.sample_indices(128))
         times = []
         for _ in range(500):
             i = m.sample_indices(128)
             t1 = clock()
-            t.agent.update_from(m, i)  # as in training: gathering the minibatch is included
+            agent.update_from(m, i)  # as in training: gathering the minibatch is included
             times.append(clock() - t1)
-    return sps, float(np.median(times)) * 1000, float(np.mean(times)) * 1000
+        self.tmp.cleanup()
+        return float(np.median(times)) * 1000, float(np.mean(times)) * 1000
 
 
-def sb3(steps: int, ratio: int, starts: int) -> float:
-    from stable_baselines3 import DQN
-    from stable_baselines3.common.env_util import make_vec_env
+class SB3:
+    """Stable-Baselines3's DQN on the same env, advanced ``advance(n)`` env steps at a time."""
 
-    from planners.dqn.env import CollectorSimEnv
+    def __init__(self, steps: int, ratio: int, starts: int):
+        from stable_baselines3 import DQN
+        from stable_baselines3.common.env_util import make_vec_env
 
-    venv = make_vec_env(lambda: CollectorSimEnv(window_s=3600.0, reward="paper"), n_envs=4, seed=0)
-    model = DQN("MlpPolicy", venv, policy_kwargs={"net_arch": [256, 256]}, batch_size=128, buffer_size=100_000,
-                learning_starts=starts, train_freq=max(1, ratio // 4), gradient_steps=1,
-                target_update_interval=1000 * ratio,  # env steps: every 1000 gradient updates, as ours
-                device="cpu", seed=0, verbose=0)
-    t0 = clock()
-    with SameWorlds():
-        model.learn(total_timesteps=steps)
-    sps = steps / (clock() - t0)
-    assert torch.get_num_threads() == 1, torch.get_num_threads()
-    return sps
+        from planners.dqn.env import CollectorSimEnv
+
+        venv = make_vec_env(lambda: CollectorSimEnv(window_s=3600.0, reward="paper"), n_envs=4, seed=0)
+        self.model = DQN("MlpPolicy", venv, policy_kwargs={"net_arch": [256, 256]}, batch_size=128,
+                         buffer_size=100_000, learning_starts=starts, train_freq=max(1, ratio // 4), gradient_steps=1,
+                         target_update_interval=1000 * ratio,  # env steps: every 1000 gradient updates, as ours
+                         device="cpu", seed=0, verbose=0)
+        # SB3's epsilon follows the progress of the current learn() call, and each segment is one:
+        # read it from the progress of the whole run instead, as one call of ``steps`` would.
+        full, model = self.model.exploration_schedule, self.model
+        self.model.exploration_schedule = lambda _progress: full(1.0 - model.num_timesteps / steps)
+        self.done = 0
+        self.worlds, self.seconds = SameWorlds(), 0.0
+
+    def advance(self, steps: int) -> None:
+        with self.worlds:
+            t0 = clock()
+            self.model.learn(total_timesteps=steps, reset_num_timesteps=self.done == 0)
+            self.seconds += clock() - t0
+        self.done += steps
+        assert torch.get_num_threads() == 1, torch.get_num_threads()
+
+
+def one_repeat(steps: int, ratio: int, starts: int, segment: int) -> dict[str, float]:
+    """Env steps per second of our double DQN, SB3's DQN and our plain DQN, run in turns of
+    ``segment`` env steps each, so that a slow spell of a shared machine falls on all three."""
+    runs = {"double": Ours(steps, ratio, starts, True), "sb3": SB3(steps, ratio, starts),
+            "plain": Ours(steps, ratio, starts, False)}
+    for done in range(0, steps, segment):
+        for run in runs.values():
+            torch.set_num_threads(1)
+            run.advance(min(segment, steps - done))
+    out = {name: steps / run.seconds for name, run in runs.items()}
+    for name in ("double", "plain"):
+        out[f"{name}_ms"], out[f"{name}_ms_mean"] = runs[name].update_ms()
+    return out
 
 
 def ratio_interval(paired: list[float]) -> tuple[float | None, float | None]:
@@ -137,42 +182,39 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=12_000)
     ap.add_argument("--ratio", type=int, default=4, help="env steps per gradient update (a multiple of 4)")
     ap.add_argument("--learning-starts", type=int, default=1000)
-    ap.add_argument("--no-double", action="store_true", help="ignored: double and plain DQN are both always run")
+    ap.add_argument("--segment", type=int, default=1000,
+                    help="env steps each trainer runs in its turn (a multiple of 4; --steps: one turn each)")
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall", help="time by the wall clock or by CPU time")
-    ap.add_argument("--repeat", type=int, default=3, help="runs of each trainer, interleaved; the best of each counts")
+    ap.add_argument("--repeat", type=int, default=3, help="repeats of the whole comparison")
     a = ap.parse_args()
+    if a.segment <= 0 or a.segment % 4 or a.ratio % 4:
+        ap.error("--segment and --ratio must be positive multiples of 4 (the 4 envs step together)")
     global clock
     clock = time.process_time if a.clock == "cpu" else time.perf_counter
     torch.set_num_threads(1)
-    runs: dict[str, list] = {"double": [], "sb3": [], "plain": []}
+    reps = []
     for rep in range(a.repeat):
-        for name, double in (("double", True), ("sb3", None), ("plain", False)):
-            if double is None:
-                torch.set_num_threads(1)
-                runs["sb3"].append(sb3(a.steps, a.ratio, a.learning_starts))
-                print(f"[{rep + 1}/{a.repeat}] sb3 (plain DQN): {runs['sb3'][-1]:.0f} env steps/s, "
-                      f"{torch.get_num_threads()} thread", flush=True)
-                continue
-            runs[name].append(ours(a.steps, a.ratio, a.learning_starts, double=double))
-            sps, med, mean = runs[name][-1]
-            print(f"[{rep + 1}/{a.repeat}] ours ({name} DQN): {sps:.0f} env steps/s, {med:.3f} ms per update "
-                  f"(median; mean {mean:.3f}), {torch.get_num_threads()} thread", flush=True)
-    # Best of the repeats for each trainer: other jobs only ever slow a run down.
-    s_sps = max(runs["sb3"])
-    (d_sps, d_med, d_mean), (p_sps, p_med, p_mean) = (
-        (max(r[0] for r in runs[k]), min(r[1] for r in runs[k]), min(r[2] for r in runs[k])) for k in ("double", "plain"))
-    paired = [round(d[0] / s, 3) for d, s in zip(runs["double"], runs["sb3"])]
-    paired_plain = [round(p[0] / s, 3) for p, s in zip(runs["plain"], runs["sb3"])]
+        r = one_repeat(a.steps, a.ratio, a.learning_starts, a.segment)
+        reps.append(r)
+        print(f"[{rep + 1}/{a.repeat}] env steps/s: ours double DQN {r['double']:.0f}, SB3 {r['sb3']:.0f}, ours plain DQN "
+              f"{r['plain']:.0f}; ratios {r['double'] / r['sb3']:.3f}, {r['plain'] / r['sb3']:.3f}; ms per update "
+              f"{r['double_ms']:.3f}, {r['plain_ms']:.3f} (median)", flush=True)
+    paired = [round(r["double"] / r["sb3"], 3) for r in reps]
+    paired_plain = [round(r["plain"] / r["sb3"], 3) for r in reps]
     low, high = ratio_interval(paired)
-    print(json.dumps({"ours_sps": round(d_sps, 1), "sb3_sps": round(s_sps, 1), "ratio": round(d_sps / s_sps, 3),
+    best = {k: max(r[k] for r in reps) for k in ("double", "sb3", "plain")}
+    fastest = {k: min(r[k] for r in reps) for k in ("double_ms", "plain_ms", "double_ms_mean", "plain_ms_mean")}
+    print(json.dumps({"ours_sps": round(best["double"], 1), "sb3_sps": round(best["sb3"], 1),
+                      "ratio": round(best["double"] / best["sb3"], 3),
                       "ratios_per_repeat": paired, "ratios_plain_per_repeat": paired_plain,
                       "ratio_median_of_repeats": float(np.median(paired)),
                       "ratio_plain_median_of_repeats": float(np.median(paired_plain)),
                       "ratio_geomean_of_repeats": round(float(np.exp(np.mean(np.log(paired)))), 3),
-                      "ratio_ci95": [low, high],
-                      "ms_per_update": round(d_med, 3), "ours_plain_sps": round(p_sps, 1),
-                      "ratio_plain": round(p_sps / s_sps, 3), "ms_per_update_plain": round(p_med, 3),
-                      "ms_per_update_mean": round(d_mean, 3), "ms_per_update_plain_mean": round(p_mean, 3)}))
+                      "ratio_ci95": [low, high], "segment": a.segment,
+                      "ms_per_update": round(fastest["double_ms"], 3), "ours_plain_sps": round(best["plain"], 1),
+                      "ratio_plain": round(best["plain"] / best["sb3"], 3), "ms_per_update_plain": round(fastest["plain_ms"], 3),
+                      "ms_per_update_mean": round(fastest["double_ms_mean"], 3),
+                      "ms_per_update_plain_mean": round(fastest["plain_ms_mean"], 3)}))
 
 
 if __name__ == "__main__":
