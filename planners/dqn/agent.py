@@ -23,7 +23,8 @@ Q(s', .; theta') is the same for a transition until theta' is next copied, so it
 replay memory's cache (``ReplayMemory.target_q``) and only the transitions not computed under the
 current theta' go through the target network. The numbers are the ones the whole minibatch would
 give: a row of a matrix product does not depend on the other rows, except that fewer than
-``MIN_ROWS`` rows take another kernel (measured; then the whole minibatch is computed, as before).
+``MIN_ROWS`` rows take another kernel (measured), so fewer stale rows are computed together with
+other rows of the minibatch, up to ``MIN_ROWS``.
 
 All of it is public torch: autograd (``loss.backward()``) and ``torch.optim.Adam(fused=True)``;
 the parameters and gradients live in flat buffers (``planners.dqn.flat_params``), so zeroing and
@@ -56,6 +57,14 @@ def epsilon(cfg: DQNConfig, episodes: int) -> float:
     """epsilon after ``episodes`` finished episodes: geometric decay, 0 once below eps_expt."""
     e = cfg.eps_start * cfg.eps_decay**episodes
     return e if e >= cfg.eps_expt else 0.0
+
+
+def _padded(rows: np.ndarray, n: int) -> np.ndarray:
+    """``rows`` and other rows of an n-row minibatch, MIN_ROWS in all (all n rows, in order, when
+    n <= MIN_ROWS: then the product is the one the whole minibatch makes)."""
+    if n <= MIN_ROWS:
+        return np.arange(n)
+    return np.concatenate([rows, np.setdiff1d(np.arange(n), rows)[: MIN_ROWS - len(rows)]])
 
 
 class DQNAgent:
@@ -108,11 +117,12 @@ class DQNAgent:
         stale = np.flatnonzero(memory.target_key[idx] != key)
         if len(stale):
             slots, first = np.unique(idx[stale], return_index=True)
+            rows = stale[first]  # minibatch rows of the distinct stale transitions
+            if len(rows) < MIN_ROWS:
+                rows = _padded(rows, len(idx))
+                slots = idx[rows]
             with torch.inference_mode():
-                if len(slots) < MIN_ROWS:
-                    slots, q = idx, self.target(b.s_next).numpy()
-                else:
-                    q = self.target(b.s_next[torch.from_numpy(stale[first])]).numpy()
+                q = self.target(b.s_next[torch.from_numpy(rows)]).numpy()
             memory.target_q[slots] = q
             memory.target_key[slots] = key
         return memory.target_q[idx]
