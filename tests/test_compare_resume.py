@@ -36,9 +36,13 @@ def episodes(out: Path) -> dict[str, dict]:
 
 
 def start(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
+    """The sweep as a subprocess, at a lower priority than this test: on a loaded machine the sweep
+    must not be able to finish all its episodes while the test waits for its turn to interrupt it
+    (it once did, with the whole suite running on two cores)."""
     cmd = [*CLI, "compare", str(scenario), "--planners", PLANNERS, "--seeds", str(SEEDS), "--out", str(out),
            "--workers", "1", "-q", *extra]
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: os.nice(10))
 
 
 def wait_for_episodes(proc: subprocess.Popen, out: Path, at_least: int, timeout: float = 60.0) -> None:
