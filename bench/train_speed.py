@@ -57,6 +57,7 @@ class SameWorlds:
 
         self.cls, self.original = CollectorSimEnv, CollectorSimEnv._pick_world
         self.envs = 0
+        self.keys: dict[int, list[int]] = {}  # env index -> the world key of each of its resets
 
     def __enter__(self):
         bench = self
@@ -67,6 +68,7 @@ class SameWorlds:
                 bench.envs += 1
             key = 10_000 * env._bench_index + env._bench_resets // env.world_episodes
             env._bench_resets += 1
+            bench.keys.setdefault(env._bench_index, []).append(key)
             return bench.original(env, {"world": key})
 
         self.cls._pick_world = pick
