@@ -3,8 +3,8 @@ flat tensors instead of one per layer.
 
 Backward accumulates into the gradient views in place, so zeroing and the gradient-norm clip are
 one operation each on ``grads``. ``torch.optim.Adam(fused=True)`` pays a Python loop per tensor in
-each step (grouping, step counters) that costs more than its arithmetic at these sizes (measured:
-~0.33 ms a step over the six tensors of a 2x256 MLP, ~0.12 ms over one), so it steps ``stepped``:
+each step (grouping, step counters) that costs more than its arithmetic at these sizes (measured
+alone: 0.19 ms a step over the six tensors of a 2x256 MLP, 0.12 ms over one), so it steps ``stepped``:
 consecutive layers joined into one tensor, sharing the layers' memory.
 
 The numbers are the ones a per-layer Adam gives. The fused kernel runs SIMD over a tensor and a
