@@ -60,8 +60,10 @@ def test_resume_after_sigkill_continues_the_same_run(tmp_path):
     subprocess.run(_train_cmd(scenario, straight, steps), cwd=ROOT, env=env, check=True, capture_output=True)
 
     killed = tmp_path / "killed"
+    # Below this test's priority, so that on a loaded machine the run cannot finish while the test
+    # waits for its turn to kill it.
     proc = subprocess.Popen(_train_cmd(scenario, killed, steps), cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=lambda: os.nice(10))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         latest = killed / "latest.json"
