@@ -14,8 +14,9 @@ neighbour of the VM) then falls on all three alike instead of on whichever ran t
 each turn's end ours skips what a run does at its last step (a greedy evaluation, a checkpoint:
 SB3 does neither), and SB3's epsilon is read from the progress of the whole run, not of the
 turn's ``learn()`` call. ``ms_per_update`` is our update alone (gathering the minibatch from the
-memory included), timed one by one over fresh minibatches after the runs; the median is
-reported (robust to the other jobs of a shared machine preempting us), the mean next to it.
+memory included), timed one by one (``--timed-updates``) over fresh minibatches after the runs;
+the median is reported (robust to the other jobs of a shared machine preempting us), the mean
+next to it.
 
 Both see the same worlds: the n-th env reset first gets the n-th world sequence (a new random world
 every 3 episodes, as in training), so neither draws cheaper worlds to build or simulate by chance.
@@ -109,13 +110,14 @@ class Ours:
             t.run()
             self.seconds += clock() - t0
 
-    def update_ms(self) -> tuple[float, float]:
-        """Median and mean ms of one update on the filled memory (the minibatch gather included)."""
+    def update_ms(self, n: int) -> tuple[float, float]:
+        """Median and mean ms of one update (of ``n`` timed) on the filled memory, the minibatch
+        gather included."""
         agent, m = self.trainer.agent, self.trainer.memory
         for _ in range(20):  # warm-up
             agent.update_from(m, m.sample_indices(128))
         times = []
-        for _ in range(500):
+        for _ in range(n):
             i = m.sample_indices(128)
             t1 = clock()
             agent.update_from(m, i)  # as in training: gathering the minibatch is included
@@ -154,7 +156,7 @@ class SB3:
         assert torch.get_num_threads() == 1, torch.get_num_threads()
 
 
-def one_repeat(steps: int, ratio: int, starts: int, segment: int) -> dict[str, float]:
+def one_repeat(steps: int, ratio: int, starts: int, segment: int, timed_updates: int) -> dict[str, float]:
     """Env steps per second of our double DQN, SB3's DQN and our plain DQN, run in turns of
     ``segment`` env steps each, so that a slow spell of a shared machine falls on all three."""
     runs = {"double": Ours(steps, ratio, starts, True), "sb3": SB3(steps, ratio, starts),
@@ -165,7 +167,7 @@ def one_repeat(steps: int, ratio: int, starts: int, segment: int) -> dict[str, f
             run.advance(min(segment, steps - done))
     out = {name: steps / run.seconds for name, run in runs.items()}
     for name in ("double", "plain"):
-        out[f"{name}_ms"], out[f"{name}_ms_mean"] = runs[name].update_ms()
+        out[f"{name}_ms"], out[f"{name}_ms_mean"] = runs[name].update_ms(timed_updates)
     return out
 
 
@@ -186,17 +188,20 @@ def main() -> None:
     ap.add_argument("--learning-starts", type=int, default=1000)
     ap.add_argument("--segment", type=int, default=1000,
                     help="env steps each trainer runs in its turn (a multiple of 4; --steps: one turn each)")
+    ap.add_argument("--timed-updates", type=int, default=500, help="single updates timed for ms_per_update")
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall", help="time by the wall clock or by CPU time")
     ap.add_argument("--repeat", type=int, default=3, help="repeats of the whole comparison")
     a = ap.parse_args()
     if a.segment <= 0 or a.segment % 4 or a.ratio % 4:
         ap.error("--segment and --ratio must be positive multiples of 4 (the 4 envs step together)")
+    if a.timed_updates < 1:
+        ap.error("--timed-updates must be at least 1")
     global clock
     clock = time.process_time if a.clock == "cpu" else time.perf_counter
     torch.set_num_threads(1)
     reps = []
     for rep in range(a.repeat):
-        r = one_repeat(a.steps, a.ratio, a.learning_starts, a.segment)
+        r = one_repeat(a.steps, a.ratio, a.learning_starts, a.segment, a.timed_updates)
         reps.append(r)
         print(f"[{rep + 1}/{a.repeat}] env steps/s: ours double DQN {r['double']:.0f}, SB3 {r['sb3']:.0f}, ours plain DQN "
               f"{r['plain']:.0f}; ratios {r['double'] / r['sb3']:.3f}, {r['plain'] / r['sb3']:.3f}; ms per update "

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import subprocess
 import sys
+
+import pytest
 
 from tests.support import ROOT
 
@@ -17,22 +18,25 @@ def _bench():
     return module
 
 
-def test_the_bench_prints_the_paired_ratios_and_their_interval():
-    run = subprocess.run([sys.executable, "bench/train_speed.py", "--steps", "400", "--segment", "200", "--repeat", "2",
-                          "--learning-starts", "200", "--clock", "cpu"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, run.stderr
-    out = json.loads(run.stdout.strip().splitlines()[-1])
+def _main(monkeypatch, *args: str) -> None:
+    monkeypatch.setattr(sys, "argv", ["train_speed.py", *args])
+    _bench().main()
+
+
+def test_the_bench_prints_the_paired_ratios_and_their_interval(monkeypatch, capsys):
+    _main(monkeypatch, "--steps", "240", "--segment", "120", "--repeat", "2", "--learning-starts", "120", "--clock", "cpu",
+          "--timed-updates", "5")
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert len(out["ratios_per_repeat"]) == len(out["ratios_plain_per_repeat"]) == 2
     low, high = out["ratio_ci95"]
     assert 0 < low <= out["ratio_geomean_of_repeats"] <= high
     assert out["ours_sps"] > 0 and out["sb3_sps"] > 0 and out["ms_per_update"] > 0
 
 
-def test_a_bad_segment_is_refused():
-    run = subprocess.run([sys.executable, "bench/train_speed.py", "--segment", "6"], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
-    assert run.returncode == 2 and "multiples of 4" in run.stderr
+def test_a_bad_segment_is_refused(monkeypatch, capsys):
+    with pytest.raises(SystemExit) as stop:
+        _main(monkeypatch, "--segment", "6")
+    assert stop.value.code == 2 and "multiples of 4" in capsys.readouterr().err
 
 
 def test_our_trainer_and_sb3_reset_into_the_same_worlds():
