@@ -192,8 +192,8 @@ def main() -> None:
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall", help="time by the wall clock or by CPU time")
     ap.add_argument("--repeat", type=int, default=3, help="repeats of the whole comparison")
     a = ap.parse_args()
-    if a.segment <= 0 or a.segment % 4 or a.ratio % 4:
-        ap.error("--segment and --ratio must be positive multiples of 4 (the 4 envs step together)")
+    if min(a.steps, a.segment, a.ratio) <= 0 or a.steps % 4 or a.segment % 4 or a.ratio % 4:
+        ap.error("--steps, --segment and --ratio must be positive multiples of 4 (the 4 envs step together)")
     if a.timed_updates < 1:
         ap.error("--timed-updates must be at least 1")
     global clock

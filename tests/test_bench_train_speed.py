@@ -51,4 +51,8 @@ def test_our_trainer_and_sb3_reset_into_the_same_worlds():
     for env in a:
         n = min(len(a[env]), len(b[env]))
         assert n >= 1 and a[env][:n] == b[env][:n]
+    # and each env is in the world of its latest key
+    envs = [s.env.unwrapped for s in ours.trainer.slots] + [e.unwrapped for e in sb3.model.env.envs]
+    for e, keys in zip(envs, [a] * 4 + [b] * 4):
+        assert e._world_key == keys[e._bench_index][-1]
     assert ours.trainer.step == sb3.model.num_timesteps == 400

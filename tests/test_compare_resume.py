@@ -41,8 +41,8 @@ def start(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
     (it once did, with the whole suite running on two cores)."""
     cmd = [*CLI, "compare", str(scenario), "--planners", PLANNERS, "--seeds", str(SEEDS), "--out", str(out),
            "--workers", "1", "-q", *extra]
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: os.nice(10))
+    return subprocess.Popen(["nice", "-n", "10", *cmd], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # nice execs the command: the pid is the sweep's
 
 
 def wait_for_episodes(proc: subprocess.Popen, out: Path, at_least: int, timeout: float = 60.0) -> None:

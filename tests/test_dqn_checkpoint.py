@@ -62,8 +62,8 @@ def test_resume_after_sigkill_continues_the_same_run(tmp_path):
     killed = tmp_path / "killed"
     # Below this test's priority, so that on a loaded machine the run cannot finish while the test
     # waits for its turn to kill it.
-    proc = subprocess.Popen(_train_cmd(scenario, killed, steps), cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=lambda: os.nice(10))
+    proc = subprocess.Popen(["nice", "-n", "10", *_train_cmd(scenario, killed, steps)], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # nice execs: the pid is the run's
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         latest = killed / "latest.json"

@@ -224,6 +224,18 @@ def test_cached_target_values_change_no_number(double, batch, hidden):
         assert torch.equal(p, q)
 
 
+def test_the_target_cache_is_used_on_one_thread_only():
+    """With more threads a product's rows depend on the row count: every minibatch is computed whole."""
+    before = torch.get_num_threads()
+    try:
+        agent = DQNAgent(DQNConfig(hidden=(16,), batch=8, threads=2), DIM, ACTIONS, seed=0)
+        m = filled(20, 20)
+        agent.update_from(m, np.arange(8))
+        assert (m.target_key == -1).all()
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_target_cache_is_cleared_by_a_copy_a_write_and_a_load():
     agent = DQNAgent(DQNConfig(hidden=(16,), batch=8, target_every=1000), DIM, ACTIONS, seed=0)
     m = filled(20, 20)

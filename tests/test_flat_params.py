@@ -12,6 +12,14 @@ from planners.dqn.map_encoding import MAP_DIM
 from planners.dqn.replay import ReplayMemory
 
 
+@pytest.fixture(autouse=True)
+def _threads():
+    """Agents set torch's thread count process-wide; later tests in this worker get theirs back."""
+    before = torch.get_num_threads()
+    yield
+    torch.set_num_threads(before)
+
+
 def _memory(dim: int, actions: int, n: int = 300) -> ReplayMemory:
     rng = np.random.default_rng(3)
     m = ReplayMemory(n, dim, actions, rng)
@@ -39,6 +47,7 @@ def test_runs_end_after_every_unaligned_layer():
     ("moves", 116, 5, False, 1),  # the shipped models' shape of network
     ("moves", 77, 9, True, 2),  # a one-element value bias between two runs, and two threads
     ("map-moves", MAP_DIM, 5, False, 1),  # convolutions: biases of 8 and 16
+    ("moves", 13, 3, True, 1),  # differs if every layer were joined into one run (checked)
 ])
 def test_adam_on_runs_gives_the_per_layer_numbers(kind, dim, actions, dueling, threads):
     cfg = DQNConfig(hidden=(64, 48), batch=32, lr=3e-3, dueling=dueling, threads=threads, target_every=9,
@@ -79,6 +88,15 @@ def test_a_saved_layer_state_resumes_the_same_updates():
         assert a.update_from(m, np.arange(16) + u) == b.update_from(m, np.arange(16) + u)
     assert all(torch.equal(p, q) for p, q in zip(a.policy.parameters(), b.policy.parameters()))
     assert all(p.grad._base is b.grads for p in b.params)  # still views of the flat buffers
+
+
+def test_a_state_of_other_shapes_is_refused():
+    agent = DQNAgent(DQNConfig(hidden=(64,), batch=8), 6, 3, seed=0)
+    agent.update_from(_memory(6, 3), np.arange(8))
+    state = agent.optimizer_state()
+    state["state"][0]["exp_avg"] = torch.zeros(64, 7)
+    with pytest.raises(ValueError, match=r"optimizer state 0.exp_avg: shape \(64, 7\), the layer is \(64, 6\)"):
+        agent.load_optimizer_state(state)
 
 
 def test_a_state_missing_some_layers_of_a_run_is_refused():

@@ -22,9 +22,10 @@ action is worth more than the margin.
 Q(s', .; theta') is the same for a transition until theta' is next copied, so it is kept in the
 replay memory's cache (``ReplayMemory.target_q``) and only the transitions not computed under the
 current theta' go through the target network. The numbers are the ones the whole minibatch would
-give: a row of a matrix product does not depend on the other rows, except that fewer than
-``MIN_ROWS`` rows take another kernel (measured), so fewer stale rows are computed together with
-other rows of the minibatch, up to ``MIN_ROWS``.
+give: on one thread a row of a matrix product does not depend on the other rows, except that
+fewer than ``MIN_ROWS`` rows take another kernel (measured), so fewer stale rows are computed
+together with other rows of the minibatch, up to ``MIN_ROWS``. With more threads rows do depend
+on the row count, so the cache is used on one thread only (the default).
 
 All of it is public torch: autograd (``loss.backward()``) and ``torch.optim.Adam(fused=True)``;
 the parameters and gradients live in flat buffers (``planners.dqn.flat_params``), so zeroing and
@@ -104,7 +105,11 @@ class DQNAgent:
     def update_from(self, memory: ReplayMemory, idx: np.ndarray) -> float:
         """One gradient update on the memory's transitions ``idx``; returns the loss."""
         b = memory.gather(idx, self.batch)
-        return self.learn(b, self.cached_target_q(memory, idx, b))
+        # With more threads a product's rows depend on how many there are (measured: 5-7 and 9-11
+        # rows differ from the same rows of 64), so the cache would make numbers depend on what
+        # it holds, and a resumed run (cache cleared) differ from an uninterrupted one.
+        cached = self.cached_target_q(memory, idx, b) if self.cfg.threads == 1 else None
+        return self.learn(b, cached)
 
     def update(self, obs, action, ret, discount, next_obs, next_mask, expert=-1) -> float:
         """One gradient update on a minibatch given as NumPy arrays; returns the loss."""

@@ -56,7 +56,9 @@ class FlatParameters:
             self.stepped.append(t)
 
     def layer_state(self, optimizer: torch.optim.Optimizer) -> dict:
-        """``optimizer.state_dict()`` (built on ``stepped``) in the layout of one entry per layer."""
+        """``optimizer.state_dict()`` (built on ``stepped``) in the layout of one entry per layer.
+        Like ``state_dict()`` it hands out the live state: views into the runs' moments, and one step
+        counter per run shared by its layers (``load_layer_state`` copies; to keep it, clone it)."""
         sd = optimizer.state_dict()
         state = {}
         for r, (i, j) in enumerate(self.runs):
@@ -78,6 +80,11 @@ class FlatParameters:
                 continue
             if any(s is None for s in layers):
                 raise ValueError(f"optimizer state covers only some of layers {i}..{j - 1}")
+            for k, s in zip(range(i, j), layers):
+                for name, v in s.items():
+                    if v.dim() and v.shape != self.params[k].shape:
+                        raise ValueError(f"optimizer state {k}.{name}: shape {tuple(v.shape)}, "
+                                         f"the layer is {tuple(self.params[k].shape)}")
             # New tensors (the step counter too): nothing is shared with the state it was read from.
             state[r] = {name: v.clone() if v.dim() == 0 else torch.cat([s[name].reshape(-1) for s in layers])
                         for name, v in layers[0].items()}
