@@ -103,6 +103,10 @@ def hostile_requests(kind: str, obs: dict, count: int = 48) -> list[bytes]:
     s = ServiceSettings()
     rng = random.Random(kind)
     grid, spots = s.max_grid_size, s.max_safe_spots
+    planner = kind.split("-")[0]
+    if kind != "greedy-single":
+        costly = make_planner(planner).costly  # the service's smaller limits apply to it (lookahead)
+        n, points = s.batch_limit(planner, costly), s.points_limit(planner, costly)
     out = []
     for _ in range(count):
         if kind == "greedy-single":  # the biggest range table: relays x disk cells at the limit
@@ -110,9 +114,6 @@ def hostile_requests(kind: str, obs: dict, count: int = 48) -> list[bytes]:
             body = single_body("greedy", orjson.dumps(_layout(obs, rng, relays, grid, s.max_range_cells, spots)))
             out.append(http_request("/v1/next-move", body))
             continue
-        planner = kind.split("-")[0]
-        costly = make_planner(planner).costly  # the service's smaller limits apply to it (lookahead)
-        n, points = s.batch_limit(planner, costly), s.points_limit(planner, costly)
         per = min(s.max_relays + 2, points // n)  # relays + safe spots per observation
         relays, few = per - 2, 2
         if kind == "tsp-batch":  # as many new tours as allowed, each as big as allowed

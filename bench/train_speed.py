@@ -144,15 +144,13 @@ class SB3:
         # read it from the progress of the whole run instead, as one call of ``steps`` would.
         full, model = self.model.exploration_schedule, self.model
         self.model.exploration_schedule = lambda _progress: full(1.0 - model.num_timesteps / steps)
-        self.done = 0
         self.worlds, self.seconds = SameWorlds(), 0.0
 
     def advance(self, steps: int) -> None:
         with self.worlds:
             t0 = clock()
-            self.model.learn(total_timesteps=steps, reset_num_timesteps=self.done == 0)
+            self.model.learn(total_timesteps=steps, reset_num_timesteps=self.model.num_timesteps == 0)
             self.seconds += clock() - t0
-        self.done += steps
         assert torch.get_num_threads() == 1, torch.get_num_threads()
 
 
