@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import copy
+import itertools
 
 import numpy as np
 import pytest
 import torch
 
-from planners.dqn.agent import DQNAgent, DQNConfig, epsilon
+from planners.dqn.agent import MIN_ROWS, DQNAgent, DQNConfig, _padded, epsilon
 from planners.dqn.network import masked_argmax
 from planners.dqn.replay import ReplayMemory
 
@@ -356,3 +357,16 @@ def test_adam_moments_never_become_denormal():
     for state in agent.optimizer.state.values():
         for m in (state["exp_avg"], state["exp_avg_sq"]):
             assert not bool(((m != 0) & (m.abs() < 1.1754944e-38)).any())
+
+
+def test_padded_rows_are_the_lowest_rows_not_stale():
+    """Fewer than MIN_ROWS stale rows are computed with the lowest other rows of the minibatch."""
+    for n in range(1, 10):
+        for size in range(1, MIN_ROWS):
+            for rows in itertools.combinations(range(n), size):
+                got = _padded(np.array(rows[::-1]), n)
+                if n <= MIN_ROWS:
+                    assert got.tolist() == list(range(n))
+                else:
+                    others = [i for i in range(n) if i not in rows][: MIN_ROWS - size]
+                    assert got.tolist() == [*rows[::-1], *others]

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from planners.dqn.agent import DQNAgent, DQNConfig
-from planners.dqn.flat_params import ALIGN, runs_of
+from planners.dqn.flat_params import ALIGN, adam_step, runs_of
 from planners.dqn.map_encoding import MAP_DIM
 from planners.dqn.replay import ReplayMemory
 
@@ -106,3 +106,28 @@ def test_a_state_missing_some_layers_of_a_run_is_refused():
     del state["state"][1]
     with pytest.raises(ValueError, match="only some of layers"):
         agent.load_optimizer_state(state)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_adam_step_is_optimizer_step_bit_for_bit(fused):
+    """``adam_step`` (the functional form, the optimizer's own state) takes exactly ``step()``'s step:
+    the first (state created), later ones, and after a state reload (new state tensors)."""
+    torch.manual_seed(0)
+    ours, ref = torch.nn.Linear(64, 8), torch.nn.Linear(64, 8)
+    ref.load_state_dict(ours.state_dict())
+    opt_ours = torch.optim.Adam(ours.parameters(), lr=1e-2, weight_decay=1e-3, fused=fused)
+    opt_ref = torch.optim.Adam(ref.parameters(), lr=1e-2, weight_decay=1e-3, fused=fused)
+    x = torch.randn(32, 64)
+    for step in range(12):
+        for net, opt in ((ours, opt_ours), (ref, opt_ref)):
+            opt.zero_grad()
+            net(x).square().mean().backward()
+        adam_step(opt_ours)
+        opt_ref.step()
+        if step == 5:
+            opt_ours.load_state_dict(opt_ours.state_dict())
+        for a, b in zip(ours.parameters(), ref.parameters()):
+            assert torch.equal(a, b), step
+    for p, q in zip(ours.parameters(), ref.parameters()):
+        for name in ("exp_avg", "exp_avg_sq", "step"):
+            assert torch.equal(opt_ours.state[p][name], opt_ref.state[q][name])

@@ -42,7 +42,7 @@ import torch
 from torch.nn import functional as F
 
 from planners.dqn.config import DQNConfig
-from planners.dqn.flat_params import FlatParameters
+from planners.dqn.flat_params import FlatParameters, adam_step
 from planners.dqn.network import make_network
 from planners.dqn.replay import Minibatch, ReplayMemory
 
@@ -65,7 +65,9 @@ def _padded(rows: np.ndarray, n: int) -> np.ndarray:
     n <= MIN_ROWS: then the product is the one the whole minibatch makes)."""
     if n <= MIN_ROWS:
         return np.arange(n)
-    return np.concatenate([rows, np.setdiff1d(np.arange(n), rows)[: MIN_ROWS - len(rows)]])
+    have = set(rows.tolist())
+    others = [i for i in range(MIN_ROWS + len(have)) if i not in have][: MIN_ROWS - len(have)]  # the lowest rows not in ``rows``
+    return np.concatenate([rows, np.array(others, dtype=rows.dtype)])
 
 
 class DQNAgent:
@@ -127,7 +129,7 @@ class DQNAgent:
                 rows = _padded(rows, len(idx))
                 slots = idx[rows]
             with torch.inference_mode():
-                q = self.target(b.s_next[torch.from_numpy(rows)]).numpy()
+                q = self.target(torch.from_numpy(b.views["next_obs"][rows])).numpy()  # NumPy's take: ~10x cheaper than a tensor index
             memory.target_q[slots] = q
             memory.target_key[slots] = key
         return memory.target_q[idx]
@@ -158,7 +160,7 @@ class DQNAgent:
         self.grads.zero_()  # optimizer.zero_grad(set_to_none=False), on the flat buffer
         loss.backward()
         self.clip_gradient()
-        self.optimizer.step()
+        adam_step(self.optimizer)
         self.updates += 1
         if self.updates % FLUSH_EVERY == 0:
             self.flush_tiny_moments()

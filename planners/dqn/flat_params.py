@@ -14,6 +14,13 @@ whose size is not a multiple of ``ALIGN`` elements (a bias of the action head, s
 every element keeps the position modulo the vector width, and so the code path, that it has in
 its own layer (tested bit for bit against per-layer Adam, MLP, dueling and CNN, one and two threads).
 
+``adam_step`` takes the step through ``torch.optim.adam.adam``, the documented functional form
+that ``Adam.step`` itself calls, with the optimizer's own state:
+the same kernel and arguments, without the per-step wrapper of ``Optimizer.step`` (a profiler
+record, hooks, the grad-mode switch, rebuilding the state lists), which cost about as much as the
+kernel at these sizes (py-spy over the training bench: 5.5% of the run in ``step``, 2.2% in the
+kernel).
+
 Checkpoints keep the per-layer layout (``layer_state`` / ``load_layer_state``): a saved optimizer
 state reads as that of ``Adam(policy.parameters())``.
 """
@@ -23,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch import nn
+from torch.optim.adam import adam as functional_adam
 
 ALIGN = 64  # elements: a multiple of every SIMD width and cache-line unit of float32 (16)
 
@@ -36,6 +44,29 @@ def runs_of(sizes: list[int]) -> list[tuple[int, int]]:
             runs.append((start, i + 1))
             start = i + 1
     return runs
+
+
+def adam_step(optimizer: torch.optim.Adam) -> None:
+    """``optimizer.step()`` for an Adam without hooks, bit for bit: its first step (which creates
+    the state) and any option the shortcut does not pass on (amsgrad, a gradient scaler) go through
+    ``step`` itself."""
+    state = optimizer.state
+    for g in optimizer.param_groups:
+        params = g["params"]
+        if g["amsgrad"] or g["differentiable"] or hasattr(optimizer, "grad_scale") or any(p not in state for p in params):
+            optimizer.step()
+            return
+    with torch.no_grad():
+        for g in optimizer.param_groups:
+            params = g["params"]
+            beta1, beta2 = g["betas"]
+            functional_adam(
+                params, [p.grad for p in params], [state[p]["exp_avg"] for p in params],
+                [state[p]["exp_avg_sq"] for p in params], [], [state[p]["step"] for p in params],
+                foreach=g["foreach"], capturable=g["capturable"], differentiable=False, fused=g["fused"],
+                decoupled_weight_decay=g["decoupled_weight_decay"], amsgrad=False, beta1=beta1, beta2=beta2,
+                lr=g["lr"], weight_decay=g["weight_decay"], eps=g["eps"], maximize=g["maximize"],
+            )
 
 
 class FlatParameters:
