@@ -20,7 +20,8 @@ per relay in one C-level pass (a dict from the slot's arrivals, in time order, t
 each relay's last one) and then updates only the relays that got packets, with the same
 room-then-drop rule as the bulk sync. The lists of a chunk's arrivals in time order are made only
 when syncs take few enough packets, and come often enough to repay making the lists; otherwise
-every sync runs vectorised over the relays.
+every sync runs vectorised over the relays. The chunk keeps them (``Chunk.time_order_lists``), so
+the banks of later episodes on the same plan (a training world reused) find them made.
 """
 
 from __future__ import annotations
@@ -77,10 +78,13 @@ class RelayBank:
         self.next_idx = self.seg_start.tolist()  # first arrival of each relay not yet taken in
         self.head_idx = self.seg_start.tolist()  # oldest packet of this chunk possibly still buffered
         self._maybe_dropped = [False] * k  # a dropped packet may lie between head and next arrival
-        self._sorted_times = np.sort(self.times)
-        self._arrival_time: list[float] | None = None  # the chunk in time order, made when needed
+        self._sorted_times = chunk.sorted_time
+        # the chunk in time order as lists: made when needed, or already made for another bank
+        self._arrival_time: list[float] | None = None
         self._arrival_relay: list[int] | None = None
         self._arrival_after: array | None = None
+        if chunk.made_time_order_lists():
+            self._arrival_time, self._arrival_relay, self._arrival_after = chunk.time_order_lists
         self._cursor = 0  # arrivals of the chunk taken in (a prefix of its time order)
         self._previous = chunk.start_s
         # (room, buffered, next_idx, dropped_count) as arrays, while they equal the lists: bulk
@@ -153,11 +157,8 @@ class RelayBank:
         if self._arrival_time is None and not self._lists_pay(t):  # a heavy chunk: stay vectorised
             self._sync_bulk(t, end)
             return
-        if self._arrival_time is None:
-            order = np.argsort(self.times, kind="stable")
-            self._arrival_time = self.times[order].tolist()
-            self._arrival_relay = self._chunk.relay[order].tolist()
-            self._arrival_after = array("q", (order + 1).astype(np.int64).tobytes())  # its relay's next_idx once taken in
+        if self._arrival_time is None:  # each arrival's index + 1 is its relay's next_idx once taken in
+            self._arrival_time, self._arrival_relay, self._arrival_after = self._chunk.time_order_lists
         self._mirror = None  # the loop changes the lists only
         # Per relay that got packets, the index after its last one (a dict keeps a key's last
         # value): its arrivals are the contiguous run from next_idx, so n = last - next_idx.

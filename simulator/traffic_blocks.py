@@ -19,7 +19,9 @@ cost of a block is thus O(candidates + relays + such memberships).
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Iterator
 
 import numpy as np
@@ -40,6 +42,25 @@ class Chunk:
     @property
     def relay(self) -> np.ndarray:
         return np.repeat(np.arange(len(self.seg_start) - 1), np.diff(self.seg_start))
+
+    # What the relay banks derive from a chunk, made once: the episodes that reuse a plan (a
+    # training world) share them.
+    @cached_property
+    def sorted_time(self) -> np.ndarray:
+        """The arrival times in time order (read-only)."""
+        t = np.sort(self.time)
+        t.flags.writeable = False
+        return t
+
+    @cached_property
+    def time_order_lists(self) -> tuple[list[float], list[int], array]:
+        """The arrivals in time order, as Python lists for the relays' packet loop: the times, the
+        relays, and each arrival's index in ``time`` plus one."""
+        order = np.argsort(self.time, kind="stable")
+        return self.time[order].tolist(), self.relay[order].tolist(), array("q", (order + 1).astype(np.int64).tobytes())
+
+    def made_time_order_lists(self) -> bool:
+        return "time_order_lists" in self.__dict__
 
 
 class PacketBlocks:

@@ -136,3 +136,23 @@ def test_filling_buffers_under_frequent_looks_equal_the_fifo():
         assert np.concatenate(bank.latencies).tolist() == latencies
         drops += sum(dropped) if bank._arrival_time is not None else 0
     assert listed > 0 and drops > 0
+
+
+def test_banks_of_one_plan_share_its_lists_and_give_a_fresh_plans_numbers():
+    """A plan reused by later episodes (a training world) keeps its time-order lists on the chunk:
+    a later bank finds them made and ends in the state of a bank on a freshly built plan."""
+    scenario = random_world(np.random.default_rng(5), horizon_s=6 * 3600.0)
+    plan = build_traffic(scenario)
+    first = RelayBank(plan)
+    first.sync(1.0)
+    first.sync(2.0)
+    assert first._arrival_time is not None
+    later, fresh = RelayBank(plan), RelayBank(build_traffic(scenario))
+    assert later._arrival_time is first._arrival_time and fresh._arrival_time is None
+    t = 0.0
+    for i in range(200):
+        t += 7.0
+        for bank in (later, fresh):
+            bank.sync(t)
+            bank.collect(i % bank.count, 40_000, t)
+        assert _state(later) == _state(fresh)
