@@ -27,7 +27,8 @@ fewer than ``MIN_ROWS`` rows take another kernel (measured), so fewer stale rows
 together with other rows of the minibatch, up to ``MIN_ROWS``. With more threads rows do depend
 on the row count, so the cache is used on one thread only (the default).
 
-All of it is public torch: autograd (``loss.backward()``) and ``torch.optim.Adam(fused=True)``;
+All of it is public torch: autograd (``loss.backward()``) and ``torch.optim.Adam(fused=True)``, stepped
+through its documented functional form (``flat_params.adam_step``: the same kernel, without the wrapper);
 the parameters and gradients live in flat buffers (``planners.dqn.flat_params``), so zeroing and
 clipping the gradients are one operation each and Adam steps a few tensors, not one per layer.
 The learner's defaults are ``DQNConfig`` (planners/dqn/config.py, re-exported here).
