@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
 
 from planners.dqn.agent import DQNAgent, DQNConfig
+from planners.dqn import flat_params
 from planners.dqn.flat_params import ALIGN, adam_step, runs_of
 from planners.dqn.map_encoding import MAP_DIM
 from planners.dqn.replay import ReplayMemory
@@ -111,7 +114,8 @@ def test_a_state_missing_some_layers_of_a_run_is_refused():
 @pytest.mark.parametrize("fused", [True, False])
 def test_adam_step_is_optimizer_step_bit_for_bit(fused):
     """``adam_step`` (the functional form, the optimizer's own state) takes exactly ``step()``'s step:
-    the first (state created), later ones, and after a state reload (new state tensors)."""
+    the first (state created), later ones, after a reload into new state tensors, and after a
+    change of the learning rate."""
     torch.manual_seed(0)
     ours, ref = torch.nn.Linear(64, 8), torch.nn.Linear(64, 8)
     ref.load_state_dict(ours.state_dict())
@@ -125,9 +129,38 @@ def test_adam_step_is_optimizer_step_bit_for_bit(fused):
         adam_step(opt_ours)
         opt_ref.step()
         if step == 5:
-            opt_ours.load_state_dict(opt_ours.state_dict())
+            before = [opt_ours.state[p]["exp_avg"] for p in ours.parameters()]
+            opt_ours.load_state_dict(copy.deepcopy(opt_ours.state_dict()))
+            assert all(opt_ours.state[p]["exp_avg"] is not b for p, b in zip(ours.parameters(), before))
+        if step == 8:
+            for opt in (opt_ours, opt_ref):
+                opt.param_groups[0]["lr"] = 3e-3
         for a, b in zip(ours.parameters(), ref.parameters()):
             assert torch.equal(a, b), step
     for p, q in zip(ours.parameters(), ref.parameters()):
         for name in ("exp_avg", "exp_avg_sq", "step"):
             assert torch.equal(opt_ours.state[p][name], opt_ref.state[q][name])
+
+
+def test_adam_step_goes_through_step_where_the_shortcut_does_not_apply(monkeypatch):
+    """The first step, amsgrad, a missing gradient, and an option this torch's functional form
+    lacks are left to ``step()`` itself."""
+    net = torch.nn.Linear(8, 2)
+    net(torch.randn(4, 8)).sum().backward()
+    cases = [torch.optim.Adam(net.parameters()),  # no state yet
+             torch.optim.Adam(net.parameters(), amsgrad=True),
+             torch.optim.Adam(net.parameters(), decoupled_weight_decay=True)]
+    monkeypatch.setattr(flat_params, "_DECOUPLED_ARG", False)  # as on a torch without that argument
+    for opt in cases:
+        opt.step()  # the state is made
+    cases[0] = torch.optim.Adam(net.parameters())
+    for opt in cases:
+        calls = []
+        step = opt.step
+        opt.step = lambda: calls.append(1) or step()
+        adam_step(opt)
+        assert calls == [1]
+    opt = torch.optim.Adam(net.parameters())
+    opt.step()
+    net.bias.grad = None
+    assert not flat_params._takes_shortcut(opt)

@@ -86,6 +86,7 @@ class DQNAgent:
         self.params = list(self.policy.parameters())
         self.flat = FlatParameters(self.params)
         self.grads = self.flat.grads
+        # stepped by flat_params.adam_step, which skips step()'s wrapper: register no step hook on it
         self.optimizer = torch.optim.Adam(self.flat.stepped, lr=cfg.lr, fused=True)
         self.updates = 0
         self.batch = Minibatch(obs_dim, n_actions, cfg.batch)

@@ -27,6 +27,8 @@ state reads as that of ``Adam(policy.parameters())``.
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import torch
 from torch import nn
@@ -46,26 +48,42 @@ def runs_of(sizes: list[int]) -> list[tuple[int, int]]:
     return runs
 
 
-def adam_step(optimizer: torch.optim.Adam) -> None:
-    """``optimizer.step()`` for an Adam without hooks, bit for bit: its first step (which creates
-    the state) and any option the shortcut does not pass on (amsgrad, a gradient scaler) go through
-    ``step`` itself."""
-    state = optimizer.state
+# torch releases before decoupled_weight_decay (pyproject allows torch >= 2.4) take no such argument
+_DECOUPLED_ARG = "decoupled_weight_decay" in inspect.signature(functional_adam).parameters
+
+
+def _takes_shortcut(optimizer: torch.optim.Adam) -> bool:
+    """Every parameter has a gradient and a made state, and no option the shortcut does not pass on."""
+    if hasattr(optimizer, "grad_scale") or hasattr(optimizer, "found_inf"):
+        return False
     for g in optimizer.param_groups:
-        params = g["params"]
-        if g["amsgrad"] or g["differentiable"] or hasattr(optimizer, "grad_scale") or any(p not in state for p in params):
-            optimizer.step()
-            return
+        if g["amsgrad"] or g["differentiable"] or (g.get("decoupled_weight_decay") and not _DECOUPLED_ARG):
+            return False
+        if any(p.grad is None or not optimizer.state.get(p) for p in g["params"]):
+            return False
+    return True
+
+
+def adam_step(optimizer: torch.optim.Adam) -> None:
+    """``optimizer.step()`` for an Adam without step hooks (``register_step_pre_hook`` and the
+    like run only inside ``step``; nothing here registers one), bit for bit. Its first step
+    (which creates the state) and any option the shortcut does not pass on (amsgrad, a gradient
+    scaler) go through ``step`` itself."""
+    if not _takes_shortcut(optimizer):
+        optimizer.step()
+        return
+    state = optimizer.state
     with torch.no_grad():
         for g in optimizer.param_groups:
             params = g["params"]
             beta1, beta2 = g["betas"]
+            extra = {"decoupled_weight_decay": g.get("decoupled_weight_decay", False)} if _DECOUPLED_ARG else {}
             functional_adam(
                 params, [p.grad for p in params], [state[p]["exp_avg"] for p in params],
                 [state[p]["exp_avg_sq"] for p in params], [], [state[p]["step"] for p in params],
                 foreach=g["foreach"], capturable=g["capturable"], differentiable=False, fused=g["fused"],
-                decoupled_weight_decay=g["decoupled_weight_decay"], amsgrad=False, beta1=beta1, beta2=beta2,
-                lr=g["lr"], weight_decay=g["weight_decay"], eps=g["eps"], maximize=g["maximize"],
+                amsgrad=False, beta1=beta1, beta2=beta2, lr=g["lr"], weight_decay=g["weight_decay"], eps=g["eps"],
+                maximize=g["maximize"], **extra,
             )
 
 
