@@ -29,6 +29,13 @@ repeats of the whole comparison; the ratio of each repeat (ours over SB3 in it),
 its 95% confidence interval, ``ratio_ci95`` (a t interval on the logarithms: other jobs slow a run
 by a factor).
 
+Before the timed repeats the three trainers run ``--warmup`` env steps each, untimed (default:
+``--steps``, one whole repeat on the same worlds). What a process pays once - torch's first calls,
+the per-process layout tables of the encoder, made by whichever trainer first meets a world -
+would otherwise fall on the first repeat's first trainer in every turn, our double DQN (measured:
+2.94 s of CPU for its first 3000 steps in a fresh process, 2.14 and 2.20 s for the same steps run
+again).
+
 ``--clock cpu`` times with the process's CPU time instead of the wall clock (both trainers run
 single-threaded in this process): on a machine shared with other jobs the wall-clock ratio moves
 with their load between the three runs, the CPU-time ratio much less.
@@ -189,14 +196,23 @@ def main() -> None:
     ap.add_argument("--timed-updates", type=int, default=500, help="single updates timed for ms_per_update")
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall", help="time by the wall clock or by CPU time")
     ap.add_argument("--repeat", type=int, default=3, help="repeats of the whole comparison")
+    ap.add_argument("--warmup", type=int, default=None,
+                    help="env steps each trainer runs once, untimed, before the repeats (a multiple of 4; 0: none; "
+                         "default: --steps)")
     a = ap.parse_args()
     if min(a.steps, a.segment, a.ratio) <= 0 or a.steps % 4 or a.segment % 4 or a.ratio % 4:
         ap.error("--steps, --segment and --ratio must be positive multiples of 4 (the 4 envs step together)")
+    if a.warmup is None:
+        a.warmup = a.steps
+    if a.warmup < 0 or a.warmup % 4:
+        ap.error("--warmup must be a multiple of 4, 0 or more")
     if a.timed_updates < 1:
         ap.error("--timed-updates must be at least 1")
     global clock
     clock = time.process_time if a.clock == "cpu" else time.perf_counter
     torch.set_num_threads(1)
+    if a.warmup:  # untimed: the first calls and per-process tables, paid once for all three
+        one_repeat(a.warmup, a.ratio, min(a.learning_starts, a.warmup // 2), min(a.segment, a.warmup), 1)
     reps = []
     for rep in range(a.repeat):
         r = one_repeat(a.steps, a.ratio, a.learning_starts, a.segment, a.timed_updates)
@@ -215,7 +231,7 @@ def main() -> None:
                       "ratio_median_of_repeats": float(np.median(paired)),
                       "ratio_plain_median_of_repeats": float(np.median(paired_plain)),
                       "ratio_geomean_of_repeats": round(float(np.exp(np.mean(np.log(paired)))), 3),
-                      "ratio_ci95": [low, high], "segment": a.segment,
+                      "ratio_ci95": [low, high], "segment": a.segment, "warmup": a.warmup,
                       "ms_per_update": round(fastest["double_ms"], 3), "ours_plain_sps": round(best["plain"], 1),
                       "ratio_plain": round(best["plain"] / best["sb3"], 3), "ms_per_update_plain": round(fastest["plain_ms"], 3),
                       "ms_per_update_mean": round(fastest["double_ms_mean"], 3),

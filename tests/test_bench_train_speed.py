@@ -25,8 +25,9 @@ def _main(monkeypatch, *args: str) -> None:
 
 def test_the_bench_prints_the_paired_ratios_and_their_interval(monkeypatch, capsys):
     _main(monkeypatch, "--steps", "240", "--segment", "120", "--repeat", "2", "--learning-starts", "120", "--clock", "cpu",
-          "--timed-updates", "5")
+          "--timed-updates", "5", "--warmup", "160")
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["warmup"] == 160
     assert len(out["ratios_per_repeat"]) == len(out["ratios_plain_per_repeat"]) == 2
     low, high = out["ratio_ci95"]
     assert 0 < low <= out["ratio_geomean_of_repeats"] <= high
@@ -37,6 +38,12 @@ def test_a_bad_segment_is_refused(monkeypatch, capsys):
     with pytest.raises(SystemExit) as stop:
         _main(monkeypatch, "--segment", "6")
     assert stop.value.code == 2 and "multiples of 4" in capsys.readouterr().err
+
+
+def test_a_bad_warmup_is_refused(monkeypatch, capsys):
+    with pytest.raises(SystemExit) as stop:
+        _main(monkeypatch, "--warmup", "10")
+    assert stop.value.code == 2 and "--warmup" in capsys.readouterr().err
 
 
 def test_our_trainer_and_sb3_reset_into_the_same_worlds():

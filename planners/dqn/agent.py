@@ -131,7 +131,7 @@ class DQNAgent:
                 rows = _padded(rows, len(idx))
                 slots = idx[rows]
             with torch.inference_mode():
-                q = self.target(torch.from_numpy(b.views["next_obs"][rows])).numpy()  # NumPy's take: ~10x cheaper than a tensor index
+                q = self.target(torch.from_numpy(b.views["next_obs"][rows])).numpy()  # NumPy indexing: half the cost of a tensor index
             memory.target_q[slots] = q
             memory.target_key[slots] = key
         return memory.target_q[idx]
