@@ -29,11 +29,10 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import simpy
-from scipy import stats
 
 from planners import make_planner
+from simulator.app.compare.stats import geometric_mean_interval
 from simulator.model import Simulation
 from simulator.scenario import load_scenario
 
@@ -68,16 +67,6 @@ def day_wall_s(scenario_path: Path, planner: str) -> float:
     return time.perf_counter() - t0
 
 
-def geomean_interval(values: list[float]) -> tuple[float, float | None, float | None]:
-    """Geometric mean and its 95% t interval on the logarithms (None below two values)."""
-    logs = np.log(values)
-    mean = float(np.exp(logs.mean()))
-    if len(logs) < 2:
-        return mean, None, None
-    half = stats.t.ppf(0.975, len(logs) - 1) * logs.std(ddof=1) / np.sqrt(len(logs))
-    return mean, float(np.exp(logs.mean() - half)), float(np.exp(logs.mean() + half))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
@@ -89,7 +78,7 @@ def main() -> None:
     pairs = [(bare_simpy_events_per_s(args.bare_events), slots_per_s(diurnal, "greedy")[0]) for _ in range(args.repeat)]
     bare, sps = max(b for b, _ in pairs), max(r for _, r in pairs)
     per_repeat = [b / r for b, r in pairs]
-    cost, low, high = geomean_interval(per_repeat)
+    cost, low, high = geometric_mean_interval(per_repeat)
     large_greedy = min(day_wall_s(large, "greedy") for _ in range(args.repeat))
     large_tsp = min(day_wall_s(large, "tsp") for _ in range(args.repeat))
     print(f"bare SimPy           {bare:12,.0f} events/s")

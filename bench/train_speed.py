@@ -52,7 +52,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy import stats
+
+from simulator.app.compare.stats import geometric_mean_interval
 
 clock = time.perf_counter  # --clock cpu: time.process_time
 
@@ -176,16 +177,6 @@ def one_repeat(steps: int, ratio: int, starts: int, segment: int, timed_updates:
     return out
 
 
-def ratio_interval(paired: list[float]) -> tuple[float | None, float | None]:
-    """95% confidence interval of the geometric mean of the paired ratios (Student's t on their
-    logarithms: a run is slowed by a factor, so the noise is multiplicative); None below 2 repeats."""
-    if len(paired) < 2:
-        return None, None
-    logs = np.log(paired)
-    half = stats.t.ppf(0.975, len(logs) - 1) * logs.std(ddof=1) / np.sqrt(len(logs))
-    return round(float(np.exp(logs.mean() - half)), 3), round(float(np.exp(logs.mean() + half)), 3)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=12_000)
@@ -222,7 +213,8 @@ def main() -> None:
               f"{r['double_ms']:.3f}, {r['plain_ms']:.3f} (median)", flush=True)
     paired = [round(r["double"] / r["sb3"], 3) for r in reps]
     paired_plain = [round(r["plain"] / r["sb3"], 3) for r in reps]
-    low, high = ratio_interval(paired)
+    geomean, low, high = geometric_mean_interval(paired)
+    low, high = (None, None) if low is None else (round(low, 3), round(high, 3))
     best = {k: max(r[k] for r in reps) for k in ("double", "sb3", "plain")}
     fastest = {k: min(r[k] for r in reps) for k in ("double_ms", "plain_ms", "double_ms_mean", "plain_ms_mean")}
     print(json.dumps({"ours_sps": round(best["double"], 1), "sb3_sps": round(best["sb3"], 1),
@@ -230,7 +222,7 @@ def main() -> None:
                       "ratios_per_repeat": paired, "ratios_plain_per_repeat": paired_plain,
                       "ratio_median_of_repeats": float(np.median(paired)),
                       "ratio_plain_median_of_repeats": float(np.median(paired_plain)),
-                      "ratio_geomean_of_repeats": round(float(np.exp(np.mean(np.log(paired)))), 3),
+                      "ratio_geomean_of_repeats": round(geomean, 3),
                       "ratio_ci95": [low, high], "segment": a.segment, "warmup": a.warmup,
                       "ms_per_update": round(fastest["double_ms"], 3), "ours_plain_sps": round(best["plain"], 1),
                       "ratio_plain": round(best["plain"] / best["sb3"], 3), "ms_per_update_plain": round(fastest["plain_ms"], 3),

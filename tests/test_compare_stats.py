@@ -165,3 +165,11 @@ def test_enclose_orders_and_widens_an_interval():
     assert stats.enclose(2.0, 2.0, 2.0 - 1e-10) == (2.0 - 1e-10, 2.0)
     assert stats.enclose(3.0, 1.0, 4.0) == (1.0, 4.0)
     assert stats.enclose(None, 1.0, 0.5) == (None, 1.0)
+
+
+def test_geometric_mean_interval_is_a_t_interval_on_the_logarithms():
+    mean, low, high = stats.geometric_mean_interval([2.0, 8.0])
+    assert mean == pytest.approx(4.0)
+    half = 12.706204736 * np.log(4.0) / np.sqrt(2) / np.sqrt(2)  # t(0.975, 1) * sd(log) / sqrt(n)
+    assert (low, high) == pytest.approx((4.0 * np.exp(-half), 4.0 * np.exp(half)))
+    assert stats.geometric_mean_interval([3.0]) == (pytest.approx(3.0), None, None)

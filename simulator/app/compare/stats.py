@@ -111,6 +111,17 @@ def wilson_interval(p: float, n: int, confidence: float = CONFIDENCE) -> tuple[f
     return enclose(max(0.0, centre - half), min(1.0, centre + half), p)
 
 
+def geometric_mean_interval(values, confidence: float = CONFIDENCE) -> tuple[float, float | None, float | None]:
+    """Geometric mean of positive ratios and its Student's t interval on their logarithms (a run
+    slowed by a factor: the noise is multiplicative); no interval below two values."""
+    logs = np.log(np.asarray(values, dtype=float))
+    mean = float(np.exp(logs.mean()))
+    if len(logs) < 2:
+        return mean, None, None
+    half = stats.t.ppf(0.5 + confidence / 2, len(logs) - 1) * logs.std(ddof=1) / np.sqrt(len(logs))
+    return mean, float(np.exp(logs.mean() - half)), float(np.exp(logs.mean() + half))
+
+
 def iqm(values) -> float | None:
     x = np.asarray(values, dtype=float)
     return within(_f(stats.trim_mean(x, 0.25)), x) if len(x) else None
