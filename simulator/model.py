@@ -66,7 +66,7 @@ class Simulation:
         self._target: list[int] | None = None
         self.env = env or simpy.Environment()
         self.plan = plan or build_traffic(scenario)
-        self.bank = RelayBank(self.plan)
+        self.bank = RelayBank(self.plan, step_s=s.slot_s)
         self.record = record
         self.on_slot = on_slot
         self.start_s = start_s

@@ -22,6 +22,13 @@ room-then-drop rule as the bulk sync. The lists of a chunk's arrivals in time or
 when syncs take few enough packets, and come often enough to repay making the lists; otherwise
 every sync runs vectorised over the relays. The chunk keeps them (``Chunk.time_order_lists``), so
 the banks of later episodes on the same plan (a training world reused) find them made.
+
+With few relays (``STEPPED_MAX_RELAYS``) and a known step (the model's slot), syncs one step apart
+(the model's slots between recharges) read each relay's next arrival index from a table made
+ahead for the coming steps: one ``searchsorted`` per relay over a run of step times (the same
+float additions the model makes), so a slot's intake is a pass over the relays, with the same
+room-then-drop rule. A sync off the steps (after a recharge, at the horizon) takes the paths
+above, and so do banks without a step or with many relays.
 """
 
 from __future__ import annotations
@@ -39,11 +46,14 @@ BULK_SYNC = 256  # arrivals in one sync above which relays are brought up to dat
 # A sync of all relays at once costs about as much as turning this many arrivals into the lists
 # the packet loop reads; the lists are made once light syncs look frequent enough to repay them.
 LIST_COST_SYNCS = 1000
+STEPPED_MAX_RELAYS = 16  # up to this many relays, per-relay searches beat the paths that scan arrivals
+STEPPED_MAX_STEPS = 512  # steps of one table at most (tables double from 64 while syncs keep the step)
 _NONE = np.zeros(0)
 
 
 class RelayBank:
-    def __init__(self, plan: TrafficPlan):
+    def __init__(self, plan: TrafficPlan, step_s: float | None = None):
+        """``step_s``: the interval of most syncs (the model's slot), for the stepped intake."""
         k = len(plan.relays)
         self.count = k
         self._horizon = plan.horizon_s
@@ -65,6 +75,8 @@ class RelayBank:
         self._received_before = [0] * k  # packets of the chunks already let go
         self._energy_table = plan.energy_table
         self._key_counts = np.zeros(len(self._energy_table), dtype=np.int64)  # packets per energy row
+        self._step = step_s if step_s is not None and step_s > 0 and k <= STEPPED_MAX_RELAYS else None
+        self._table_size = 0  # steps of the next table
         self._chunks = plan.chunks()
         self._load(next(self._chunks))
 
@@ -90,6 +102,11 @@ class RelayBank:
         # (room, buffered, next_idx, dropped_count) as arrays, while they equal the lists: bulk
         # syncs in a row need no conversions (None: to be made from the lists)
         self._mirror: tuple[np.ndarray, ...] | None = None
+        # the stepped intake's table: step times, and per time each relay's next_idx and the cursor
+        self._step_times: list[float] = []
+        self._step_rows: list[list[int]] = []
+        self._step_cursors: list[int] = []
+        self._step_at = 0  # the table's next row
 
     def _retire(self) -> None:
         """Every arrival of the chunk is taken in: keep the buffered ones' times, let the chunk go."""
@@ -130,12 +147,64 @@ class RelayBank:
             raise ValueError(f"relays: cannot advance to {t} s, traffic was generated up to {self._horizon} s")
         start = self._chunk.start_s
         self._previous = self.now if self.now > start else start
+        stepped = self._step is not None and self.now + self._step == t
         self.now = t
         while t >= self._chunk.end_s:
             self._take_in(math.inf)
             self._retire()
             self._load(next(self._chunks))
+        if self._step is not None:
+            at = self._step_at
+            if at < len(self._step_times) and self._step_times[at] == t:
+                self._step_at = at + 1
+                self._take_in_row(self._step_rows[at], self._step_cursors[at])
+                return
+            if stepped:
+                self._make_step_table(t)
+                self._step_at = 1
+                self._take_in_row(self._step_rows[0], self._step_cursors[0])
+                return
         self._take_in(t)
+
+    def _next_indices(self, times: np.ndarray) -> np.ndarray:
+        """(len(times), K): each relay's index after its last arrival at or before each time."""
+        seg = self._chunk.seg_start
+        out = np.empty((len(times), self.count), dtype=np.int64)
+        for r in range(self.count):
+            lo = int(seg[r])
+            out[:, r] = np.searchsorted(self.times[lo:int(seg[r + 1])], times, side="right") + lo
+        return out
+
+    def _make_step_table(self, t: float) -> None:
+        """The table for syncs at t, t + step, ... (within the chunk and the horizon)."""
+        used_up = self._step_at >= len(self._step_times) > 0
+        self._table_size = min(STEPPED_MAX_STEPS, 2 * self._table_size) if used_up else 64
+        steps = np.full(self._table_size, self._step)
+        steps[0] = t
+        # cumsum adds one step at a time, as the model advances its clock: the times compare equal
+        # (and a time that did not would only miss the table)
+        times = np.cumsum(steps)
+        n = min(int(np.searchsorted(times, self._chunk.end_s)), int(np.searchsorted(times, self._horizon + 1e-6, side="right")))
+        rows = self._next_indices(times[:n])
+        self._step_times = times[:n].tolist()
+        self._step_rows = rows.tolist()
+        self._step_cursors = (rows.sum(axis=1) - int(self.seg_start.sum())).tolist()
+
+    def _take_in_row(self, row: list[int], cursor: int) -> None:
+        """Take in each relay's arrivals up to index row[r] (the stepped intake)."""
+        self._mirror = None
+        room, buffered, nxt, pkt = self.room, self.buffered, self.next_idx, self._pkt
+        for r, last in enumerate(row):
+            n = last - nxt[r]
+            if n:
+                free = room[r]
+                if n <= free:
+                    room[r] = free - n
+                    buffered[r] += n * pkt[r]
+                else:
+                    self._drop_overflow(r, n)
+                nxt[r] = last
+        self._cursor = cursor
 
     def _lists_pay(self, t: float) -> bool:
         """Would syncs as far apart as this one, over the rest of the chunk, repay making the lists?"""
@@ -192,35 +261,14 @@ class RelayBank:
 
         Nothing leaves a buffer during a sync and a relay's packets are all the same size, so of a
         relay's n new packets the first ``room`` are taken in and the rest dropped, exactly as the
-        packet loop would. Each relay's n comes from a galloping search per relay, run for all
-        relays together (comparisons on the exact times, O(log n) vector steps).
+        packet loop would. Each relay's n comes from a search of its arrivals: with few relays one
+        ``searchsorted`` each, otherwise a galloping search run for all relays together
+        (comparisons on the exact times, O(log n) vector steps).
         """
-        times = self.times
         if self._mirror is None:
             self._mirror = tuple(np.array(x, dtype=np.int64) for x in (self.room, self.buffered, self.next_idx, self.dropped_count))
         room, buffered, before, dropped_count = self._mirror
-        end_ = self._seg_end_a
-        lo, hi = before.copy(), end_.copy()
-        # Gallop from each relay's next arrival (probes 1, 2, 4, ... ahead: few steps when a sync
-        # brings a few packets per relay), then bisect the last stride.
-        stride = np.ones(len(lo), dtype=np.int64)
-        open_ = lo < end_
-        while open_.any():
-            probe = np.minimum(lo + stride - 1, end_ - 1)
-            le = times[np.where(open_, probe, 0)] <= t
-            ahead = open_ & le
-            hi = np.where(open_ & ~le, probe, hi)
-            lo = np.where(ahead, probe + 1, lo)
-            stride = np.where(ahead, stride * 2, stride)
-            open_ = ahead & (lo < end_)
-        while True:
-            open_ = lo < hi
-            if not open_.any():
-                break
-            mid = (lo + hi) >> 1
-            le = times[np.where(open_, mid, 0)] <= t
-            lo = np.where(open_ & le, mid + 1, lo)
-            hi = np.where(open_ & ~le, mid, hi)
+        lo = self._next_indices(np.array([t]))[0] if self.count <= STEPPED_MAX_RELAYS else self._gallop(before, t)
         n = lo - before
         taken = np.minimum(room, n)
         lost = n - taken
@@ -245,6 +293,31 @@ class RelayBank:
             for r in hit.tolist():
                 self._maybe_dropped[r] = True
         self._cursor = end
+
+    def _gallop(self, before: np.ndarray, t: float) -> np.ndarray:
+        """Each relay's index after its last arrival at or before t, searched from ``before``."""
+        times, end_ = self.times, self._seg_end_a
+        lo, hi = before.copy(), end_.copy()
+        # Gallop from each relay's next arrival (probes 1, 2, 4, ... ahead: few steps when a sync
+        # brings a few packets per relay), then bisect the last stride.
+        stride = np.ones(len(lo), dtype=np.int64)
+        open_ = lo < end_
+        while open_.any():
+            probe = np.minimum(lo + stride - 1, end_ - 1)
+            le = times[np.where(open_, probe, 0)] <= t
+            ahead = open_ & le
+            hi = np.where(open_ & ~le, probe, hi)
+            lo = np.where(ahead, probe + 1, lo)
+            stride = np.where(ahead, stride * 2, stride)
+            open_ = ahead & (lo < end_)
+        while True:
+            open_ = lo < hi
+            if not open_.any():
+                return lo
+            mid = (lo + hi) >> 1
+            le = times[np.where(open_, mid, 0)] <= t
+            lo = np.where(open_ & le, mid + 1, lo)
+            hi = np.where(open_ & ~le, mid, hi)
 
     def collect(self, k: int, budget_bits: int, t: float) -> int:
         """Move up to ``budget_bits`` from relay k's buffer (FIFO); returns the bits collected."""

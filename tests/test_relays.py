@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planners.dqn.worlds import random_world
-from simulator import relays
+from simulator import relays, traffic_blocks
 from simulator.relays import RelayBank
 from simulator.traffic import build_traffic
 
@@ -156,3 +156,51 @@ def test_banks_of_one_plan_share_its_lists_and_give_a_fresh_plans_numbers():
             bank.sync(t)
             bank.collect(i % bank.count, 40_000, t)
         assert _state(later) == _state(fresh)
+
+
+@settings(max_examples=30, deadline=None)
+@given(world=st.integers(0, 2**31 - 1), step=st.floats(2.0, 200.0), jumps=st.lists(st.floats(0.1, 3600.0), max_size=6),
+       budget=st.integers(0, 400_000), small_blocks=st.booleans())
+def test_stepped_intake_equals_the_unstepped_bank(world, step, jumps, budget, small_blocks):
+    """Syncs a step apart (the model's slots) read the table made ahead; jumps off the steps (a
+    recharge) and chunk ends take the other paths: the state is that of a bank without a step."""
+    saved = traffic_blocks.BLOCK_DRAWS, relays.STEPPED_MAX_RELAYS
+    traffic_blocks.BLOCK_DRAWS = 3_000 if small_blocks else saved[0]  # many chunks
+    relays.STEPPED_MAX_RELAYS = 10**6  # every world, whatever its K
+    try:
+        scenario = random_world(np.random.default_rng(world), horizon_s=6 * 3600.0)
+        plan = build_traffic(scenario)
+        stepped, plain = RelayBank(plan, step_s=step), RelayBank(plan)
+    finally:
+        traffic_blocks.BLOCK_DRAWS, relays.STEPPED_MAX_RELAYS = saved
+    jump_at = {int(j * 7) % 300: j for j in jumps}
+    t, i = 0.0, 0
+    while i < 2000:
+        t = t + jump_at[i] if i in jump_at else t + step
+        if t > plan.horizon_s:
+            break
+        for bank in (stepped, plain):
+            bank.sync(t)
+            bank.collect(i % bank.count, budget, t)
+        i += 1
+    assert stepped._step_times, "the table never ran"
+    assert _state(stepped) == _state(plain)
+    assert stepped.received_packets().tolist() == plain.received_packets().tolist()
+
+
+def test_the_stepped_intake_drops_as_the_unstepped_bank_on_filling_buffers():
+    drops = 0
+    for world in range(12):
+        scenario = random_world(np.random.default_rng(world), horizon_s=6 * 3600.0)
+        plan = build_traffic(scenario)
+        stepped, plain = RelayBank(plan, step_s=60.0), RelayBank(plan)
+        t = 0.0
+        for i in range(300):
+            t += 60.0
+            for bank in (stepped, plain):
+                bank.sync(t)
+                if i % 5 == 0:
+                    bank.collect(i % bank.count, 50_000, t)
+        assert _state(stepped) == _state(plain)
+        drops += sum(stepped.dropped_count) if stepped._step_times else 0
+    assert drops > 0
