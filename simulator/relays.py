@@ -47,7 +47,7 @@ BULK_SYNC = 256  # arrivals in one sync above which relays are brought up to dat
 # the packet loop reads; the lists are made once light syncs look frequent enough to repay them.
 LIST_COST_SYNCS = 1000
 STEPPED_MAX_RELAYS = 16  # up to this many relays, per-relay searches beat the paths that scan arrivals
-STEPPED_MAX_STEPS = 512  # steps of one table at most (tables double from 64 while syncs keep the step)
+STEPPED_TABLE_STEPS = 64  # steps of one table (a table's cost is mostly fixed; recharges cut runs short)
 _NONE = np.zeros(0)
 
 
@@ -76,7 +76,6 @@ class RelayBank:
         self._energy_table = plan.energy_table
         self._key_counts = np.zeros(len(self._energy_table), dtype=np.int64)  # packets per energy row
         self._step = step_s if step_s is not None and step_s > 0 and k <= STEPPED_MAX_RELAYS else None
-        self._table_size = 0  # steps of the next table
         self._chunks = plan.chunks()
         self._load(next(self._chunks))
 
@@ -97,15 +96,14 @@ class RelayBank:
         self._arrival_after: array | None = None
         if chunk.made_time_order_lists():
             self._arrival_time, self._arrival_relay, self._arrival_after = chunk.time_order_lists
-        self._cursor = 0  # arrivals of the chunk taken in (a prefix of its time order)
+        self._cursor: int | None = 0  # arrivals of the chunk taken in (a prefix of its time order)
         self._previous = chunk.start_s
         # (room, buffered, next_idx, dropped_count) as arrays, while they equal the lists: bulk
         # syncs in a row need no conversions (None: to be made from the lists)
         self._mirror: tuple[np.ndarray, ...] | None = None
-        # the stepped intake's table: step times, and per time each relay's next_idx and the cursor
+        # the stepped intake's table: the step times, and at each each relay's next_idx
         self._step_times: list[float] = []
         self._step_rows: list[list[int]] = []
-        self._step_cursors: list[int] = []
         self._step_at = 0  # the table's next row
 
     def _retire(self) -> None:
@@ -157,12 +155,12 @@ class RelayBank:
             at = self._step_at
             if at < len(self._step_times) and self._step_times[at] == t:
                 self._step_at = at + 1
-                self._take_in_row(self._step_rows[at], self._step_cursors[at])
+                self._take_in_row(self._step_rows[at])
                 return
             if stepped:
                 self._make_step_table(t)
                 self._step_at = 1
-                self._take_in_row(self._step_rows[0], self._step_cursors[0])
+                self._take_in_row(self._step_rows[0])
                 return
         self._take_in(t)
 
@@ -177,9 +175,7 @@ class RelayBank:
 
     def _make_step_table(self, t: float) -> None:
         """The table for syncs at t, t + step, ... (within the chunk and the horizon)."""
-        used_up = self._step_at >= len(self._step_times) > 0
-        self._table_size = min(STEPPED_MAX_STEPS, 2 * self._table_size) if used_up else 64
-        steps = np.full(self._table_size, self._step)
+        steps = np.full(STEPPED_TABLE_STEPS, self._step)
         steps[0] = t
         # cumsum adds one step at a time, as the model advances its clock: the times compare equal
         # (and a time that did not would only miss the table)
@@ -188,11 +184,11 @@ class RelayBank:
         rows = self._next_indices(times[:n])
         self._step_times = times[:n].tolist()
         self._step_rows = rows.tolist()
-        self._step_cursors = (rows.sum(axis=1) - int(self.seg_start.sum())).tolist()
 
-    def _take_in_row(self, row: list[int], cursor: int) -> None:
+    def _take_in_row(self, row: list[int]) -> None:
         """Take in each relay's arrivals up to index row[r] (the stepped intake)."""
         self._mirror = None
+        self._cursor = None  # made again from next_idx if another path needs it
         room, buffered, nxt, pkt = self.room, self.buffered, self.next_idx, self._pkt
         for r, last in enumerate(row):
             n = last - nxt[r]
@@ -204,16 +200,21 @@ class RelayBank:
                 else:
                     self._drop_overflow(r, n)
                 nxt[r] = last
-        self._cursor = cursor
 
     def _lists_pay(self, t: float) -> bool:
         """Would syncs as far apart as this one, over the rest of the chunk, repay making the lists?"""
         gap = t - self._previous
         left = min(self._chunk.end_s, self._horizon) - self._previous
-        return gap <= 0 or left / gap * LIST_COST_SYNCS >= len(self.times) - self._cursor
+        return gap <= 0 or left / gap * LIST_COST_SYNCS >= len(self.times) - self._taken()
+
+    def _taken(self) -> int:
+        """The cursor: arrivals of the chunk taken in (made from next_idx after stepped syncs)."""
+        if self._cursor is None:
+            self._cursor = sum(self.next_idx) - int(self.seg_start.sum())
+        return self._cursor
 
     def _take_in(self, t: float) -> None:
-        start = self._cursor
+        start = self._taken()
         if self._arrival_time is not None:
             end = bisect_right(self._arrival_time, t, start)
         else:
