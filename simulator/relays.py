@@ -101,7 +101,7 @@ class RelayBank:
         # (room, buffered, next_idx, dropped_count) as arrays, while they equal the lists: bulk
         # syncs in a row need no conversions (None: to be made from the lists)
         self._mirror: tuple[np.ndarray, ...] | None = None
-        # the stepped intake's table: the step times, and at each each relay's next_idx
+        # the stepped intake's table: the step times, and at each one every relay's next_idx
         self._step_times: list[float] = []
         self._step_rows: list[list[int]] = []
         self._step_at = 0  # the table's next row
