@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from array import array
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 
 import numpy as np
 
@@ -105,6 +105,7 @@ class RelayBank:
         self._step_times: list[float] = []
         self._step_rows: list[list[int]] = []
         self._step_at = 0  # the table's next row
+        self._relay_times: list[np.ndarray] | None = None
 
     def _retire(self) -> None:
         """Every arrival of the chunk is taken in: keep the buffered ones' times, let the chunk go."""
@@ -166,11 +167,13 @@ class RelayBank:
 
     def _next_indices(self, times: np.ndarray) -> np.ndarray:
         """(len(times), K): each relay's index after its last arrival at or before each time."""
-        seg = self._chunk.seg_start
+        if self._relay_times is None:  # each relay's arrivals, as views (made once per chunk)
+            seg = self._chunk.seg_start.tolist()
+            self._relay_times = [self.times[a:b] for a, b in zip(seg, seg[1:])]
         out = np.empty((len(times), self.count), dtype=np.int64)
-        for r in range(self.count):
-            lo = int(seg[r])
-            out[:, r] = np.searchsorted(self.times[lo:int(seg[r + 1])], times, side="right") + lo
+        for r, arrivals in enumerate(self._relay_times):
+            out[:, r] = arrivals.searchsorted(times, side="right")
+        out += self.seg_start
         return out
 
     def _make_step_table(self, t: float) -> None:
@@ -179,11 +182,11 @@ class RelayBank:
         steps[0] = t
         # cumsum adds one step at a time, as the model advances its clock: the times compare equal
         # (and a time that did not would only miss the table)
-        times = np.cumsum(steps)
-        n = min(int(np.searchsorted(times, self._chunk.end_s)), int(np.searchsorted(times, self._horizon + 1e-6, side="right")))
-        rows = self._next_indices(times[:n])
-        self._step_times = times[:n].tolist()
-        self._step_rows = rows.tolist()
+        times = steps.cumsum()
+        listed = times.tolist()
+        n = min(bisect_left(listed, self._chunk.end_s), bisect_right(listed, self._horizon + 1e-6))
+        self._step_times = listed[:n]
+        self._step_rows = self._next_indices(times[:n]).tolist()
 
     def _take_in_row(self, row: list[int]) -> None:
         """Take in each relay's arrivals up to index row[r] (the stepped intake)."""
