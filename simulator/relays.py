@@ -154,14 +154,14 @@ class RelayBank:
             self._load(next(self._chunks))
         if self._step is not None:
             at = self._step_at
-            if at < len(self._step_times) and self._step_times[at] == t:
-                self._step_at = at + 1
-                self._take_in_row(self._step_rows[at])
-                return
-            if stepped:
+            on_table = at < len(self._step_times) and self._step_times[at] == t
+            if not on_table and stepped:  # a run of steps starts, or goes on past the table
                 self._make_step_table(t)
-                self._step_at = 1
-                self._take_in_row(self._step_rows[0])
+                at, on_table = 0, True
+            if on_table:
+                self._step_at = at + 1
+                self._cursor = None  # made again from next_idx if another path needs it
+                self._advance(enumerate(self._step_rows[at]))
                 return
         self._take_in(t)
 
@@ -188,12 +188,12 @@ class RelayBank:
         self._step_times = listed[:n]
         self._step_rows = self._next_indices(times[:n]).tolist()
 
-    def _take_in_row(self, row: list[int]) -> None:
-        """Take in each relay's arrivals up to index row[r] (the stepped intake)."""
-        self._mirror = None
-        self._cursor = None  # made again from next_idx if another path needs it
+    def _advance(self, newest) -> None:
+        """Take in each relay's new arrivals, given as (relay, index after its last one) pairs:
+        room first, the rest dropped."""
+        self._mirror = None  # only the lists change
         room, buffered, nxt, pkt = self.room, self.buffered, self.next_idx, self._pkt
-        for r, last in enumerate(row):
+        for r, last in newest:
             n = last - nxt[r]
             if n:
                 free = room[r]
@@ -232,20 +232,9 @@ class RelayBank:
             return
         if self._arrival_time is None:  # each arrival's index + 1 is its relay's next_idx once taken in
             self._arrival_time, self._arrival_relay, self._arrival_after = self._chunk.time_order_lists
-        self._mirror = None  # the loop changes the lists only
         # Per relay that got packets, the index after its last one (a dict keeps a key's last
         # value): its arrivals are the contiguous run from next_idx, so n = last - next_idx.
-        newest = dict(zip(self._arrival_relay[start:end], self._arrival_after[start:end]))
-        room, buffered, nxt, pkt = self.room, self.buffered, self.next_idx, self._pkt
-        for r, last in newest.items():
-            n = last - nxt[r]
-            free = room[r]
-            if n <= free:
-                room[r] = free - n
-                buffered[r] += n * pkt[r]
-            else:
-                self._drop_overflow(r, n)
-            nxt[r] = last
+        self._advance(dict(zip(self._arrival_relay[start:end], self._arrival_after[start:end])).items())
         self._cursor = end
 
     def _drop_overflow(self, r: int, n: int) -> None:
