@@ -68,6 +68,7 @@ class RelayBank:
         self.room = [c // p for c, p in zip(self._cap, self._pkt)]  # whole packets that still fit
         self.head_taken = [0] * k  # bits already collected of the head packet
         self.now = -1.0  # not synced yet
+        self._high = -1.0  # the latest time synced to (a later sync to an earlier time changes nothing)
         self.latencies: list[np.ndarray] = []  # per collection: ages of the packets completed
         # Arrival times of the packets still buffered from chunks already let go, oldest first.
         self._carry = [_NONE] * k
@@ -148,6 +149,9 @@ class RelayBank:
         self._previous = self.now if self.now > start else start
         stepped = self._step is not None and self.now + self._step == t
         self.now = t
+        if t <= self._high:  # a sync back in time: every arrival up to t is in already
+            return
+        self._high = t
         while t >= self._chunk.end_s:
             self._take_in(math.inf)
             self._retire()

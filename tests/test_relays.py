@@ -158,49 +158,75 @@ def test_banks_of_one_plan_share_its_lists_and_give_a_fresh_plans_numbers():
         assert _state(later) == _state(fresh)
 
 
-@settings(max_examples=30, deadline=None)
-@given(world=st.integers(0, 2**31 - 1), step=st.floats(2.0, 200.0), jumps=st.lists(st.floats(0.1, 3600.0), max_size=6),
-       budget=st.integers(0, 400_000), small_blocks=st.booleans())
-def test_stepped_intake_equals_the_unstepped_bank(world, step, jumps, budget, small_blocks):
-    """Syncs a step apart (the model's slots) read the table made ahead; jumps off the steps (a
-    recharge) and chunk ends take the other paths: the state is that of a bank without a step."""
+def _stepped_and_plain(world: int, step: float, small_blocks: bool) -> tuple[RelayBank, RelayBank, float]:
+    """A bank with a step and one without, on the same plan; every world's banks get the step,
+    whatever its K, and small blocks cut the traffic into many chunks."""
     saved = traffic_blocks.BLOCK_DRAWS, relays.STEPPED_MAX_RELAYS
-    traffic_blocks.BLOCK_DRAWS = 3_000 if small_blocks else saved[0]  # many chunks
-    relays.STEPPED_MAX_RELAYS = 10**6  # every world, whatever its K
+    traffic_blocks.BLOCK_DRAWS = 3_000 if small_blocks else saved[0]
+    relays.STEPPED_MAX_RELAYS = 10**6
     try:
-        scenario = random_world(np.random.default_rng(world), horizon_s=6 * 3600.0)
-        plan = build_traffic(scenario)
-        stepped, plain = RelayBank(plan, step_s=step), RelayBank(plan)
+        plan = build_traffic(random_world(np.random.default_rng(world), horizon_s=6 * 3600.0))
+        return RelayBank(plan, step_s=step), RelayBank(plan), plan.horizon_s
     finally:
         traffic_blocks.BLOCK_DRAWS, relays.STEPPED_MAX_RELAYS = saved
-    jump_at = {int(j * 7) % 300: j for j in jumps}
-    t, i = 0.0, 0
-    while i < 2000:
-        t = t + jump_at[i] if i in jump_at else t + step
-        if t > plan.horizon_s:
+
+
+@settings(max_examples=30, deadline=None)
+@given(world=st.integers(0, 2**31 - 1), step=st.floats(2.0, 200.0), budget=st.integers(0, 400_000),
+       small_blocks=st.booleans(),
+       moves=st.lists(st.tuples(st.integers(0, 199), st.sampled_from(["jump", "back", "table"]), st.floats(0.1, 3600.0)),
+                      max_size=12))
+def test_stepped_intake_equals_the_unstepped_bank(world, step, budget, small_blocks, moves):
+    """Syncs a step apart (the model's slots) read the table made ahead. Between them: jumps off
+    the steps (a recharge), syncs back in time (nothing to take in) and jumps that land on a
+    later time of the table; chunk ends on the way. After every sync and collection the state is
+    that of a bank without a step."""
+    stepped, plain, horizon = _stepped_and_plain(world, step, small_blocks)
+    special = {i: (kind, dt) for i, kind, dt in moves}
+    t, table_syncs = 0.0, 0
+    for i in range(600):
+        kind, dt = special.get(i, ("step", 0.0))
+        if kind == "step":
+            t += step
+        elif kind == "jump":
+            t += dt
+        elif kind == "back":
+            t = max(0.0, t - dt)
+        else:  # a later time of the table, skipping some steps
+            t += step
+            t += step
+        if t > horizon:
             break
+        before = _state(plain)
         for bank in (stepped, plain):
             bank.sync(t)
+        table_syncs += stepped._cursor is None  # the table was read (other paths set the cursor)
+        assert _state(stepped) == _state(plain)
+        if kind == "back":  # every arrival up to t was in already
+            assert _state(plain) == before
+        for bank in (stepped, plain):
             bank.collect(i % bank.count, budget, t)
-        i += 1
-    assert stepped._step_times, "the table never ran"
-    assert _state(stepped) == _state(plain)
+        assert _state(stepped) == _state(plain)
+    assert table_syncs > 0
     assert stepped.received_packets().tolist() == plain.received_packets().tolist()
+    assert stepped.received_node_energy_j() == plain.received_node_energy_j()
 
 
 def test_the_stepped_intake_drops_as_the_unstepped_bank_on_filling_buffers():
-    drops = 0
+    drops = table_syncs = 0
     for world in range(12):
-        scenario = random_world(np.random.default_rng(world), horizon_s=6 * 3600.0)
-        plan = build_traffic(scenario)
-        stepped, plain = RelayBank(plan, step_s=60.0), RelayBank(plan)
+        stepped, plain, _ = _stepped_and_plain(world, 60.0, small_blocks=world % 2 == 1)
         t = 0.0
         for i in range(300):
             t += 60.0
+            before = sum(stepped.dropped_count)
             for bank in (stepped, plain):
                 bank.sync(t)
-                if i % 5 == 0:
+            if stepped._cursor is None:  # read from the table
+                table_syncs += 1
+                drops += sum(stepped.dropped_count) - before
+            if i % 5 == 0:
+                for bank in (stepped, plain):
                     bank.collect(i % bank.count, 50_000, t)
-        assert _state(stepped) == _state(plain)
-        drops += sum(stepped.dropped_count) if stepped._step_times else 0
-    assert drops > 0
+            assert _state(stepped) == _state(plain)
+    assert table_syncs > 1000 and drops > 0
