@@ -231,7 +231,8 @@ class RelayBank:
         if end - start > BULK_SYNC:
             self._sync_bulk(t, end)
             return
-        if self._arrival_time is None and not self._lists_pay(t):  # a heavy chunk: stay vectorised
+        # a heavy chunk, or a stepped bank (its light syncs are rare: the lists would not pay): stay vectorised
+        if self._arrival_time is None and (self._step is not None or not self._lists_pay(t)):
             self._sync_bulk(t, end)
             return
         if self._arrival_time is None:  # each arrival's index + 1 is its relay's next_idx once taken in
