@@ -90,7 +90,6 @@ class RelayBank:
         self.next_idx = self.seg_start.tolist()  # first arrival of each relay not yet taken in
         self.head_idx = self.seg_start.tolist()  # oldest packet of this chunk possibly still buffered
         self._maybe_dropped = [False] * k  # a dropped packet may lie between head and next arrival
-        self._sorted_times = chunk.sorted_time
         # the chunk in time order as lists: made when needed, or already made for another bank
         self._arrival_time: list[float] | None = None
         self._arrival_relay: list[int] | None = None
@@ -209,7 +208,10 @@ class RelayBank:
                 nxt[r] = last
 
     def _lists_pay(self, t: float) -> bool:
-        """Would syncs as far apart as this one, over the rest of the chunk, repay making the lists?"""
+        """Would syncs as far apart as this one, over the rest of the chunk, repay making the lists?
+        Never for a stepped bank: its syncs read the table, the few others are not worth the lists."""
+        if self._step is not None:
+            return False
         gap = t - self._previous
         left = min(self._chunk.end_s, self._horizon) - self._previous
         return gap <= 0 or left / gap * LIST_COST_SYNCS >= len(self.times) - self._taken()
@@ -225,14 +227,13 @@ class RelayBank:
         if self._arrival_time is not None:
             end = bisect_right(self._arrival_time, t, start)
         else:
-            end = int(np.searchsorted(self._sorted_times, t, side="right"))
+            end = int(np.searchsorted(self._chunk.sorted_time, t, side="right"))  # sorted once per chunk, when first needed
         if end == start:
             return
         if end - start > BULK_SYNC:
             self._sync_bulk(t, end)
             return
-        # a heavy chunk, or a stepped bank (its light syncs are rare: the lists would not pay): stay vectorised
-        if self._arrival_time is None and (self._step is not None or not self._lists_pay(t)):
+        if self._arrival_time is None and not self._lists_pay(t):  # a heavy chunk: stay vectorised
             self._sync_bulk(t, end)
             return
         if self._arrival_time is None:  # each arrival's index + 1 is its relay's next_idx once taken in
