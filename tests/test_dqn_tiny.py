@@ -119,9 +119,11 @@ def test_training_episodes_are_windows_and_evaluation_the_whole_horizon(tmp_path
                    eval_scenarios=["scenarios/paper.yaml"], eval_seeds=[1])
     t = Trainer(spec, DQNConfig(hidden=(8,), envs=6, learning_starts=10**6), tmp_path, ["test"])
     t._start_all()
-    spans = [(s.env.sim.start_s, s.env.sim.stop_s, s.env.sim.scenario.horizon_s) for s in t.slots]
-    assert all(stop - start == 3600.0 for start, stop, _ in spans)
-    assert len({start for start, _, _ in spans}) > 1
+    spans = [(s.env.sim.start_s, s.env.sim.stop_s, s.env.sim.scenario.horizon_s, s.env.sim.scenario.slot_s) for s in t.slots]
+    # an hour, or (an end window) to the horizon itself, at most a slot more
+    assert all(stop - start == 3600.0 or (stop == horizon and 3600.0 <= stop - start < 3600.0 + slot)
+               for start, stop, horizon, slot in spans)
+    assert len({span[0] for span in spans}) > 1
     env = make_env(spec, "scenarios/paper.yaml", window_s=spec.eval_window_s)
     env.reset(seed=0)
     assert (env.sim.start_s, env.sim.stop_s) == (0.0, env.sim.scenario.horizon_s)

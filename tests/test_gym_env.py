@@ -64,6 +64,29 @@ def test_windows_start_at_random_times_and_end_truncated():
     assert len(starts) == 5 and all(s % 10 == 0 for s in starts)
 
 
+@pytest.mark.parametrize("env_cls", ["moves", "targets"])
+def test_a_window_at_the_end_runs_to_the_horizon_and_pays_for_what_is_left(env_cls):
+    """Random worlds whose slot does not divide the window: an end window still ends at the
+    horizon itself, terminated, its last reward net of the bits left in the buffers."""
+    from planners.dqn.target_env import TargetEnv
+
+    cls = CollectorSimEnv if env_cls == "moves" else TargetEnv
+    env = cls(window_s=3600.0, end_window_p=1.0, reward="efficiency")
+    odd = 0
+    for seed in range(6):
+        env.reset(seed=seed)
+        s = env.sim.scenario
+        odd += (s.horizon_s - 3600.0) % s.slot_s > 1e-6
+        while True:
+            _, reward, term, trunc, _ = env.step(int(np.flatnonzero(env.mask)[0]))
+            if term or trunc:
+                break
+        assert term and not trunc and env.sim.stop_s == s.horizon_s
+        left = env.sim.bank.buffered_total_bits / env._cap_ref
+        assert reward <= env.sim.last_bits / env._cap_ref - left + 1e-9
+    assert odd > 0  # some worlds' windows would have stopped short of the horizon
+
+
 def move_safe(env):
     mask = env.mask
     return MOVE_ORDER[int(np.flatnonzero(mask)[0])]

@@ -182,6 +182,8 @@ class CollectorSimEnv(gym.Env):
             start = latest if self.np_random.uniform() < self.end_window_p else float(self.np_random.uniform(0, latest))
             start = float(np.floor(start / s.slot_s) * s.slot_s)
             stop = start + window
+            if stop + s.slot_s > s.horizon_s:  # no slot fits after it: the window ends at the horizon, where
+                stop = s.horizon_s  # leftovers count (the floor above would stop it short, a truncation)
         self.sim = Simulation(s, None, plan=plan, start_s=start, stop_s=stop, record=False)
         self.obs = self.sim.begin()
         self._cap_ref = float(self.sim.bank.capacity_bits.mean())
