@@ -124,6 +124,7 @@ def test_training_episodes_are_windows_and_evaluation_the_whole_horizon(tmp_path
     assert all(stop - start == 3600.0 or (stop == horizon and 3600.0 <= stop - start < 3600.0 + slot)
                for start, stop, horizon, slot in spans)
     assert len({span[0] for span in spans}) > 1
+    assert any(stop == horizon and stop - start > 3600.0 for start, stop, horizon, _ in spans)  # an end window reaches the horizon
     env = make_env(spec, "scenarios/paper.yaml", window_s=spec.eval_window_s)
     env.reset(seed=0)
     assert (env.sim.start_s, env.sim.stop_s) == (0.0, env.sim.scenario.horizon_s)

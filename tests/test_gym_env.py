@@ -66,9 +66,9 @@ def test_windows_start_at_random_times_and_end_truncated():
 
 @pytest.mark.parametrize("env_cls", ["moves", "targets"])
 def test_a_window_at_the_end_runs_to_the_horizon_and_pays_for_what_is_left(env_cls):
-    """Random worlds whose slot does not divide the window: an end window still ends at the
-    horizon itself, terminated, its last reward net of the bits left in the buffers (its other
-    terms, energy and drops, only lower it)."""
+    """Random worlds whose slot does not divide the time from the window's start to the horizon:
+    an end window still ends at the horizon itself, terminated, its last reward net of the bits
+    left in the buffers (its other terms, energy and drops, only lower it)."""
     from planners.dqn.target_env import TargetEnv
 
     cls = CollectorSimEnv if env_cls == "moves" else TargetEnv
@@ -83,7 +83,7 @@ def test_a_window_at_the_end_runs_to_the_horizon_and_pays_for_what_is_left(env_c
             _, reward, term, trunc, _ = env.step(int(np.flatnonzero(env.mask)[0]))
             if term or trunc:
                 break
-        assert term and not trunc and env.sim.stop_s == s.horizon_s
+        assert term and not trunc and not env.sim.depleted and env.sim.stop_s == s.horizon_s
         got = (int(env.sim.bank.collected_bits.sum()) - before) / env._cap_ref  # this last step's data
         left = env.sim.bank.buffered_total_bits / env._cap_ref
         assert left > 0 and reward <= got - left + 1e-9

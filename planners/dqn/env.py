@@ -8,7 +8,9 @@ a safe spot reachable with the energy left.
 The world is chosen at ``reset(seed, options)``: ``options["scenario"]`` (a path or a Scenario),
 else the env's own scenario, else a random training world. With ``window_s`` an episode covers a
 window of the horizon starting at a random time (the node starts charged at its start cell) and
-ends ``truncated`` when the window closes; without it, the whole horizon is run (evaluation).
+ends ``truncated`` when the window closes; a window that would close less than a slot before the
+horizon runs to the horizon (up to a slot longer) and ends ``terminated``. Without ``window_s`` the
+whole horizon is run (evaluation).
 
 ``encoding`` names the observation encoding (``planners.dqn.encodings``: ``moves-v1``, or
 ``moves-plans-v1`` with lookahead's move and target in it).
