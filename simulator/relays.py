@@ -230,10 +230,7 @@ class RelayBank:
             end = int(np.searchsorted(self._chunk.sorted_time, t, side="right"))  # sorted once per chunk, when first needed
         if end == start:
             return
-        if end - start > BULK_SYNC:
-            self._sync_bulk(t, end)
-            return
-        if self._arrival_time is None and not self._lists_pay(t):  # a heavy chunk: stay vectorised
+        if end - start > BULK_SYNC or (self._arrival_time is None and not self._lists_pay(t)):  # many, or a heavy chunk
             self._sync_bulk(t, end)
             return
         if self._arrival_time is None:  # each arrival's index + 1 is its relay's next_idx once taken in
