@@ -17,6 +17,10 @@ from tests.support import invoke
     (["--hover", "sometimes"], "--hover"),
     (["-p", "dqn-target", "--expert-margin", "1"], "--expert-margin"),  # needs the plans encoding
     (["-p", "dqn-map", "--expert-margin", "1"], "--expert-margin"),
+    (["--bootstrap", "best"], "--bootstrap"),
+    (["--behaviour", "lookahead"], "--behaviour"),
+    (["-p", "dqn-target", "--bootstrap", "expert"], "--bootstrap expert"),  # needs the plans encoding
+    (["-p", "dqn-target", "--encoding", "plans-v2", "--deviate-margin", "-1"], "--deviate-margin"),
 ])
 def test_bad_training_options_are_refused(tmp_path, args, message):
     result = invoke("train", "--steps", "10", "--out", tmp_path / "run", *args)
@@ -47,3 +51,13 @@ def test_an_expert_margin_run_records_its_weight_and_margin(tmp_path):
                       "--eps-start", "0.2")
     assert meta["encoding_version"] == "plans-v2"
     assert (meta["config"]["expert_margin"], meta["config"]["margin"], meta["config"]["eps_start"]) == (0.5, 0.3, 0.2)
+
+
+def test_an_expert_bootstrap_run_records_it_and_its_models_act_with_the_margin(tmp_path):
+    meta = _short_run(tmp_path, 120, "--encoding", "plans-v2", "--bootstrap", "expert", "--behaviour", "expert",
+                      "--deviate-margin", "0.4", "--n-step", "1")
+    cfg = meta["config"]
+    assert (cfg["bootstrap"], cfg["behaviour"], cfg["deviate_margin"], cfg["n_step"]) == ("expert", "expert", 0.4, 1)
+    from planners.dqn.planner import DQNTargetPlanner
+
+    assert DQNTargetPlanner(model=tmp_path / "run" / "model").deviate_margin == 0.4

@@ -7,6 +7,7 @@ is the n-step (or macro) return and discount gamma^n, 0 at a terminal:
 
     T = R + discount * Q(s', a*; theta'),  a* = argmax over open a of Q(s', a; theta)  (double DQN)
                                             a* = argmax over open a of Q(s', a; theta') (plain DQN)
+                                            a* = the expert's action in s'  (``bootstrap="expert"``)
     loss = mean Huber(Q(s, a; theta) - T),  theta <- Adam(clip(grad loss))
 
 With ``expert_margin`` lambda_E > 0 the loss gains DQfD's large-margin term (Hester et al. 2018,
@@ -18,6 +19,14 @@ a_E in s (the env labels every state it visits, so that is all of them, not a de
 
 so the greedy policy starts as the expert's and leaves it only where the TD error says another
 action is worth more than the margin.
+
+With ``bootstrap="expert"`` the target takes the expert's (lookahead's) action in s' where the
+transition carries it, so Q estimates Q^E(s, a): take a, then follow the expert. That is policy
+evaluation, off-policy but with no importance weights for one-step returns (the expert is
+deterministic), and with no max in the target it has none of Q-learning's overestimation. Acting
+greedily on Q^E is one step of policy improvement over the expert (Bertsekas's rollout, learned):
+it is at least as good as the expert where Q^E is right, and ``deviate_margin`` (the planners)
+keeps the expert's action unless another one's Q^E is clearly above it.
 
 Q(s', .; theta') is the same for a transition until theta' is next copied, so it is kept in the
 replay memory's cache (``ReplayMemory.target_q``) and only the transitions not computed under the
@@ -91,14 +100,21 @@ class DQNAgent:
         self.updates = 0
         self.batch = Minibatch(obs_dim, n_actions, cfg.batch)
 
-    def greedy(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        return self.policy.greedy_actions(obs, mask)
+    def greedy(self, obs: np.ndarray, mask: np.ndarray, expert: np.ndarray | None = None) -> np.ndarray:
+        """The greedy actions; with ``expert`` given, as the planners act (``deviate_margin``)."""
+        return self.policy.greedy_actions(obs, mask, expert, self.cfg.deviate_margin)
 
-    def act(self, obs: np.ndarray, mask: np.ndarray, eps: float, rng: np.random.Generator) -> np.ndarray:
-        """epsilon-greedy over the open actions of each row (a batch of envs, one forward pass)."""
+    def act(self, obs: np.ndarray, mask: np.ndarray, eps: float, rng: np.random.Generator,
+            base: np.ndarray | None = None) -> np.ndarray:
+        """epsilon-greedy over the open actions of each row (a batch of envs, one forward pass);
+        ``base``: the actions to take when not exploring (e.g. the expert's; -1 where there is none:
+        the greedy one), instead of the greedy ones."""
         explore = rng.uniform(size=len(obs)) < eps
-        # The forward pass is skipped when every env explores.
-        actions = np.zeros(len(obs), dtype=np.int64) if explore.all() else self.greedy(obs, mask)
+        given = base is not None and bool((base >= 0).all())
+        # The forward pass is skipped when every env explores or every action is given.
+        actions = np.zeros(len(obs), dtype=np.int64) if explore.all() or given else self.greedy(obs, mask)
+        if base is not None:
+            actions = np.where(base >= 0, base, actions)
         if explore.any():  # a uniformly drawn open action: the k-th open one, k uniform below their count
             open_count = mask.sum(axis=1)
             k = np.minimum((rng.uniform(size=len(obs)) * open_count).astype(np.int64), open_count - 1)
@@ -115,9 +131,9 @@ class DQNAgent:
         cached = self.cached_target_q(memory, idx, b) if self.cfg.threads == 1 else None
         return self.learn(b, cached)
 
-    def update(self, obs, action, ret, discount, next_obs, next_mask, expert=-1) -> float:
+    def update(self, obs, action, ret, discount, next_obs, next_mask, expert=-1, next_expert=-1) -> float:
         """One gradient update on a minibatch given as NumPy arrays; returns the loss."""
-        return self.learn(self.batch.fill(obs, action, ret, discount, next_obs, next_mask, expert))
+        return self.learn(self.batch.fill(obs, action, ret, discount, next_obs, next_mask, expert, next_expert))
 
     def cached_target_q(self, memory: ReplayMemory, idx: np.ndarray, b: Minibatch) -> np.ndarray:
         """Q(s', .; theta') of the transitions ``idx`` (gathered in ``b``), computing only the rows
@@ -137,17 +153,27 @@ class DQNAgent:
         return memory.target_q[idx]
 
     def td_target(self, b: Minibatch, q_next_target: np.ndarray | None = None) -> torch.Tensor:
-        """T = R + discount * Q(s', a*; theta'), a* the best open action by theta (double) or theta'
-        (``q_next_target``: Q(s', .; theta') already known)."""
+        """T = R + discount * Q(s', a*; theta'), a* the best open action by theta (double) or theta',
+        or the expert's where known (``bootstrap="expert"``) (``q_next_target``: Q(s', .; theta')
+        already known)."""
+        v = b.views
+        by_expert = self.cfg.bootstrap == "expert"
+        given = v["next_expert"] if by_expert else None
+        if given is not None:
+            given = np.where((given >= 0) & v["next_mask"][b.rows, given.clip(min=0)], given, -1)
         with torch.inference_mode():
             if q_next_target is None:
                 q_next_target = self.target(b.s_next).numpy()
-            chooser = self.policy(b.s_next).numpy() if self.cfg.double else q_next_target
+            if given is not None and (given >= 0).all():
+                chooser = None  # every bootstrap action is the expert's: no argmax needed
+            else:
+                chooser = self.policy(b.s_next).numpy() if self.cfg.double else q_next_target
         # The rest is a handful of elementwise operations on G x actions numbers, done in NumPy on
         # the same memory: cheaper than as torch operations, each of which costs its dispatch.
         # (A next state always has an open action; at a terminal the discount is 0 anyway.)
-        v = b.views
-        best = np.where(v["next_mask"], chooser, -np.inf).argmax(axis=1)
+        best = given if chooser is None else np.where(v["next_mask"], chooser, -np.inf).argmax(axis=1)
+        if chooser is not None and given is not None:
+            best = np.where(given >= 0, given, best)
         return torch.from_numpy(v["ret"] + v["discount"] * q_next_target[b.rows, best])[:, None]  # (G, 1)
 
     def learn(self, b: Minibatch, q_next_target: np.ndarray | None = None) -> float:

@@ -17,6 +17,10 @@ def default_reward(kind: str) -> str:
     return "paper" if kind == "moves" else "efficiency"
 
 
+BOOTSTRAPS = ("max", "expert")
+BEHAVIOURS = ("greedy", "expert")
+
+
 @dataclass
 class DQNConfig:
     """Every learner default, read by ``collector-sim train``; the values the shipped models used."""
@@ -39,9 +43,29 @@ class DQNConfig:
     eps_expt: float = 0.02  # below this the policy stops exploring (epsilon becomes 0)
     expert_margin: float = 0.0  # lambda_E: weight of the large-margin loss towards lookahead's pick (plans encoding); 0: none
     margin: float = 0.8  # l(a_E, a): how far every other action's Q must stay below the expert's
+    # "max": bootstrap on the best next action (Q-learning); "expert": on lookahead's next action, so
+    # Q evaluates the expert's policy (no max, no overestimation) and acting on it improves on the expert
+    bootstrap: str = "max"
+    behaviour: str = "greedy"  # training actions: "greedy" on Q, or "expert" (lookahead's action); epsilon explores around either
+    # acting: leave lookahead's action only for one whose Q is more than this above it; None: the plain argmax
+    deviate_margin: float | None = None
     envs: int = 4
     threads: int = 1
     extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.bootstrap not in BOOTSTRAPS:
+            raise ValueError(f"bootstrap: must be one of {BOOTSTRAPS}, got {self.bootstrap!r}")
+        if self.behaviour not in BEHAVIOURS:
+            raise ValueError(f"behaviour: must be one of {BEHAVIOURS}, got {self.behaviour!r}")
+        if self.deviate_margin is not None and not 0 <= self.deviate_margin <= 100:
+            raise ValueError(f"deviate_margin: must be in [0, 100] or null, got {self.deviate_margin}")
+
+    @property
+    def labelled(self) -> bool:
+        """Does this run need lookahead's action in every state (the margin loss, or an expert
+        bootstrap or behaviour)?"""
+        return self.expert_margin > 0 or self.bootstrap == "expert" or self.behaviour == "expert"
 
     def to_json(self) -> dict:
         d = asdict(self)

@@ -123,6 +123,10 @@ class CollectorSimEnv(gym.Env):
     def encode(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         return self._encoding.encode(obs)
 
+    def encoding_expert(self, features: np.ndarray) -> np.ndarray | None:
+        """Lookahead's action per row of features, where the encoding carries it (else None)."""
+        return None if self._encoding.expert is None else self._encoding.expert(features)
+
     def expert_action(self, obs: Observation, features: np.ndarray, mask: np.ndarray) -> int:
         """Lookahead's action in ``obs`` (-1 if the mask closes it): read back from the features where
         the encoding carries it (``Encoding.expert``), else lookahead's move, decided here."""

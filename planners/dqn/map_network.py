@@ -9,12 +9,11 @@ public torch modules; ``greedy_actions`` is the masked argmax every user of the 
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from torch import nn
 
 from planners.dqn.map_encoding import GLOBAL, GLOBAL_SIZE, LOCAL, LOCAL_SIZE, N_CHANNELS, N_SCALARS
-from planners.dqn.q_layers import add_q_layers
+from planners.dqn.q_layers import add_q_layers, greedy_actions
 
 CONV = (8, 16)  # channels of the two convolutions of each view
 
@@ -51,8 +50,4 @@ class MapQNetwork(nn.Module):
             return self.value(z) + a - a.mean(dim=1, keepdim=True)
         return self.head(z)
 
-    def greedy_actions(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """The masked argmax of Q over rows (NumPy in and out, no gradient); ties go to the first."""
-        with torch.inference_mode():
-            q = self(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))).numpy()
-        return np.where(mask, q, -np.inf).argmax(axis=1)
+    greedy_actions = greedy_actions  # the masked argmax over this network's Q, as QNetwork's

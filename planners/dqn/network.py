@@ -9,11 +9,10 @@ through ``greedy_actions``, which calls it. The layers are called as the ``addmm
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from torch import nn
 
-from planners.dqn.q_layers import add_q_layers
+from planners.dqn.q_layers import add_q_layers, greedy_actions
 
 
 class QNetwork(nn.Module):
@@ -31,12 +30,7 @@ class QNetwork(nn.Module):
             return _linear(x, self.value) + a - a.mean(dim=1, keepdim=True)
         return _linear(x, self.head)
 
-    def greedy_actions(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """The masked argmax of Q over rows of observations (NumPy in and out, no gradient);
-        ties go to the first best action, as in ``masked_argmax``."""
-        with torch.inference_mode():
-            q = self(torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))).numpy()
-        return np.where(mask, q, -np.inf).argmax(axis=1)
+    greedy_actions = greedy_actions  # the masked argmax (q_layers), shared with the map network
 
 
 def _linear(x: torch.Tensor, layer: nn.Linear) -> torch.Tensor:

@@ -54,6 +54,10 @@ class _Learned(Planner):
         self.model_path = self.model_stem(model)
         self.net, self.meta = load_network(self.model_path, self.kind)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
+        margin = self.meta.get("config", {}).get("deviate_margin")
+        if margin is not None and (not isinstance(margin, (int, float)) or not 0 <= margin <= 100):
+            raise CheckpointError(f"{self.model_path}.json: config.deviate_margin must be a number in [0, 100] or null")
+        self.deviate_margin = None if margin is None else float(margin)
 
     @property
     def costly(self) -> bool:
@@ -62,8 +66,13 @@ class _Learned(Planner):
 
     def _best(self, features: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """The best open action per row: the network's own masked argmax (``QNetwork.greedy_actions``,
-        the forward pass training uses), so in-process and served decisions are the trained ones."""
-        return self.net.greedy_actions(features, mask)
+        the forward pass training uses), so in-process and served decisions are the trained ones;
+        with the model's ``deviate_margin``, lookahead's action (read from the features) unless
+        another is more than that margin better."""
+        expert = None
+        if self.deviate_margin is not None and self.encoding.expert is not None:
+            expert = self.encoding.expert(features)
+        return self.net.greedy_actions(features, mask, expert, self.deviate_margin)
 
 
 class DQNPlanner(SeededPlanner, _Learned):

@@ -7,7 +7,8 @@ plus G - 1 drawn uniformly from the memory.
 
 A transition stores the state, the action, the (n-step or macro) return, the discount to apply
 to the bootstrap (gamma ** steps, 0 at a terminal), the next state and its action mask, and the
-expert's action in the state (-1: none; the margin loss of ``planners.dqn.agent`` reads it).
+expert's action in the state and in the next state (-1: none; the margin loss and the expert
+bootstrap of ``planners.dqn.agent`` read them).
 
 Beside each transition the memory keeps a cache for the learner: Q(s', .; theta') and the key of
 the target network that computed it (``target_key``, -1: none). The target network changes only
@@ -20,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-FIELDS = ("obs", "action", "ret", "discount", "next_obs", "next_mask", "expert")
+FIELDS = ("obs", "action", "ret", "discount", "next_obs", "next_mask", "expert", "next_expert")
 
 
 class ReplayMemory:
@@ -36,6 +37,7 @@ class ReplayMemory:
         self.discount = np.zeros(capacity, dtype=np.float32)
         self.next_mask = np.zeros((capacity, n_actions), dtype=bool)
         self.expert = np.full(capacity, -1, dtype=np.int64)
+        self.next_expert = np.full(capacity, -1, dtype=np.int64)
         self.target_q = np.zeros((capacity, n_actions), dtype=np.float32)
         self.target_key = np.full(capacity, -1, dtype=np.int64)
         self.size = 0
@@ -45,7 +47,7 @@ class ReplayMemory:
     def __len__(self) -> int:
         return self.size
 
-    def add(self, obs, action, ret, discount, next_obs, next_mask, expert: int = -1) -> int:
+    def add(self, obs, action, ret, discount, next_obs, next_mask, expert: int = -1, next_expert: int = -1) -> int:
         if self.size < self.capacity:
             i = self.size
             self.size += 1
@@ -58,6 +60,7 @@ class ReplayMemory:
         self.next_obs[i] = next_obs
         self.next_mask[i] = next_mask
         self.expert[i] = expert
+        self.next_expert[i] = next_expert
         self.target_key[i] = -1
         self.newest = i
         self.added += 1
@@ -89,7 +92,8 @@ class ReplayMemory:
         if size > self.capacity:
             raise ValueError(f"replay memory holds {size} transitions, capacity is {self.capacity}")
         arrays = dict(arrays)
-        arrays.setdefault("expert", np.full(size, -1, dtype=np.int64))  # a checkpoint from before labels
+        for f in ("expert", "next_expert"):  # a checkpoint from before labels
+            arrays.setdefault(f, np.full(size, -1, dtype=np.int64))
         for f in FIELDS:
             a = arrays[f]
             if a.shape[1:] != getattr(self, f).shape[1:] or len(a) != size:
@@ -122,14 +126,16 @@ class Minibatch:
         self.discount = torch.zeros(g)
         self.next_mask = torch.zeros(g, self.n_actions, dtype=torch.bool)
         self.expert = torch.full((g,), -1, dtype=torch.int64)
+        self.next_expert = torch.full((g,), -1, dtype=torch.int64)
         self.rows = np.arange(g)
         self.views = {"obs": self.s.numpy(), "action": self.action.numpy(), "ret": self.ret.numpy(),
                       "discount": self.discount.numpy(), "next_obs": self.s_next.numpy(),
-                      "next_mask": self.next_mask.numpy(), "expert": self.expert.numpy()}
+                      "next_mask": self.next_mask.numpy(), "expert": self.expert.numpy(),
+                      "next_expert": self.next_expert.numpy()}
 
-    def fill(self, obs, action, ret, discount, next_obs, next_mask, expert=-1) -> Minibatch:
+    def fill(self, obs, action, ret, discount, next_obs, next_mask, expert=-1, next_expert=-1) -> Minibatch:
         """Copy a minibatch given as arrays (one per field, same order as ``FIELDS``)."""
         self.resize(len(obs))
-        for f, a in zip(FIELDS, (obs, action, ret, discount, next_obs, next_mask, expert)):
+        for f, a in zip(FIELDS, (obs, action, ret, discount, next_obs, next_mask, expert, next_expert)):
             self.views[f][...] = a
         return self

@@ -3,7 +3,8 @@
 Several envs are stepped together: one batched forward pass picks all their actions. Transitions
 go through an n-step accumulator into the replay memory; every ``train_every`` env steps one
 minibatch of G (with the newest transition, CER) updates theta; theta' is copied every U updates.
-epsilon decays per finished episode and drops to 0 below eps_expt.
+epsilon decays per finished episode and drops to 0 below eps_expt. The actions not drawn at random
+are the greedy ones, or lookahead's (``behaviour="expert"``).
 
 Exact resume (``planners.dqn.checkpoint.save_run`` / ``restore_run``): a checkpoint holds the
 networks, Adam, the replay memory, every random generator, and for each env the seed and options
@@ -105,7 +106,7 @@ class Trainer:
         self.spec, self.cfg, self.out, self.command = spec, cfg, out, command
         out.mkdir(parents=True, exist_ok=True)
         self.on_progress = on_progress
-        labels = cfg.expert_margin > 0
+        labels = cfg.labelled
         probe = make_env(spec, self._train_scenario(0), window_s=spec.window_s, expert=labels)
         self.obs_dim, self.n_actions = probe.observation_space.shape[0], probe.action_space.n
         self.agent = DQNAgent(cfg, self.obs_dim, self.n_actions, seed=spec.seed, kind=spec.kind)
@@ -157,7 +158,7 @@ class Trainer:
                 disc *= g
             obs, action, _, _, expert = s.queue[0]
             discount = 0.0 if done_terminal else disc
-            self.memory.add(obs, action, ret, discount, s.features, s.mask, expert)
+            self.memory.add(obs, action, ret, discount, s.features, s.mask, expert, s.expert)
             s.queue.popleft()
 
     def _env_step(self, s: EnvSlot, action: int) -> None:
@@ -197,7 +198,8 @@ class Trainer:
             eps = epsilon(cfg, self.episodes)
             feats = np.stack([s.features for s in self.slots])
             masks = np.stack([s.mask for s in self.slots])
-            actions = self.agent.act(feats, masks, eps, self.rng)
+            base = np.array([s.expert for s in self.slots]) if cfg.behaviour == "expert" else None
+            actions = self.agent.act(feats, masks, eps, self.rng, base)
             for s, a in zip(self.slots, actions):
                 self._env_step(s, int(a))
                 self.step += 1
@@ -307,8 +309,10 @@ class Trainer:
 def run_greedy_episode(agent: DQNAgent, env, seed: int) -> dict:
     features, info = env.reset(seed=seed, options={"world_seed": seed} if env.scenario is not None else {"world": seed})
     total = 0.0
+    expert_of = env.encoding_expert if agent.cfg.deviate_margin is not None else None
     while True:
-        a = int(agent.greedy(features[None], info["action_mask"].astype(bool)[None])[0])
+        expert = None if expert_of is None else expert_of(features[None])
+        a = int(agent.greedy(features[None], info["action_mask"].astype(bool)[None], expert)[0])
         features, r, term, trunc, info = env.step(a)
         total += r
         if term or trunc:

@@ -10,7 +10,7 @@ from typing import List, Optional
 
 import typer
 
-from planners.dqn.config import DQNConfig, RunSpec, default_reward
+from planners.dqn.config import BEHAVIOURS, BOOTSTRAPS, DQNConfig, RunSpec, default_reward
 from planners.dqn.encoding_plans import PLANS_VERSIONS
 from planners.dqn.encodings import encodings_of
 from simulator.app.console import err_console, fail, scenario_or_exit
@@ -82,6 +82,9 @@ def train(
     eps_expt: float = typer.Option(_CFG.eps_expt, "--eps-expt", min=0.0, max=1.0, help="stop exploring below this epsilon"),
     expert_margin: float = typer.Option(_CFG.expert_margin, "--expert-margin", min=0.0, max=100.0, help="weight of the margin loss towards lookahead's action (DQfD; dqn, or dqn-target with a plans encoding); 0: none"),
     margin: float = typer.Option(_CFG.margin, "--margin", min=0.0, max=100.0, help="the margin loss's margin l(a_E, a)"),
+    bootstrap: str = typer.Option(_CFG.bootstrap, "--bootstrap", help="TD target: max (Q-learning) or expert (lookahead's next action: Q evaluates the expert, acting on it improves on it)"),
+    behaviour: str = typer.Option(_CFG.behaviour, "--behaviour", help="training actions when not exploring: greedy (on Q) or expert (lookahead's)"),
+    deviate_margin: Optional[float] = typer.Option(None, "--deviate-margin", min=0.0, max=100.0, help="acting: keep lookahead's action unless another's Q is more than this above it (default: the plain argmax)"),
     learning_starts: int = typer.Option(_CFG.learning_starts, "--learning-starts", min=0),
     eval_every: int = typer.Option(_RUN.eval_every, "--eval-every", min=1),
     eval_seeds: str = typer.Option(_widths(_RUN.eval_seeds), "--eval-seeds", help="comma-separated evaluation seeds"),
@@ -141,14 +144,21 @@ def train(
                 steps=steps if steps is not None else _RUN.steps, seed=seed, eval_every=eval_every, eval_scenarios=[str(p) for p in scenarios or []],
                 eval_seeds=_seeds(eval_seeds), checkpoint_every=checkpoint_every,
             )
+            if bootstrap not in BOOTSTRAPS:
+                fail(f"--bootstrap: must be one of {', '.join(BOOTSTRAPS)}, got {bootstrap!r}")
+            if behaviour not in BEHAVIOURS:
+                fail(f"--behaviour: must be one of {', '.join(BEHAVIOURS)}, got {behaviour!r}")
             cfg = DQNConfig(hidden=widths, dueling=dueling, double=double, gamma=gamma, lr=lr, batch=batch,
                             memory=memory, target_every=target_every, train_every=train_every,
                             learning_starts=learning_starts, n_step=n_step, eps_start=eps_start, eps_decay=eps_decay,
-                            eps_expt=eps_expt, expert_margin=expert_margin, margin=margin, envs=envs)
-            if expert_margin > 0 and kind == "map-moves":
-                fail("--expert-margin: dqn-map's env has no expert labels; use -p dqn or -p dqn-target")
-            if expert_margin > 0 and kind == "targets" and encoding not in PLANS_VERSIONS:
-                fail("--expert-margin: dqn-target needs --encoding plans-v2 or plans-v1 (lookahead's pick is read from its features)")
+                            eps_expt=eps_expt, expert_margin=expert_margin, margin=margin, envs=envs,
+                            bootstrap=bootstrap, behaviour=behaviour, deviate_margin=deviate_margin)
+            uses = ("--expert-margin" if expert_margin > 0 else "--bootstrap expert" if bootstrap == "expert"
+                    else "--behaviour expert" if behaviour == "expert" else "--deviate-margin" if deviate_margin is not None else None)
+            if uses and kind == "map-moves":
+                fail(f"{uses}: dqn-map's env has no expert labels; use -p dqn or -p dqn-target")
+            if uses and kind == "targets" and encoding not in PLANS_VERSIONS:
+                fail(f"{uses}: dqn-target needs --encoding plans-v2 or plans-v1 (lookahead's pick is read from its features)")
             out.mkdir(parents=True, exist_ok=True)
             trainer = Trainer(spec, cfg, out, command, on_progress=tick)
     except CheckpointError as e:
