@@ -1,4 +1,4 @@
-"""Evaluating lookahead and improving on it (docs/dqn.md, "Improving on lookahead"): the TD target
+"""Evaluating lookahead and acting on it (docs/dqn.md, "Evaluating lookahead, then acting on it"): the TD target
 bootstraps on the expert's next action, training can act as the expert, and acting keeps the
 expert's action unless another one's Q is more than ``deviate_margin`` above it."""
 
@@ -50,6 +50,28 @@ def test_the_td_target_bootstraps_on_the_experts_next_action_where_it_is_known(b
         assert (chosen != double)[next_expert >= 0].any()
 
 
+def test_an_expert_bootstrap_with_every_row_labelled_and_a_closed_label():
+    """Training's usual case (every next state labelled: no argmax is computed) and a label the next
+    state's mask closes (it falls back to the argmax)."""
+    agent = _agent(bootstrap="expert")
+    obs, action, ret, discount, nxt, mask, expert, next_expert = _batch(np.random.default_rng(5))
+    labels = np.array([int(np.flatnonzero(m)[-1]) for m in mask])
+    with torch.no_grad():
+        q_t = agent.target(torch.from_numpy(nxt)).numpy()
+        q_p = agent.policy(torch.from_numpy(nxt)).numpy()
+    rows = np.arange(len(ret))
+    target = agent.td_target(agent.batch.fill(obs, action, ret, discount, nxt, mask, expert, labels)).numpy()[:, 0]
+    assert np.allclose(target, ret + discount * q_t[rows, labels], atol=1e-6)
+    closed = labels.copy()
+    shut = np.array([int(np.flatnonzero(~m)[0]) if (~m).any() else -1 for m in mask])
+    closed[1] = shut[1] if shut[1] >= 0 else closed[1]
+    assert shut[1] >= 0  # the draw closes some action of row 1
+    target = agent.td_target(agent.batch.fill(obs, action, ret, discount, nxt, mask, expert, closed)).numpy()[:, 0]
+    best_open = np.where(mask, q_p, -np.inf).argmax(axis=1)
+    assert target[1] == pytest.approx(ret[1] + discount[1] * q_t[1, best_open[1]], abs=1e-6)
+    assert np.allclose(np.delete(target, 1), np.delete(ret + discount * q_t[rows, labels], 1), atol=1e-6)
+
+
 def test_an_expert_bootstrap_learns_the_experts_value_not_the_best():
     """Two states: in s0 action 0 gives 1 and goes to s1; in s1 the expert takes action 1 (reward 0,
     terminal) though action 0 would give 10. Q(s0, 0) converges to 1 + 0.9 * Q(s1, 1) = 1 under the
@@ -72,7 +94,7 @@ def test_an_expert_bootstrap_learns_the_experts_value_not_the_best():
 
 
 def test_acting_as_the_expert_takes_its_action_unless_exploring():
-    agent = _agent(behaviour="expert")
+    agent = _agent()
     rng = np.random.default_rng(0)
     obs = rng.uniform(size=(64, PLANS_DIM)).astype(np.float32)
     mask = np.ones((64, N_TARGET_ACTIONS), dtype=bool)
@@ -127,9 +149,45 @@ def test_a_model_with_a_large_deviate_margin_acts_as_lookaheads_pick(tmp_path):
         picks += 1
         obs = sim.step(planner.decide(obs).move)
     assert picks == 40
-    meta["config"]["deviate_margin"] = -1
-    (tmp_path / "m.json").write_text(json.dumps(meta))
     from planners.dqn.checkpoint import CheckpointError
 
-    with pytest.raises(CheckpointError, match="deviate_margin"):
-        DQNTargetPlanner(model=tmp_path / "m")
+    for bad in (-1, True, "0.5"):
+        meta["config"]["deviate_margin"] = bad
+        (tmp_path / "m.json").write_text(json.dumps(meta))
+        with pytest.raises(CheckpointError, match="deviate_margin"):
+            DQNTargetPlanner(model=tmp_path / "m")
+
+
+def test_a_deviate_margin_needs_an_encoding_that_carries_lookaheads_action(tmp_path):
+    from planners.dqn.checkpoint import CheckpointError
+    from planners.dqn.planner import MODELS, DQNPlanner
+
+    for suffix in (".safetensors", ".json"):
+        shutil.copy(MODELS / f"moves-v1{suffix}", tmp_path / f"m{suffix}")
+    meta = json.loads((tmp_path / "m.json").read_text())
+    meta.setdefault("config", {})["deviate_margin"] = 0.5
+    (tmp_path / "m.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="deviate_margin needs an encoding"):
+        DQNPlanner(model=tmp_path / "m")
+
+
+def test_a_run_acting_as_the_expert_stores_its_actions_and_the_next_labels(tmp_path):
+    """With epsilon 0, every stored action is the state's expert label, and each transition's
+    next label is the label of the next transition's state (one env, one-step returns)."""
+    from planners.dqn.config import RunSpec
+    from planners.dqn.train import Trainer
+
+    spec = RunSpec(kind="targets", encoding="plans-v2", reward="relative", hover=None, steps=60, seed=3,
+                   eval_every=10**6, checkpoint_every=10**6, window_s=3600.0)
+    cfg = DQNConfig(hidden=(16,), batch=8, envs=1, n_step=1, learning_starts=20, eps_start=0.0,
+                    bootstrap="expert", behaviour="expert")
+    t = Trainer(spec, cfg, tmp_path / "run", ["test"])
+    t.run()
+    m = t.memory
+    n = len(m)
+    labelled = m.expert[:n] >= 0
+    assert labelled.mean() > 0.9 and np.array_equal(m.action[:n][labelled], m.expert[:n][labelled])
+    # where the next transition starts in the state this one ended in (not across a new episode)
+    going_on = (m.next_obs[: n - 1] == m.obs[1:n]).all(axis=1)
+    assert going_on.mean() > 0.8
+    assert np.array_equal(m.next_expert[: n - 1][going_on], m.expert[1:n][going_on])

@@ -21,6 +21,7 @@ from tests.support import invoke
     (["--behaviour", "lookahead"], "--behaviour"),
     (["-p", "dqn-target", "--bootstrap", "expert"], "--bootstrap expert"),  # needs the plans encoding
     (["-p", "dqn-target", "--encoding", "plans-v2", "--deviate-margin", "-1"], "--deviate-margin"),
+    (["-p", "dqn", "--deviate-margin", "0.3"], "--deviate-margin"),  # moves-v1 does not carry lookahead's move
 ])
 def test_bad_training_options_are_refused(tmp_path, args, message):
     result = invoke("train", "--steps", "10", "--out", tmp_path / "run", *args)

@@ -105,14 +105,15 @@ class DQNAgent:
         return self.policy.greedy_actions(obs, mask, expert, self.cfg.deviate_margin)
 
     def act(self, obs: np.ndarray, mask: np.ndarray, eps: float, rng: np.random.Generator,
-            base: np.ndarray | None = None) -> np.ndarray:
+            base: np.ndarray | None = None, expert: np.ndarray | None = None) -> np.ndarray:
         """epsilon-greedy over the open actions of each row (a batch of envs, one forward pass);
         ``base``: the actions to take when not exploring (e.g. the expert's; -1 where there is none:
-        the greedy one), instead of the greedy ones."""
+        the greedy one), instead of the greedy ones; ``expert``: the expert's actions, for the
+        greedy ones to keep by ``deviate_margin`` as the planners do."""
         explore = rng.uniform(size=len(obs)) < eps
         given = base is not None and bool((base >= 0).all())
         # The forward pass is skipped when every env explores or every action is given.
-        actions = np.zeros(len(obs), dtype=np.int64) if explore.all() or given else self.greedy(obs, mask)
+        actions = np.zeros(len(obs), dtype=np.int64) if explore.all() or given else self.greedy(obs, mask, expert)
         if base is not None:
             actions = np.where(base >= 0, base, actions)
         if explore.any():  # a uniformly drawn open action: the k-th open one, k uniform below their count

@@ -58,7 +58,8 @@ class DQNConfig:
             raise ValueError(f"bootstrap: must be one of {BOOTSTRAPS}, got {self.bootstrap!r}")
         if self.behaviour not in BEHAVIOURS:
             raise ValueError(f"behaviour: must be one of {BEHAVIOURS}, got {self.behaviour!r}")
-        if self.deviate_margin is not None and not 0 <= self.deviate_margin <= 100:
+        m = self.deviate_margin
+        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not 0 <= m <= 100):
             raise ValueError(f"deviate_margin: must be in [0, 100] or null, got {self.deviate_margin}")
 
     @property

@@ -55,7 +55,7 @@ class _Learned(Planner):
         self.net, self.meta = load_network(self.model_path, self.kind)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
         margin = self.meta.get("config", {}).get("deviate_margin")
-        if margin is not None and (not isinstance(margin, (int, float)) or not 0 <= margin <= 100):
+        if margin is not None and (isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 <= margin <= 100):
             raise CheckpointError(f"{self.model_path}.json: config.deviate_margin must be a number in [0, 100] or null")
         self.deviate_margin = None if margin is None else float(margin)
 
@@ -64,14 +64,17 @@ class _Learned(Planner):
         """A model whose encoding carries lookahead's choice runs lookahead for every observation."""
         return self.encoding.expert is not None
 
+    def _check_deviate_margin(self) -> None:
+        if self.deviate_margin is not None and self.encoding.expert is None:
+            raise CheckpointError(f"{self.model_path}.json: config.deviate_margin needs an encoding that carries "
+                                  f"lookahead's action, not {self.encoding.version}")
+
     def _best(self, features: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """The best open action per row: the network's own masked argmax (``QNetwork.greedy_actions``,
         the forward pass training uses), so in-process and served decisions are the trained ones;
         with the model's ``deviate_margin``, lookahead's action (read from the features) unless
         another is more than that margin better."""
-        expert = None
-        if self.deviate_margin is not None and self.encoding.expert is not None:
-            expert = self.encoding.expert(features)
+        expert = None if self.deviate_margin is None else self.encoding.expert(features)
         return self.net.greedy_actions(features, mask, expert, self.deviate_margin)
 
 
@@ -100,6 +103,7 @@ class DQNPlanner(SeededPlanner, _Learned):
             raise ValueError(f"epsilon: must be between 0 and 1, got {epsilon}")
         super().__init__(model, threads)
         self.encoding = move_encoding(self.meta["encoding_version"])
+        self._check_deviate_margin()
         if epsilon is None:
             epsilon = DEFAULT_EPSILON.get(self.encoding.version, 0.0)
         self.epsilon, self.seed = float(epsilon), seed
@@ -144,6 +148,7 @@ class DQNTargetPlanner(_Learned):
     def __init__(self, model: str | Path | None = None, threads: int = 1):
         super().__init__(model, threads)
         self.encoding = target_encoding(self.meta["encoding_version"])
+        self._check_deviate_margin()
         self.macro: Macro | None = None
 
     def reset(self, seed: int | None = None) -> None:

@@ -11,6 +11,7 @@ from typing import List, Optional
 import typer
 
 from planners.dqn.config import BEHAVIOURS, BOOTSTRAPS, DQNConfig, RunSpec, default_reward
+from planners.dqn.encoding import MOVES_VERSION
 from planners.dqn.encoding_plans import PLANS_VERSIONS
 from planners.dqn.encodings import encodings_of
 from simulator.app.console import err_console, fail, scenario_or_exit
@@ -159,6 +160,8 @@ def train(
                 fail(f"{uses}: dqn-map's env has no expert labels; use -p dqn or -p dqn-target")
             if uses and kind == "targets" and encoding not in PLANS_VERSIONS:
                 fail(f"{uses}: dqn-target needs --encoding plans-v2 or plans-v1 (lookahead's pick is read from its features)")
+            if deviate_margin is not None and kind == "moves" and readable[encoding or MOVES_VERSION].expert is None:
+                fail("--deviate-margin: dqn needs --encoding moves-plans-v1 (lookahead's move is read from its features)")
             out.mkdir(parents=True, exist_ok=True)
             trainer = Trainer(spec, cfg, out, command, on_progress=tick)
     except CheckpointError as e:
