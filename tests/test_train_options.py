@@ -22,6 +22,8 @@ from tests.support import invoke
     (["-p", "dqn-target", "--bootstrap", "expert"], "--bootstrap expert"),  # needs the plans encoding
     (["-p", "dqn-target", "--encoding", "plans-v2", "--deviate-margin", "-1"], "--deviate-margin"),
     (["-p", "dqn", "--deviate-margin", "0.3"], "--deviate-margin"),  # moves-v1 does not carry lookahead's move
+    (["-p", "dqn-target", "--macro-switch", "1.5"], "--macro-switch"),
+    (["-p", "dqn", "--macro-switch", "0.5"], "--macro-switch"),
 ])
 def test_bad_training_options_are_refused(tmp_path, args, message):
     result = invoke("train", "--steps", "10", "--out", tmp_path / "run", *args)
@@ -62,3 +64,11 @@ def test_an_expert_bootstrap_run_records_it_and_its_models_act_with_the_margin(t
     from planners.dqn.planner import DQNTargetPlanner
 
     assert DQNTargetPlanner(model=tmp_path / "run" / "model").deviate_margin == 0.4
+
+
+def test_a_macro_switch_run_records_it_and_its_model_flies_by_it(tmp_path):
+    meta = _short_run(tmp_path, 80, "--encoding", "plans-v2", "--macro-switch", "0.6")
+    assert meta["run"]["macro_switch"] == 0.6
+    from planners.dqn.planner import DQNTargetPlanner
+
+    assert DQNTargetPlanner(model=tmp_path / "run" / "model").macro_switch == 0.6

@@ -111,10 +111,14 @@ class RunSpec:
     hover: bool | None = True  # random worlds allow hover (True), never (False) or draw it per world (None)
     encoding: str = ""  # the encoding of a targets or moves model (planners.dqn.encodings); "" the kind's own
     price_share: float = 0.5  # the "relative" reward's energy price, a share of lookahead's foreseen bits/J
+    macro_switch: float | None = None  # dqn-target: a relay macro ends once lookahead values it below (1 - this) of its best; None: never
 
     def __post_init__(self) -> None:
         if not self.reward:
             self.reward = default_reward(self.kind)
+        h = self.macro_switch
+        if h is not None and (isinstance(h, bool) or not isinstance(h, (int, float)) or not 0 < h < 1):
+            raise ValueError(f"macro_switch: must be a number in (0, 1) or null, got {h!r}")
 
     def to_json(self) -> dict:
         return dict(self.__dict__)

@@ -7,6 +7,12 @@ and dwells while that relay still holds data (a few slots at most): it hovers, o
 no hover it keeps moving within range (off and back with range 0), as greedy dwells. Every move
 is checked against the safety mask; a masked move turns the macro into a trip home. The env and the planner run the
 very same object, so what was trained is what is served.
+
+With ``switch_below`` h (a model's ``run.macro_switch``; None: never), a relay macro on its way
+ends early, so that the planner decides again, once lookahead values heading for that relay now
+at less than (1 - h) of its best plan (``LookaheadPlanner.plan_values``): a burst elsewhere, or
+waiting on the pad, has become much better. Below that threshold the macro keeps its commitment,
+which is what spares it lookahead's slot-by-slot changes of mind.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.dqn.encoding import PARK, move_mask
+from planners.lookahead import LookaheadPlanner
 from planners.navigation import legal_moves, move_toward, nearest_safe_steps, steps_into_range
 from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Observation
@@ -34,6 +41,7 @@ class Macro:
     parked: int = 0
     stepped_off: bool = False
     homing: bool = False
+    switch_below: float | None = None
 
     def _open(self, obs: Observation, mv: Move, mask: np.ndarray | None = None) -> bool:
         mask = move_mask(obs) if mask is None else mask
@@ -101,6 +109,8 @@ class Macro:
                 self.dwell += 1
                 return dwell
             return None
+        if self.switch_below is not None and self.slots > 0 and outvalued(obs, i, self.switch_below):
+            return None
         mv = move_toward(obs, rx, ry, obs.range_cells)
         if not self._open(obs, mv):
             self.homing = True
@@ -108,8 +118,22 @@ class Macro:
         return mv
 
 
-def macro_for(action: int, candidates: np.ndarray, obs: Observation) -> Macro:
+_LOOKAHEAD = LookaheadPlanner()  # stateless: one instance serves every macro
+
+
+def outvalued(obs: Observation, i: int, h: float) -> bool:
+    """Does lookahead's best plan score more than 1 / (1 - h) times its best plan that heads for
+    relay column i now (or is relay i not among its candidates at all)?"""
+    cand, now, later, _ = _LOOKAHEAD.plan_values(obs)
+    best = max(float(now.max(initial=-np.inf)), float(later.max(initial=-np.inf)))
+    if not best > 0:
+        return False
+    mine = now[cand == i]
+    return not len(mine) or float(mine[0]) < (1.0 - h) * best
+
+
+def macro_for(action: int, candidates: np.ndarray, obs: Observation, switch_below: float | None = None) -> Macro:
     """The macro a target-picking action names: PARK, or go collect the relay in that candidate slot."""
     if action == PARK or action - 1 >= len(candidates):
         return Macro("park")
-    return Macro("relay", relay_id=obs.relays.id[int(candidates[action - 1])])
+    return Macro("relay", relay_id=obs.relays.id[int(candidates[action - 1])], switch_below=switch_below)

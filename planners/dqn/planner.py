@@ -15,6 +15,7 @@ import torch
 from planners.base import Planner, SeededPlanner
 from planners.navigation import decision
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
+from planners.dqn.config import RunSpec
 from planners.dqn.encodings import move_encoding, target_encoding
 from planners.dqn.macro import Macro, macro_for
 from planners.dqn.network import QNetwork
@@ -149,7 +150,16 @@ class DQNTargetPlanner(_Learned):
         super().__init__(model, threads)
         self.encoding = target_encoding(self.meta["encoding_version"])
         self._check_deviate_margin()
+        self._start_macros()
+
+    def _start_macros(self) -> None:
+        """No macro yet, and the macro rule the model was trained with (``RunSpec.macro_switch``)."""
         self.macro: Macro | None = None
+        run = self.meta.get("run") or {}
+        try:
+            self.macro_switch = RunSpec(kind="targets", macro_switch=run.get("macro_switch")).macro_switch
+        except (TypeError, ValueError) as e:
+            raise CheckpointError(f"{self.model_path}.json: run.{e}") from None
 
     def reset(self, seed: int | None = None) -> None:
         self.macro = None
@@ -157,7 +167,7 @@ class DQNTargetPlanner(_Learned):
     def _choose(self, obs: Observation) -> Macro:
         features, mask, cand = self.encoding.encode(obs)
         action = int(self._best(features[None], mask[None])[0])
-        return macro_for(action, cand, obs)
+        return macro_for(action, cand, obs, self.macro_switch)
 
     def decide(self, obs: Observation) -> Decision:
         mv = self.macro.next_move(obs) if self.macro is not None else None
@@ -179,7 +189,7 @@ class DQNTargetPlanner(_Learned):
         actions = self._best(features, mask)
         out = []
         for obs, action, cand in zip(observations, actions, cands):
-            macro = macro_for(int(action), cand, obs)
+            macro = macro_for(int(action), cand, obs, self.macro_switch)
             mv = macro.next_move(obs)
             if mv is None:
                 macro = Macro("park")

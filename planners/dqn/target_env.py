@@ -34,11 +34,12 @@ class TargetEnv(CollectorSimEnv):
     relative_price = True
 
     def __init__(self, *args, gamma: float = 0.999, encoding: str = TARGETS_VERSION, price_share: float = 0.5,
-                 **kwargs):
+                 macro_switch: float | None = None, **kwargs):
         if not 0 <= price_share <= 10:
             raise ValueError(f"price_share: must be in [0, 10], got {price_share}")
         self.gamma = gamma
         self.price_share = price_share
+        self.macro_switch = macro_switch  # Macro.switch_below of every relay macro
         self._foreseen = [0.0, 0]  # sum and count of the positive best-plan scores this episode
         self.candidates = np.zeros(0, dtype=np.int64)
         super().__init__(*args, encoding=encoding, **kwargs)
@@ -75,7 +76,7 @@ class TargetEnv(CollectorSimEnv):
 
     def step(self, action):
         self._check_running()
-        macro = macro_for(int(action), self.candidates, self.obs)
+        macro = macro_for(int(action), self.candidates, self.obs, self.macro_switch)
         start = self.sim.env.now
         total, discounted, slots = 0.0, 0.0, 0
         while self.obs is not None:

@@ -45,7 +45,8 @@ def make_env(spec: RunSpec, scenario=None, window_s: float | None = None, world_
         from planners.dqn.target_env import TargetEnv
 
         return TargetEnv(scenario, gamma=spec.slot_gamma, world_episodes=world_episodes or spec.world_episodes,
-                         encoding=spec.encoding or TARGETS_VERSION, price_share=spec.price_share, **kwargs)
+                         encoding=spec.encoding or TARGETS_VERSION, price_share=spec.price_share,
+                         macro_switch=spec.macro_switch, **kwargs)
     if spec.kind == "map-moves":
         from planners.dqn.map_env import MapMovesEnv
 

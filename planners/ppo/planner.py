@@ -36,7 +36,7 @@ class PPOTargetPlanner(DQNTargetPlanner):
         self.net, self.meta, _ = read_actor(self.model_path)
         self.model_version = f"{self.meta['encoding_version']}@ppo-{self.model_path.stem}"
         self.encoding = target_encoding(self.meta["encoding_version"])
-        self.macro = None
+        self._start_macros()
 
     def _best(self, features: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """The open action with the largest logit per row (the policy's deterministic choice)."""

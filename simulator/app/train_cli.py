@@ -83,6 +83,7 @@ def train(
     eps_expt: float = typer.Option(_CFG.eps_expt, "--eps-expt", min=0.0, max=1.0, help="stop exploring below this epsilon"),
     expert_margin: float = typer.Option(_CFG.expert_margin, "--expert-margin", min=0.0, max=100.0, help="weight of the margin loss towards lookahead's action (DQfD; dqn, or dqn-target with a plans encoding); 0: none"),
     margin: float = typer.Option(_CFG.margin, "--margin", min=0.0, max=100.0, help="the margin loss's margin l(a_E, a)"),
+    macro_switch: Optional[float] = typer.Option(None, "--macro-switch", help="dqn-target: end a relay macro on its way once lookahead values it below (1 - this) of its best plan, in (0, 1) (default: never)"),
     bootstrap: str = typer.Option(_CFG.bootstrap, "--bootstrap", help="TD target: max (Q-learning) or expert (lookahead's next action: Q evaluates the expert, acting on it improves on it)"),
     behaviour: str = typer.Option(_CFG.behaviour, "--behaviour", help="training actions when not exploring: greedy (on Q) or expert (lookahead's)"),
     deviate_margin: Optional[float] = typer.Option(None, "--deviate-margin", min=0.0, max=100.0, help="acting: keep lookahead's action unless another's Q is more than this above it (default: the plain argmax)"),
@@ -138,10 +139,12 @@ def train(
                      f"got {encoding!r}")
             if hover not in HOVER_RULES:
                 fail(f"--hover: must be one of {', '.join(HOVER_RULES)}, got {hover!r}")
+            if macro_switch is not None and (kind != "targets" or not 0 < macro_switch < 1):
+                fail(f"--macro-switch: must be in (0, 1), for -p dqn-target only, got {macro_switch}")
             spec = RunSpec(
                 kind=kind, scenarios=[str(p) for p in scenarios or []], random_worlds=random_worlds,
                 window_s=window_h * 3600.0 if window_h > 0 else None, end_window_p=end_window_p, reward=chosen_reward, energy_price=energy_price, drop_penalty=drop_penalty, slot_gamma=slot_gamma,
-                price_share=price_share, encoding=encoding, hover=HOVER_RULES[hover],
+                price_share=price_share, encoding=encoding, hover=HOVER_RULES[hover], macro_switch=macro_switch,
                 steps=steps if steps is not None else _RUN.steps, seed=seed, eval_every=eval_every, eval_scenarios=[str(p) for p in scenarios or []],
                 eval_seeds=_seeds(eval_seeds), checkpoint_every=checkpoint_every,
             )
