@@ -46,7 +46,7 @@ def _peak_rss_mb() -> float:
 
 
 ENV_SETTINGS = ("window_s", "end_window_p", "reward", "energy_price", "drop_penalty", "world_episodes", "hover",
-                "encoding", "price_share")
+                "encoding", "price_share", "macro_switch")
 
 
 def _shipped_settings() -> tuple[dict, dict]:

@@ -74,7 +74,7 @@ def test_dqn_target_planner_batch_is_fresh_decisions_on_golden_features(golden, 
         else:
             f, m, cand = p.encoding.encode(o)
         action = int(_module_best(p.net, f[None], m[None])[0])
-        want = macro_for(action, cand, o)
+        want = macro_for(action, cand, o, p.macro_switch)
         if want.next_move(o) is None:
             want = Macro("park")
             want.next_move(o)

@@ -74,6 +74,7 @@ class PPOSpec:
     activation: str = "tanh"
     encoding: str = TARGETS_VERSION  # the target encoding (planners.dqn.encodings)
     price_share: float = 0.5  # the relative reward's price, a share of lookahead's foreseen bits/J
+    macro_switch: float | None = None  # the relay macros' switch (RunSpec.macro_switch); None: never
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -132,7 +133,7 @@ def make_vec_env(spec: PPOSpec, stats: dict) -> DummyVecEnv:
         env = TargetEnv(None, window_s=spec.window_s, end_window_p=spec.end_window_p, reward=spec.reward,
                         energy_price=spec.energy_price, drop_penalty=spec.drop_penalty,
                         world_episodes=spec.world_episodes, hover=spec.hover, encoding=spec.encoding,
-                        price_share=spec.price_share)
+                        price_share=spec.price_share, macro_switch=spec.macro_switch)
         return MaskedEnv(env, plan, stats)
 
     return DummyVecEnv([one for _ in range(spec.envs)])
