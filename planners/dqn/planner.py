@@ -15,7 +15,7 @@ import torch
 from planners.base import Planner, SeededPlanner
 from planners.navigation import decision
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
-from planners.dqn.config import RunSpec
+from planners.dqn.config import DQNConfig, RunSpec
 from planners.dqn.encodings import move_encoding, target_encoding
 from planners.dqn.macro import Macro, macro_for
 from planners.dqn.network import QNetwork
@@ -55,9 +55,11 @@ class _Learned(Planner):
         self.model_path = self.model_stem(model)
         self.net, self.meta = load_network(self.model_path, self.kind)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
-        margin = self.meta.get("config", {}).get("deviate_margin")
-        if margin is not None and (isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 <= margin <= 100):
-            raise CheckpointError(f"{self.model_path}.json: config.deviate_margin must be a number in [0, 100] or null")
+        margin = (self.meta.get("config") or {}).get("deviate_margin")
+        try:  # the acting rule the model records (DQNConfig.deviate_margin)
+            DQNConfig(deviate_margin=margin)
+        except ValueError as e:
+            raise CheckpointError(f"{self.model_path}.json: config.{e}") from None
         self.deviate_margin = None if margin is None else float(margin)
 
     @property
