@@ -159,3 +159,14 @@ def test_served_without_sb3_or_gymnasium():
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[] True"
+
+
+def test_a_ppo_run_records_its_macro_switch_and_its_planner_flies_by_it(tmp_path):
+    from planners.ppo.train import PPOSpec, main, train
+
+    assert main(["--out", str(tmp_path / "bad"), "--macro-switch", "1.5"]) == 2
+    assert not (tmp_path / "bad").exists()
+    train(PPOSpec(**TINY, macro_switch=0.6), tmp_path / "run", ["test"])
+    meta = json.loads((tmp_path / "run" / "model.json").read_text())
+    assert meta["run"]["macro_switch"] == 0.6
+    assert PPOTargetPlanner(model=tmp_path / "run" / "model").macro_switch == 0.6

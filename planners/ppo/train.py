@@ -220,7 +220,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hover", default="random", choices=["random", "always", "never"])
     ap.add_argument("--encoding", default=d.encoding, choices=sorted(TARGET_ENCODINGS))
     ap.add_argument("--reward", default=d.reward, choices=["efficiency", "relative"])
+    ap.add_argument("--macro-switch", type=float, default=d.macro_switch,
+                    help="end a relay macro on its way once lookahead values it below (1 - this) of its best plan, in (0, 1)")
     args = ap.parse_args(argv)
+    if args.macro_switch is not None and not 0 < args.macro_switch < 1:
+        print(f"error: --macro-switch: must be in (0, 1), got {args.macro_switch}", file=sys.stderr)
+        return 2
     if (args.out / "ppo.zip").exists():
         print(f"error: --out {args.out}: already holds a run", file=sys.stderr)
         return 2
