@@ -71,3 +71,17 @@ def test_a_model_with_a_bad_macro_switch_is_refused(tmp_path, bad):
     _with_switch(path, bad)
     with pytest.raises(ck.CheckpointError, match="macro_switch"):
         DQNTargetPlanner(model=path)
+
+
+def test_the_env_refuses_a_bad_switch_and_a_switch_makes_a_planner_costly(tmp_path):
+    with pytest.raises(ValueError, match="macro_switch"):
+        TargetEnv(None, macro_switch=1.5)
+    path, _ = random_model(tmp_path, "targets", seed=1)
+    assert not DQNTargetPlanner(model=path).costly  # targets-v2 alone runs no lookahead
+    _with_switch(path, 0.5)
+    assert DQNTargetPlanner(model=path).costly
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["run"] = [0.5]
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ck.CheckpointError, match="run must be an object"):
+        DQNTargetPlanner(model=path)

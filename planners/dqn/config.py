@@ -119,6 +119,8 @@ class RunSpec:
         h = self.macro_switch
         if h is not None and (isinstance(h, bool) or not isinstance(h, (int, float)) or not 0 < h < 1):
             raise ValueError(f"macro_switch: must be a number in (0, 1) or null, got {h!r}")
+        if h is not None and self.kind != "targets":
+            raise ValueError(f"macro_switch: only for the target-picking kind, not {self.kind!r}")
 
     def to_json(self) -> dict:
         return dict(self.__dict__)

@@ -64,8 +64,9 @@ class _Learned(Planner):
 
     @property
     def costly(self) -> bool:
-        """A model whose encoding carries lookahead's choice runs lookahead for every observation."""
-        return self.encoding.expert is not None
+        """A model whose encoding carries lookahead's choice runs lookahead for every observation,
+        and so does a macro switch (``run.macro_switch``) on every slot of a relay trip."""
+        return self.encoding.expert is not None or getattr(self, "macro_switch", None) is not None
 
     def _check_deviate_margin(self) -> None:
         if self.deviate_margin is not None and self.encoding.expert is None:
@@ -158,6 +159,8 @@ class DQNTargetPlanner(_Learned):
         """No macro yet, and the macro rule the model was trained with (``RunSpec.macro_switch``)."""
         self.macro: Macro | None = None
         run = self.meta.get("run") or {}
+        if not isinstance(run, dict):
+            raise CheckpointError(f"{self.model_path}.json: run must be an object")
         try:
             self.macro_switch = RunSpec(kind="targets", macro_switch=run.get("macro_switch")).macro_switch
         except (TypeError, ValueError) as e:
