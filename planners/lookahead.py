@@ -358,3 +358,6 @@ class LookaheadPlanner(Planner):
         if not affordable(obs, 1 + nearest_safe_steps(nx, ny, obs)[0]):
             return go_recharge(obs)
         return chosen
+
+
+LOOKAHEAD = LookaheadPlanner()  # the default planner; stateless, so the encoders and macros share it

@@ -158,22 +158,21 @@ class DQNAgent:
         or the expert's where known (``bootstrap="expert"``) (``q_next_target``: Q(s', .; theta')
         already known)."""
         v = b.views
-        by_expert = self.cfg.bootstrap == "expert"
-        given = v["next_expert"] if by_expert else None
-        if given is not None:
-            given = np.where((given >= 0) & v["next_mask"][b.rows, given.clip(min=0)], given, -1)
+        given = None  # the expert's open action in s' per row, -1 where it has none
+        if self.cfg.bootstrap == "expert":
+            e = v["next_expert"]
+            given = np.where((e >= 0) & v["next_mask"][b.rows, e.clip(min=0)], e, -1)
         with torch.inference_mode():
             if q_next_target is None:
                 q_next_target = self.target(b.s_next).numpy()
-            if given is not None and (given >= 0).all():
-                chooser = None  # every bootstrap action is the expert's: no argmax needed
-            else:
+            argmax_rows = given is None or bool((given < 0).any())  # else no argmax is needed
+            if argmax_rows:
                 chooser = self.policy(b.s_next).numpy() if self.cfg.double else q_next_target
         # The rest is a handful of elementwise operations on G x actions numbers, done in NumPy on
         # the same memory: cheaper than as torch operations, each of which costs its dispatch.
         # (A next state always has an open action; at a terminal the discount is 0 anyway.)
-        best = given if chooser is None else np.where(v["next_mask"], chooser, -np.inf).argmax(axis=1)
-        if chooser is not None and given is not None:
+        best = np.where(v["next_mask"], chooser, -np.inf).argmax(axis=1) if argmax_rows else given
+        if given is not None:
             best = np.where(given >= 0, given, best)
         return torch.from_numpy(v["ret"] + v["discount"] * q_next_target[b.rows, best])[:, None]  # (G, 1)
 

@@ -21,6 +21,24 @@ BOOTSTRAPS = ("max", "expert")
 BEHAVIOURS = ("greedy", "expert")
 
 
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)  # JSON true/false are no numbers
+
+
+def check_deviate_margin(m):
+    """``deviate_margin`` as given, if it is None or a number in [0, 100]; else ValueError."""
+    if m is not None and not (_number(m) and 0 <= m <= 100):
+        raise ValueError(f"deviate_margin: must be in [0, 100] or null, got {m!r}")
+    return m
+
+
+def check_macro_switch(h):
+    """``macro_switch`` as given, if it is None or a number in (0, 1); else ValueError."""
+    if h is not None and not (_number(h) and 0 < h < 1):
+        raise ValueError(f"macro_switch: must be a number in (0, 1) or null, got {h!r}")
+    return h
+
+
 @dataclass
 class DQNConfig:
     """Every learner default, read by ``collector-sim train``; the values the shipped models used."""
@@ -58,9 +76,7 @@ class DQNConfig:
             raise ValueError(f"bootstrap: must be one of {BOOTSTRAPS}, got {self.bootstrap!r}")
         if self.behaviour not in BEHAVIOURS:
             raise ValueError(f"behaviour: must be one of {BEHAVIOURS}, got {self.behaviour!r}")
-        m = self.deviate_margin
-        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not 0 <= m <= 100):
-            raise ValueError(f"deviate_margin: must be in [0, 100] or null, got {self.deviate_margin}")
+        check_deviate_margin(self.deviate_margin)
 
     @property
     def labelled(self) -> bool:
@@ -116,10 +132,7 @@ class RunSpec:
     def __post_init__(self) -> None:
         if not self.reward:
             self.reward = default_reward(self.kind)
-        h = self.macro_switch
-        if h is not None and (isinstance(h, bool) or not isinstance(h, (int, float)) or not 0 < h < 1):
-            raise ValueError(f"macro_switch: must be a number in (0, 1) or null, got {h!r}")
-        if h is not None and self.kind != "targets":
+        if check_macro_switch(self.macro_switch) is not None and self.kind != "targets":
             raise ValueError(f"macro_switch: only for the target-picking kind, not {self.kind!r}")
 
     def to_json(self) -> dict:

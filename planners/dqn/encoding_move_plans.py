@@ -27,7 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from planners.dqn.encoding import MOVES_DIM, N_MOVES, encode_moves, encode_moves_batch
-from planners.lookahead import LookaheadPlanner
+from planners.lookahead import LOOKAHEAD
 from simulator.moves import MOVE_ORDER
 from simulator.observation import Observation
 
@@ -38,13 +38,12 @@ _EXTRA = 2 * N_MOVES + 3
 MOVE_PLANS_DIM = MOVES_DIM + _EXTRA
 _FLAGS = slice(MOVES_DIM, MOVES_DIM + N_MOVES)
 
-_LOOKAHEAD = LookaheadPlanner()
 _DELTAS = [mv.delta for mv in MOVE_ORDER]
 
 
 def _lookahead_part(obs: Observation) -> tuple[np.ndarray, int]:
     """The extra features and lookahead's move (an index into MOVE_ORDER)."""
-    choice = _LOOKAHEAD.decide(obs)
+    choice = LOOKAHEAD.decide(obs)
     move = MOVE_ORDER.index(choice.move)
     extra = np.zeros(_EXTRA, dtype=np.float32)
     extra[move] = 1.0

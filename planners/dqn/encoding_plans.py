@@ -38,11 +38,12 @@ from typing import Sequence
 import numpy as np
 
 from planners.dqn.encoding import CANDIDATES, N_TARGET_ACTIONS, PARK, TARGETS_DIM, encode_targets
-from planners.lookahead import LookaheadPlanner
+from planners.lookahead import LOOKAHEAD
 from simulator.observation import Observation
 
-__all__ = ["PLANS_DIM", "PLANS_V2", "PLANS_VERSION", "PLANS_VERSIONS", "encode_plans", "encode_plans_batch",
-           "encode_plans_v2", "encode_plans_v2_batch", "foreseen_best", "lookahead_actions", "plan_features"]
+__all__ = ["PLANS_DIM", "PLANS_V2", "PLANS_VERSION", "PLANS_VERSIONS", "best_score", "encode_plans",
+           "encode_plans_batch", "encode_plans_v2", "encode_plans_v2_batch", "foreseen_best", "lookahead_actions",
+           "plan_features"]
 
 PLANS_VERSION = "plans-v1"
 PLANS_V2 = "plans-v2"
@@ -51,10 +52,9 @@ PLAN_FEATURES = 3  # per candidate: share now, share after parking, lookahead's 
 PLAN_GLOBAL = 2  # the best plan parks first; some plan collects
 PLANS_DIM = TARGETS_DIM + CANDIDATES * PLAN_FEATURES + PLAN_GLOBAL
 
-_FORESIGHT = LookaheadPlanner()
 
-
-def _best(now: np.ndarray, later: np.ndarray) -> float:
+def best_score(now: np.ndarray, later: np.ndarray) -> float:
+    """The best plan's score from ``first_stop_values``' arrays (0 when no plan scores above it)."""
     return float(max(now.max(initial=0.0), later.max(initial=0.0)))
 
 
@@ -64,8 +64,8 @@ def _shares(values: np.ndarray, best: float) -> np.ndarray:
 
 def foreseen_best(obs: Observation) -> float:
     """The score of lookahead's best plan (expected bits per joule; 0 if no plan collects)."""
-    _, now, later = _FORESIGHT.first_stop_values(obs)
-    return _best(now, later)
+    _, now, later = LOOKAHEAD.first_stop_values(obs)
+    return best_score(now, later)
 
 
 def encode_plans(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -84,9 +84,9 @@ def encode_plans_v2(obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarra
 def plan_features(obs: Observation, open_pick: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """``encode_plans`` (``open_pick``: of ``plans-v2``) and the best plan's score
     (``foreseen_best``), from one lookahead pass."""
-    cand, now, later, plan_pick = _FORESIGHT.plan_values(obs)
+    cand, now, later, plan_pick = LOOKAHEAD.plan_values(obs)
     features, mask, cand = encode_targets(obs, order=cand)
-    best = _best(now, later)
+    best = best_score(now, later)
     extra = np.zeros(CANDIDATES * PLAN_FEATURES + PLAN_GLOBAL, dtype=np.float32)
     n = len(cand)
     per = extra[: CANDIDATES * PLAN_FEATURES].reshape(CANDIDATES, PLAN_FEATURES)

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.dqn.encoding import PARK, move_mask
-from planners.lookahead import LookaheadPlanner
+from planners.dqn.encoding_plans import best_score
+from planners.lookahead import LOOKAHEAD
 from planners.navigation import legal_moves, move_toward, nearest_safe_steps, steps_into_range
 from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Observation
@@ -118,14 +119,11 @@ class Macro:
         return mv
 
 
-_LOOKAHEAD = LookaheadPlanner()  # stateless: one instance serves every macro
-
-
 def outvalued(obs: Observation, i: int, h: float) -> bool:
     """Does lookahead's best plan score more than 1 / (1 - h) times its best plan that heads for
     relay column i now (or is relay i not among its candidates at all)?"""
-    cand, now, later, _ = _LOOKAHEAD.plan_values(obs)
-    best = max(float(now.max(initial=-np.inf)), float(later.max(initial=-np.inf)))
+    cand, now, later, _ = LOOKAHEAD.plan_values(obs)
+    best = best_score(now, later)
     if not best > 0:
         return False
     mine = now[cand == i]

@@ -15,7 +15,7 @@ import torch
 from planners.base import Planner, SeededPlanner
 from planners.navigation import decision
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
-from planners.dqn.config import DQNConfig, RunSpec
+from planners.dqn.config import check_deviate_margin, check_macro_switch
 from planners.dqn.encodings import move_encoding, target_encoding
 from planners.dqn.macro import Macro, macro_for
 from planners.dqn.network import QNetwork
@@ -49,15 +49,15 @@ class _Learned(Planner):
     learned = True
     kind: str
     models_dir = MODELS
+    macro_switch: float | None = None  # the target planners' relay macros (RunSpec.macro_switch)
 
     def __init__(self, model: str | Path | None = None, threads: int = 1):
         torch.set_num_threads(threads)
         self.model_path = self.model_stem(model)
         self.net, self.meta = load_network(self.model_path, self.kind)
         self.model_version = f"{self.meta['encoding_version']}@{self.model_path.stem}"
-        margin = (self.meta.get("config") or {}).get("deviate_margin")
         try:  # the acting rule the model records (DQNConfig.deviate_margin)
-            DQNConfig(deviate_margin=margin)
+            margin = check_deviate_margin((self.meta.get("config") or {}).get("deviate_margin"))
         except ValueError as e:
             raise CheckpointError(f"{self.model_path}.json: config.{e}") from None
         self.deviate_margin = None if margin is None else float(margin)
@@ -66,7 +66,7 @@ class _Learned(Planner):
     def costly(self) -> bool:
         """A model whose encoding carries lookahead's choice runs lookahead for every observation,
         and so does a macro switch (``run.macro_switch``) on every slot of a relay trip."""
-        return self.encoding.expert is not None or getattr(self, "macro_switch", None) is not None
+        return self.encoding.expert is not None or self.macro_switch is not None
 
     def _check_deviate_margin(self) -> None:
         if self.deviate_margin is not None and self.encoding.expert is None:
@@ -162,8 +162,8 @@ class DQNTargetPlanner(_Learned):
         if not isinstance(run, dict):
             raise CheckpointError(f"{self.model_path}.json: run must be an object")
         try:
-            self.macro_switch = RunSpec(kind="targets", macro_switch=run.get("macro_switch")).macro_switch
-        except (TypeError, ValueError) as e:
+            self.macro_switch = check_macro_switch(run.get("macro_switch"))
+        except ValueError as e:
             raise CheckpointError(f"{self.model_path}.json: run.{e}") from None
 
     def reset(self, seed: int | None = None) -> None:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.dqn.config import RunSpec
+from planners.dqn.config import check_macro_switch
 from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_VERSION
 from planners.dqn.encoding_plans import PLANS_V2, PLANS_VERSIONS, foreseen_best, plan_features
 from planners.dqn.env import TARGET_ENV_ID, CollectorSimEnv
@@ -40,7 +40,7 @@ class TargetEnv(CollectorSimEnv):
             raise ValueError(f"price_share: must be in [0, 10], got {price_share}")
         self.gamma = gamma
         self.price_share = price_share
-        self.macro_switch = RunSpec(kind="targets", macro_switch=macro_switch).macro_switch  # checked by RunSpec's rule
+        self.macro_switch = check_macro_switch(macro_switch)  # Macro.switch_below of every relay macro
         self._foreseen = [0.0, 0]  # sum and count of the positive best-plan scores this episode
         self.candidates = np.zeros(0, dtype=np.int64)
         super().__init__(*args, encoding=encoding, **kwargs)

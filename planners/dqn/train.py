@@ -199,7 +199,7 @@ class Trainer:
             eps = epsilon(cfg, self.episodes)
             feats = np.stack([s.features for s in self.slots])
             masks = np.stack([s.mask for s in self.slots])
-            experts = np.array([s.expert for s in self.slots])
+            experts = np.array([s.expert for s in self.slots]) if cfg.labelled else None
             base = experts if cfg.behaviour == "expert" else None
             actions = self.agent.act(feats, masks, eps, self.rng, base, experts if cfg.deviate_margin is not None else None)
             for s, a in zip(self.slots, actions):

@@ -43,6 +43,7 @@ from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from planners.dqn.config import check_macro_switch
 from planners.dqn.encoding import TARGETS_VERSION
 from planners.dqn.encodings import TARGET_ENCODINGS
 from planners.dqn.target_env import TargetEnv
@@ -223,7 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--macro-switch", type=float, default=d.macro_switch,
                     help="end a relay macro on its way once lookahead values it below (1 - this) of its best plan, in (0, 1)")
     args = ap.parse_args(argv)
-    if args.macro_switch is not None and not 0 < args.macro_switch < 1:
+    try:
+        check_macro_switch(args.macro_switch)
+    except ValueError:
         print(f"error: --macro-switch: must be in (0, 1), got {args.macro_switch}", file=sys.stderr)
         return 2
     if (args.out / "ppo.zip").exists():

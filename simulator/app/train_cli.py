@@ -10,7 +10,7 @@ from typing import List, Optional
 
 import typer
 
-from planners.dqn.config import BEHAVIOURS, BOOTSTRAPS, DQNConfig, RunSpec, default_reward
+from planners.dqn.config import BEHAVIOURS, BOOTSTRAPS, DQNConfig, RunSpec, check_macro_switch, default_reward
 from planners.dqn.encoding import MOVES_VERSION
 from planners.dqn.encoding_plans import PLANS_VERSIONS
 from planners.dqn.encodings import encodings_of
@@ -139,8 +139,12 @@ def train(
                      f"got {encoding!r}")
             if hover not in HOVER_RULES:
                 fail(f"--hover: must be one of {', '.join(HOVER_RULES)}, got {hover!r}")
-            if macro_switch is not None and (kind != "targets" or not 0 < macro_switch < 1):
-                fail(f"--macro-switch: must be in (0, 1), for -p dqn-target only, got {macro_switch}")
+            if macro_switch is not None and kind != "targets":
+                fail("--macro-switch: for -p dqn-target only (the relay macros are the target planner's)")
+            try:
+                check_macro_switch(macro_switch)
+            except ValueError:
+                fail(f"--macro-switch: must be in (0, 1), got {macro_switch}")
             spec = RunSpec(
                 kind=kind, scenarios=[str(p) for p in scenarios or []], random_worlds=random_worlds,
                 window_s=window_h * 3600.0 if window_h > 0 else None, end_window_p=end_window_p, reward=chosen_reward, energy_price=energy_price, drop_penalty=drop_penalty, slot_gamma=slot_gamma,
