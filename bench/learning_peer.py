@@ -1,7 +1,7 @@
 """A learning peer for our DQN: MaskablePPO (sb3-contrib) trained at the same budget, on the same env,
 worlds and seeds, and both evaluated through our planner classes.
 
-    python bench/learning_peer.py --steps 100000 --seed 2 --worlds 20 --out runs/peer
+    python bench/learning_peer.py --steps 100000 --seed 2 --out runs/peer
 
 1. Trains ``dqn-target`` with ``planners.dqn.train.Trainer`` on the run settings and learner
    config the shipped ``dqn-target`` model records (its ``model.json``: reward, price, windows,
@@ -13,8 +13,13 @@ worlds and seeds, and both evaluated through our planner classes.
    selection).
 2. Evaluates, whole horizon, through ``DQNTargetPlanner(model=...)`` and
    ``PPOTargetPlanner(model=...)`` with ``simulator.episode.run_episode(record=False)``: the first
-   ``--worlds`` worlds of ``world_family("validation")`` and the shipped scenario files on
-   ``--file-seeds``; greedy and the shipped ``dqn-target`` model are the references.
+   ``--worlds`` (48) worlds of ``world_family("validation")``, each on ``--world-seeds`` (2) paired
+   seeds (the world's seed + 0, 1, ..., as ``collector-sim compare`` numbers them), which is the
+   family and the episodes models are selected on; and the shipped scenario files on
+   ``--file-seeds``. Greedy and the shipped ``dqn-target`` model are the references. (Until
+   2026-12-24 the default was 20 worlds, one episode each: there one world-seed, where PPO
+   happened to settle by the relay with three times the others' inflow, decided the ratio of the
+   means, 0.894 with it and 1.48 without it.)
 3. Prints one JSON line: per learner the mean bits/J, the mean collection ratio, depletions and the
    geometric mean of the per-world bits/J ratio to greedy, on the validation family and per file,
    and ours/PPO ratios of those means.
@@ -122,7 +127,7 @@ def _planner_cls(kind: str):
 
 
 def _episode(task: tuple) -> tuple:
-    label, kind, model, where, n, seed = task
+    label, kind, model, where, n, index, seed = task
     import torch
 
     torch.set_num_threads(1)
@@ -132,11 +137,12 @@ def _episode(task: tuple) -> tuple:
     cls = _planner_cls(kind)
     planner = cls() if model is None else cls(model=model)
     if where == "validation":
-        scenario = _family(n)[seed]
+        world = _family(n)[index]
+        scenario = world.with_seed(world.seed + seed)
     else:
         scenario = load_scenario(ROOT / "scenarios" / f"{where}.yaml").with_seed(seed)
     _, m = run_episode(scenario, planner, record=False)
-    return label, where, seed, m["bits_per_joule"], m["collection_ratio"], bool(m["depleted"])
+    return label, where, (index, seed), m["bits_per_joule"], m["collection_ratio"], bool(m["depleted"])
 
 
 def _summary(rows: list[tuple], greedy: dict) -> dict:
@@ -148,12 +154,12 @@ def _summary(rows: list[tuple], greedy: dict) -> dict:
             "bpj_vs_greedy_geomean": round(float(np.exp(np.mean(np.log(rel)))), 3) if rel else None}
 
 
-def evaluate(models: dict[str, tuple[str, str | None]], worlds: int, files: list[str], seeds: list[int],
-             workers: int) -> dict:
+def evaluate(models: dict[str, tuple[str, str | None]], worlds: int, world_seeds: int, files: list[str],
+             seeds: list[int], workers: int) -> dict:
     tasks = []
     for label, (kind, model) in models.items():
-        tasks += [(label, kind, model, "validation", worlds, i) for i in range(worlds)]
-        tasks += [(label, kind, model, f, 0, s) for f in files for s in seeds]
+        tasks += [(label, kind, model, "validation", worlds, i, j) for i in range(worlds) for j in range(world_seeds)]
+        tasks += [(label, kind, model, f, 0, 0, s) for f in files for s in seeds]
     if workers > 1:
         with mp.get_context("spawn").Pool(workers) as pool:
             rows = pool.map(_episode, tasks, chunksize=1)
@@ -185,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=100_000, help="env steps (macros) per learner")
     ap.add_argument("--seed", type=int, default=2)
-    ap.add_argument("--worlds", type=int, default=20, help="first N worlds of the validation family")
+    ap.add_argument("--worlds", type=int, default=48, help="first N worlds of the validation family")
+    ap.add_argument("--world-seeds", type=int, default=2, help="paired episodes per validation world")
     ap.add_argument("--files", default=",".join(FILES), help="shipped scenario names ('' for none)")
     ap.add_argument("--file-seeds", default="1-5")
     ap.add_argument("--workers", type=int, default=2, help="evaluation processes")
@@ -207,10 +214,13 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.perf_counter()
     models = {"greedy": ("greedy", None), "dqn": ("dqn", dqn_model), "ppo": ("ppo", ppo_model),
               "dqn-target-shipped": ("dqn", str(SHIPPED_DQN))}
-    ev = evaluate(models, args.worlds, files, seeds, args.workers)
+    if args.worlds < 1 or args.world_seeds < 1:
+        ap.error("--worlds and --world-seeds must be at least 1")
+    ev = evaluate(models, args.worlds, args.world_seeds, files, seeds, args.workers)
     v = ev["validation"]
     result = {
-        "bench": "learning_peer", "steps": args.steps, "seed": args.seed, "worlds": args.worlds,
+        "bench": "learning_peer", "steps": args.steps if train else None, "seed": args.seed, "worlds": args.worlds,
+        "world_seeds": args.world_seeds,
         "file_seeds": seeds, "out": str(out), "train": train, "eval_wall_s": round(time.perf_counter() - t1, 1),
         "wall_s": round(time.perf_counter() - t0, 1), **ev,
         "ratio_ours_over_ppo": {
