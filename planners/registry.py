@@ -17,6 +17,7 @@ BUILTIN = {
     "greedy": "planners.greedy:GreedyPlanner",
     "tsp": "planners.tsp:TSPPlanner",
     "lookahead": "planners.lookahead:LookaheadPlanner",
+    "lookahead-macro": "planners.lookahead_macro:LookaheadMacroPlanner",
     "random": "planners.random_walk:RandomPlanner",
     "dqn": "planners.dqn.planner:DQNPlanner",
     "dqn-target": "planners.dqn.planner:DQNTargetPlanner",

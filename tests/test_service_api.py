@@ -71,19 +71,21 @@ def test_planners_lists_every_registered_and_extra_planner(client):
     # lookahead, and dqn-target, whose shipped model reads lookahead's choice
     assert greedy["max_batch"] == int(LIMITS["COLLECTOR_SIM_MAX_BATCH"]) == 50
     assert by_name["lookahead"]["max_batch"] == by_name["dqn-target"]["max_batch"] == 8
+    assert by_name["lookahead-macro"]["max_batch"] == 8 and not by_name["lookahead-macro"]["learned"]
     assert greedy["max_points"] == 2048 and by_name["dqn-target"]["max_points"] == 512
 
 
 # --- decisions -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["greedy", "tsp", "random"])
+@pytest.mark.parametrize("name", ["greedy", "tsp", "random", "lookahead-macro"])
 def test_next_move_matches_the_in_process_planner(client, observations, name):
     local = make_planner(name)
     for obs in observations[::4]:
         r = client.post("/v1/next-move", json=body(name, obs))
         assert r.status_code == 200, r.text
         got = r.json()
+        local.reset()  # a stateless request is a fresh episode (lookahead-macro: no macro carried over)
         want = local.decide(obs)
         assert got["move"] == want.move.value
         assert got["target"] == want.target and got["target_kind"] == want.target_kind
@@ -107,7 +109,7 @@ def test_seed_reaches_seeded_planners(client, observations):
         assert r.json()["move"] == local.decide(obs).move.value
 
 
-@pytest.mark.parametrize("planner,seed", [("tsp", None), ("random", 5), ("dqn-target", 3)])
+@pytest.mark.parametrize("planner,seed", [("tsp", None), ("random", 5), ("dqn-target", 3), ("lookahead-macro", None)])
 def test_batch_answers_as_the_single_requests_do(client, observations, planner, seed):
     """Also for episodic planners whose batches are fresh (random, dqn-target): one forward pass,
     each observation answered as a freshly reset planner with the request's seed would."""
