@@ -26,6 +26,10 @@ class Planner(ABC):
     # True when one decision costs about what lookahead's search costs (about 0.5 ms, growing with
     # the relays) instead of 0.01-0.05 ms: the service gives such planners smaller request limits.
     costly: bool = False
+    # True when the planner encodes observations as the learned planners do (per-layout encoder
+    # tables of grid_size^2 x (relays + 1) cells) without being learned itself: the service bounds
+    # those tables for it as for a learned planner (its max_learned_table_cells).
+    encoder_tables: ClassVar[bool] = False
     model_version: str | None = None
     # A learned planner loads the model models_dir / default_model unless given model=PATH.
     models_dir: ClassVar[Path | None] = None

@@ -22,7 +22,7 @@ from planners.dqn.encoding_plans import PLANS_V2, lookahead_actions
 from planners.dqn.encodings import target_encoding
 from planners.dqn.planner import DQNTargetPlanner
 
-SHIPPED_SWITCH = 0.6  # the macro switch the shipped dqn-target model was trained and is served with
+SHIPPED_SWITCH = 0.6  # equal to the shipped dqn-target model's run.macro_switch (tested)
 
 
 class LookaheadMacroPlanner(DQNTargetPlanner):
@@ -30,6 +30,7 @@ class LookaheadMacroPlanner(DQNTargetPlanner):
     description = ("lookahead's pick flown as dqn-target's macros (a committed trip, dwell, parking, the macro "
                    "switch): the learned planner's expert without the network")
     learned = False
+    encoder_tables = True  # the plans-v2 encoder's tables, as dqn-target's
     models_dir = None
     default_model = None
     model_version = None

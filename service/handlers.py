@@ -44,7 +44,7 @@ def _decision_dict(decision, allowed, where: str) -> dict:
 
 
 def _over_limit(observations, settings, entry, where) -> Response | None:
-    issue = limits.check(observations, settings, entry.name, where, entry.learned, entry.costly)
+    issue = limits.check(observations, settings, entry.name, where, entry.encoder_tables, entry.costly)
     return None if issue is None else error_response(422, [issue])
 
 

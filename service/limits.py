@@ -1,7 +1,8 @@
 """Work bounds of one request, checked after parsing and before any planner runs.
 
 The static planners build range tables per relay layout (relays x cells of the collection disk), a
-learned planner's encoder tables per layout (grid_size^2 x (relays + 1) cells),
+learned planner's encoder tables per layout (grid_size^2 x (relays + 1) cells; also built by
+``lookahead-macro``, whose planner says so in ``encoder_tables``),
 tsp solves a tour per new relay set, every planner is linear in relays and safe spots, and all of
 it runs on the worker's event loop. A request whose work would exceed the service's settings
 (service.settings, documented in docs/service.md) is refused at once with 422 naming the field
@@ -47,7 +48,7 @@ def _finite(obs, where: list) -> None:
                                     "finite_number")
 
 
-def _one(obs, s, planner: str, where: list, learned: bool = False) -> int:
+def _one(obs, s, planner: str, where: list, encoder_tables: bool = False) -> int:
     """Check one observation; returns its layout cells."""
     _finite(obs, where)
     if obs.grid_size > s.max_grid_size:
@@ -65,9 +66,10 @@ def _one(obs, s, planner: str, where: list, learned: bool = False) -> int:
     if planner == "tsp" and k > s.max_tsp_relays:
         raise OverLimit([*where, "relays", "id"], f"{k} relays; this service solves tsp tours over at most "
                         f"{s.max_tsp_relays} relays", "too_long")
-    if learned and obs.grid_size * obs.grid_size * (k + 1) > s.max_learned_table_cells:
+    if encoder_tables and obs.grid_size * obs.grid_size * (k + 1) > s.max_learned_table_cells:
         raise OverLimit([*where, "grid_size"], f"grid_size {obs.grid_size} squared x ({k} relays + 1) is over this "
-                        f"service's limit of {s.max_learned_table_cells} cells for a learned planner's encoder")
+                        f"service's limit of {s.max_learned_table_cells} cells for a learned planner's encoder "
+                        f"(which {planner!r} uses)")
     cells = k * disk_cells(obs.range_cells)
     if cells > s.max_layout_cells:
         raise OverLimit([*where, "range_cells"], f"{k} relays x {disk_cells(obs.range_cells)} cells in range "
@@ -75,19 +77,19 @@ def _one(obs, s, planner: str, where: list, learned: bool = False) -> int:
     return cells
 
 
-def check(observations, s, planner: str, where, learned: bool = False, costly: bool = False) -> dict | None:
+def check(observations, s, planner: str, where, encoder_tables: bool = False, costly: bool = False) -> dict | None:
     """None, or the 422 issue of the first limit the request exceeds. ``where(i)`` is the location
     of observation i in the body."""
     try:
         if len(observations) == 1:
-            _one(observations[0], s, planner, list(where(0)), learned)
+            _one(observations[0], s, planner, list(where(0)), encoder_tables)
             return None
         layouts: dict[tuple, int] = {}
         tours: set[tuple] = set()
         points = 0
         most = s.points_limit(planner, costly)
         for i, obs in enumerate(observations):
-            cells = _one(obs, s, planner, list(where(i)), learned)
+            cells = _one(obs, s, planner, list(where(i)), encoder_tables)
             rel = obs.relays
             points += len(rel.id) + len(obs.safe_spots)
             if points > most:

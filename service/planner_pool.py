@@ -46,6 +46,7 @@ class PlannerEntry:
     description: str = ""
     learned: bool = False
     costly: bool = False  # Planner.costly of the loaded planner: the service's smaller limits apply
+    encoder_tables: bool = False  # a learned planner's encoder tables are built for each layout (limits.py)
     episodic: bool = False
     moves: tuple[str, ...] = tuple(m.value for m in MOVE_ORDER)
 
@@ -107,6 +108,7 @@ class PlannerPool:
             cls = planner_class(name, self.extra)
             entry.description = getattr(cls, "description", "")
             entry.learned = bool(getattr(cls, "learned", False))
+            entry.encoder_tables = entry.learned or bool(getattr(cls, "encoder_tables", False))
             entry.episodic = cls.reset is not Planner.reset
             entry.planner = _construct(cls, name, self.model_paths.get(name))
             entry.costly = bool(getattr(entry.planner, "costly", False))

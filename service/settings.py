@@ -36,8 +36,8 @@ class ServiceSettings(BaseSettings):
     max_batch: int = Field(256, gt=0, description="most observations in one /v1/next-moves request")
     costly_max_batch: int = Field(
         8, ge=1, description="most observations in one request for a costly planner: one that decides at about "
-        "lookahead's cost (lookahead, and a learned planner whose model reads lookahead's choice, as the shipped "
-        "dqn-target and dqn do: about 0.5 ms per observation against 0.01-0.05 for the others)",
+        "lookahead's cost (lookahead, lookahead-macro, and a learned planner whose model reads lookahead's choice, "
+        "as the shipped dqn-target and dqn do: about 0.5 ms per observation against 0.01-0.05 for the others)",
     )
     planner_max_batch: dict[str, int] = Field(
         default_factory=dict,

@@ -70,7 +70,7 @@ def test_the_macro_switch_defaults_to_the_shipped_models_and_is_checked():
             LookaheadMacroPlanner(macro_switch=bad)
 
 
-def test_registered_static_deterministic_and_costly():
+def test_registered_not_learned_deterministic_and_costly():
     a, b = make_planner("lookahead-macro"), make_planner("lookahead-macro")
     assert not a.learned and a.costly and a.model_stem() is None
     s = _short("diurnal", 3, 4)

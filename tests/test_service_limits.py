@@ -52,6 +52,7 @@ def timed_post(client, path: str, payload: dict) -> tuple[httpx.Response, float]
     ("tsp", 15, 1000, 0.0, 2, ["relays", "id"]),              # above the exact solver's cheap range
     ("random", 1000, 1000, 20.0, 2, ["relays", "id"]),
     ("ckpt_ok", 10, 100, 0.0, 2, ["grid_size"]),              # a learned planner: 100^2 x 11 encoder cells
+    ("lookahead-macro", 10, 300, 0.0, 2, ["grid_size"]),      # not learned, but it builds dqn-target's encoder tables
 ])
 def test_work_over_the_limits_is_422_at_once(client, base, planner, relays, grid, range_cells, spots, loc):
     rss = metric(client, "process_resident_memory_bytes")

@@ -23,7 +23,7 @@ from simulator.scenario import load_scenario
 def svc(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sessions")
     write_test_planners(tmp)
-    served = ["greedy"] + (["dqn-target"] if "dqn-target" in planner_names() else [])
+    served = ["greedy", "lookahead-macro"] + (["dqn-target"] if "dqn-target" in planner_names() else [])
     env = {"COLLECTOR_SIM_PLANNERS": json.dumps(served),
            "COLLECTOR_SIM_EXTRA_PLANNERS": json.dumps({"lap": "svc_test_planners:LapPlanner"}),
            "COLLECTOR_SIM_MAX_SESSIONS": "6", "COLLECTOR_SIM_MAX_SESSIONS_PER_CLIENT": "4"}
@@ -194,16 +194,20 @@ def test_stateful_planner_over_a_session_matches_in_process(svc, tmp_path):
     assert metrics_json(forgetful) != metrics_json(local)
 
 
-def test_dqn_target_over_a_session_matches_in_process(svc):
-    assert "dqn-target" in planner_names(), "dqn-target is not registered"
+@pytest.mark.parametrize("name", ["dqn-target", "lookahead-macro"])  # both keep their macro between moves
+def test_a_macro_planner_over_a_session_matches_in_process(svc, name):
+    assert name in planner_names(), f"{name} is not registered"
     pool = PlannerPool().load()
-    entry = pool.entries["dqn-target"]
-    assert entry.planner is not None, f"the shipped dqn-target model does not load: {entry.error}"
+    entry = pool.entries[name]
+    assert entry.planner is not None, f"{name} does not load: {entry.error}"
     s = load_scenario(ROOT / "scenarios" / "diurnal.yaml").model_copy(update={"horizon_s": 8000.0})
     _, local = run_episode(s, entry.fresh(s.seed), record=False)
-    with RemotePlanner.connect(svc.url, "dqn-target") as remote:
+    with RemotePlanner.connect(svc.url, name) as remote:
         _, over_http = run_episode(s, remote, record=False)
     assert metrics_json(over_http) == metrics_json(local)
+    with RemotePlanner.connect(svc.url, name, session=False) as stateless:  # a fresh macro every move
+        _, forgetful = run_episode(s, stateless, record=False)
+    assert metrics_json(forgetful) != metrics_json(local)
 
 
 # --- the store itself, on a fake clock ----------------------------------------------------------------
