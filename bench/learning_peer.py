@@ -21,7 +21,7 @@ worlds and seeds, and both evaluated through our planner classes.
    happened to settle by the relay with three times the others' inflow, decided the ratio of the
    means, 0.894 with it and 1.48 without it.)
 3. Prints one JSON line: per learner the mean bits/J, the mean collection ratio, depletions and the
-   geometric mean of the per-world bits/J ratio to greedy, on the validation family and per file,
+   geometric mean of the per-episode bits/J ratio to greedy, on the validation family and per file,
    and ours/PPO ratios of those means.
 
 ``--dqn-model`` / ``--ppo-model`` skip the training of that learner and evaluate the given model.
@@ -200,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dqn-model", default=None, help="evaluate this dqn-target model instead of training one")
     ap.add_argument("--ppo-model", default=None, help="evaluate this ppo-target model instead of training one")
     args = ap.parse_args(argv)
+    if args.worlds < 1 or args.world_seeds < 1:
+        ap.error("--worlds and --world-seeds must be at least 1")
     out = args.out or Path(tempfile.mkdtemp(prefix="learning-peer-"))
     files = [f for f in args.files.split(",") if f]
     seeds = _seeds(args.file_seeds)
@@ -214,8 +216,6 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.perf_counter()
     models = {"greedy": ("greedy", None), "dqn": ("dqn", dqn_model), "ppo": ("ppo", ppo_model),
               "dqn-target-shipped": ("dqn", str(SHIPPED_DQN))}
-    if args.worlds < 1 or args.world_seeds < 1:
-        ap.error("--worlds and --world-seeds must be at least 1")
     ev = evaluate(models, args.worlds, args.world_seeds, files, seeds, args.workers)
     v = ev["validation"]
     result = {
