@@ -89,19 +89,32 @@ def test_per_planner_limits_must_be_positive():
     assert s.points_limit("x", costly=True) == s.costly_max_points == 512
 
 
-def test_the_smaller_limits_follow_the_model_served():
+def test_the_smaller_limits_follow_the_model_served(tmp_path):
     """A planner is costly when its decisions cost lookahead's: lookahead, and a learned planner whose
-    loaded model reads lookahead's choice. So dqn served with the network-only model gets the
-    general limits, with the shipped (lookahead-reading) one the costly limits."""
+    loaded model reads lookahead's choice or flies the macro switch (which asks lookahead every slot
+    of a trip). So dqn served with the network-only model gets the general limits, with the shipped
+    (lookahead-reading) one the costly limits; ppo-target's shipped model has the switch, the same
+    network without it does not."""
+    import json
+    import shutil
+
     from planners.dqn.planner import MODELS
+    from planners.ppo.planner import MODELS as PPO_MODELS
     from service.planner_pool import PlannerPool
 
     s = ServiceSettings()
     shipped = PlannerPool(None, None, ["dqn", "dqn-target", "lookahead", "greedy", "ppo-target"]).load().entries
     network = PlannerPool({"dqn": MODELS / "moves-v1"}, None, ["dqn"]).load().entries["dqn"]
     costly = {name: e.costly for name, e in shipped.items()}
-    assert costly == {"dqn": True, "dqn-target": True, "lookahead": True, "greedy": False, "ppo-target": False}
+    assert costly == {"dqn": True, "dqn-target": True, "lookahead": True, "greedy": False, "ppo-target": True}
     assert not network.costly and network.planner.encoding.version == "moves-v1"
-    assert [s.batch_limit(n, e.costly) for n, e in shipped.items() if e.costly] == [8, 8, 8]
+    assert [s.batch_limit(n, e.costly) for n, e in shipped.items() if e.costly] == [8, 8, 8, 8]
+    plain = tmp_path / "plain"  # the shipped PPO network, no switch: its targets-v2 encoding asks no lookahead
+    shutil.copy(PPO_MODELS / "target.safetensors", plain.with_suffix(".safetensors"))
+    meta = json.loads((PPO_MODELS / "target.json").read_text())
+    del meta["run"]["macro_switch"]
+    plain.with_suffix(".json").write_text(json.dumps(meta))
+    ppo = PlannerPool({"ppo-target": plain}, None, ["ppo-target"]).load().entries["ppo-target"]
+    assert ppo.planner is not None and not ppo.costly and s.batch_limit("ppo-target", ppo.costly) == s.max_batch
     assert s.batch_limit("dqn", network.costly) == s.max_batch == 256
     assert s.points_limit("dqn", network.costly) == s.max_request_points
