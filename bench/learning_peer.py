@@ -200,10 +200,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dqn-model", default=None, help="evaluate this dqn-target model instead of training one")
     ap.add_argument("--ppo-model", default=None, help="evaluate this ppo-target model instead of training one")
     args = ap.parse_args(argv)
-    if args.worlds < 1 or args.world_seeds < 1:
-        ap.error("--worlds and --world-seeds must be at least 1")
-    out = args.out or Path(tempfile.mkdtemp(prefix="learning-peer-"))
+    if min(args.worlds, args.world_seeds, args.steps, args.workers) < 1:
+        ap.error("--worlds, --world-seeds, --steps and --workers must be at least 1")
     files = [f for f in args.files.split(",") if f]
+    unknown = sorted(set(files) - set(FILES))
+    if unknown:
+        ap.error(f"--files: {', '.join(unknown)} not among the shipped scenarios {', '.join(FILES)}")
+    out = args.out or Path(tempfile.mkdtemp(prefix="learning-peer-"))
     seeds = _seeds(args.file_seeds)
     t0 = time.perf_counter()
     train = {}

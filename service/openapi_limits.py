@@ -21,7 +21,7 @@ def _limits_text(s) -> str:
             f"{s.max_safe_spots} safe spots, range_cells <= {s.max_range_cells:g}, relays x cells in range "
             f"<= {s.max_layout_cells} (summed over the distinct layouts of a request), at most "
             f"{s.max_request_points} relays plus safe spots per request, for tsp at most {s.max_tsp_relays} relays and "
-            f"{s.max_tsp_tours} distinct relay sets per request, for learned planners grid_size^2 x (relays + 1) <= "
+            f"{s.max_tsp_tours} distinct relay sets per request, for learned planners and lookahead-macro grid_size^2 x (relays + 1) <= "
             f"{s.max_learned_table_cells}; batches of at most {s.max_batch} observations ({s.costly_max_batch} "
             f"for planners that decide at lookahead's cost, {s.costly_max_points} relays plus safe spots per "
             f"request for them; GET /v1/planners gives each planner's max_batch and max_points)"

@@ -4,7 +4,7 @@ A planner that fails to load (import error, missing or corrupt checkpoint) is ke
 ``unavailable`` entry with the reason, so requests for it get 503 while the others keep working.
 
 *Episodic* planners (they override ``reset``: ``random`` takes the episode's seed there,
-``dqn-target`` keeps the target it flies to) never share state between requests: a stateless
+``dqn-target``, ``ppo-target`` and ``lookahead-macro`` keep the target they fly to) never share state between requests: a stateless
 request gets a fresh shallow copy (the loaded network is shared, read-only), reset with the request's
 seed; a session (service.sessions) keeps its own copy for the whole episode.
 """

@@ -36,8 +36,9 @@ class ServiceSettings(BaseSettings):
     max_batch: int = Field(256, gt=0, description="most observations in one /v1/next-moves request")
     costly_max_batch: int = Field(
         8, ge=1, description="most observations in one request for a costly planner: one that decides at about "
-        "lookahead's cost (lookahead, lookahead-macro, and a learned planner whose model reads lookahead's choice, "
-        "as the shipped dqn-target and dqn do: about 0.5 ms per observation against 0.01-0.05 for the others)",
+        "lookahead's cost (lookahead, lookahead-macro, and a learned planner whose model reads lookahead's choice or "
+        "flies the macro switch, as the shipped dqn-target, dqn and ppo-target do: about 0.5 ms per observation "
+        "against 0.01-0.05 for the others)",
     )
     planner_max_batch: dict[str, int] = Field(
         default_factory=dict,
@@ -77,8 +78,8 @@ class ServiceSettings(BaseSettings):
         "20: up to 0.13 s)"
     )
     max_learned_table_cells: int = Field(
-        32_768, gt=0, description="grid_size^2 x (relays + 1) of an observation for a learned planner (dqn): the "
-        "size of the tables its encoder builds for a new layout (a million cells: about a second)"
+        32_768, gt=0, description="grid_size^2 x (relays + 1) of an observation for a learned planner (dqn) or "
+        "lookahead-macro: the size of the tables the encoder builds for a new layout (a million cells: about a second)"
     )
     max_tsp_tours: int = Field(2, ge=1, description="most distinct relay sets (tours to solve) in one tsp request")
     fair_share: float = Field(
