@@ -27,8 +27,8 @@ class Planner(ABC):
     # the relays) instead of 0.01-0.05 ms: the service gives such planners smaller request limits.
     costly: bool = False
     # True when the planner encodes observations as the learned planners do (per-layout encoder
-    # tables of grid_size^2 x (relays + 1) cells) without being learned itself: the service bounds
-    # those tables for it as for a learned planner (its max_learned_table_cells).
+    # tables of grid_size^2 x (relays + 1) cells; the target planners, MacroPlanner, lookahead-macro
+    # among them): the service bounds those tables as for a learned planner (max_learned_table_cells).
     encoder_tables: ClassVar[bool] = False
     model_version: str | None = None
     # A learned planner loads the model models_dir / default_model unless given model=PATH.

@@ -17,7 +17,7 @@ from planners.navigation import decision
 from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
 from planners.dqn.config import check_deviate_margin, check_macro_switch
 from planners.dqn.encodings import move_encoding, target_encoding
-from planners.dqn.macro import Macro, macro_for
+from planners.dqn.macro_planner import MacroPlanner
 from planners.dqn.network import QNetwork
 from simulator.moves import MOVE_ORDER
 from simulator.observation import Decision, Observation
@@ -49,7 +49,6 @@ class _Learned(Planner):
     learned = True
     kind: str
     models_dir = MODELS
-    macro_switch: float | None = None  # the target planners' relay macros (RunSpec.macro_switch)
 
     def __init__(self, model: str | Path | None = None, threads: int = 1):
         torch.set_num_threads(threads)
@@ -64,9 +63,9 @@ class _Learned(Planner):
 
     @property
     def costly(self) -> bool:
-        """A model whose encoding carries lookahead's choice runs lookahead for every observation,
-        and so does a macro switch (``run.macro_switch``) on every slot of a relay trip."""
-        return self.encoding.expert is not None or self.macro_switch is not None
+        """A model whose encoding carries lookahead's choice runs lookahead for every observation
+        (the target planners add their macro switch: ``MacroPlanner.costly``)."""
+        return self.encoding.expert is not None
 
     def _check_deviate_margin(self) -> None:
         if self.deviate_margin is not None and self.encoding.expert is None:
@@ -140,12 +139,11 @@ def _draws(seed: int, obs: Observation) -> tuple[float, float]:
     return int.from_bytes(h[:8], "little") / 2**64, int.from_bytes(h[8:], "little") / 2**64
 
 
-class DQNTargetPlanner(_Learned):
-    """Keeps the current macro between calls (reset() clears it), exactly as the env plays it."""
+class DQNTargetPlanner(MacroPlanner, _Learned):
+    """The Q-network's pick flown as a macro (``MacroPlanner``), with the switch its model was trained with."""
 
     name = "dqn-target"
     description = "DQN choosing the next target (a relay, or parking at a safe spot); a path follower flies the moves"
-    fresh_batches = True
     kind = "targets"
     default_model = "target"
 
@@ -157,7 +155,7 @@ class DQNTargetPlanner(_Learned):
 
     def _start_macros(self) -> None:
         """No macro yet, and the macro rule the model was trained with (``RunSpec.macro_switch``)."""
-        self.macro: Macro | None = None
+        self.macro = None
         run = self.meta.get("run") or {}
         if not isinstance(run, dict):
             raise CheckpointError(f"{self.model_path}.json: run must be an object")
@@ -165,46 +163,3 @@ class DQNTargetPlanner(_Learned):
             self.macro_switch = check_macro_switch(run.get("macro_switch"))
         except ValueError as e:
             raise CheckpointError(f"{self.model_path}.json: run.{e}") from None
-
-    def reset(self, seed: int | None = None) -> None:
-        self.macro = None
-
-    def _choose(self, obs: Observation) -> Macro:
-        features, mask, cand = self.encoding.encode(obs)
-        action = int(self._best(features[None], mask[None])[0])
-        return macro_for(action, cand, obs, self.macro_switch)
-
-    def decide(self, obs: Observation) -> Decision:
-        mv = self.macro.next_move(obs) if self.macro is not None else None
-        if mv is None:
-            self.macro = self._choose(obs)
-            mv = self.macro.next_move(obs)
-            if mv is None:
-                self.macro = Macro("park")
-                mv = self.macro.next_move(obs)
-        return self._decision(obs, self.macro, mv)
-
-    def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
-        """Each observation decided as by a fresh planner (the first decision of an episode: no
-        macro carried over, as the service answers a batch), with one vectorised encoding and one
-        forward pass; this planner's own macro is left as it was."""
-        if not observations:
-            return []
-        features, mask, cands = self.encoding.encode_batch(observations)
-        actions = self._best(features, mask)
-        out = []
-        for obs, action, cand in zip(observations, actions, cands):
-            macro = macro_for(int(action), cand, obs, self.macro_switch)
-            mv = macro.next_move(obs)
-            if mv is None:
-                macro = Macro("park")
-                mv = macro.next_move(obs)
-            out.append(self._decision(obs, macro, mv))
-        return out
-
-    @staticmethod
-    def _decision(obs: Observation, m: Macro, mv) -> Decision:
-        if m.kind == "relay" and not m.homing and m.relay_id in obs.relays.id:
-            i = obs.relays.id.index(m.relay_id)
-            return Decision(move=mv, target=[obs.relays.x[i], obs.relays.y[i]], target_kind="relay")
-        return Decision(move=mv, target_kind="safe_spot")
