@@ -39,6 +39,7 @@ from bisect import bisect_left, bisect_right
 
 import numpy as np
 
+from simulator.latency_log import LatencyLog
 from simulator.traffic import TrafficPlan
 from simulator.traffic_blocks import Chunk
 
@@ -69,7 +70,7 @@ class RelayBank:
         self.head_taken = [0] * k  # bits already collected of the head packet
         self.now = -1.0  # not synced yet
         self._high = -1.0  # the latest time synced to (a later sync to an earlier time changes nothing)
-        self.latencies: list[np.ndarray] = []  # per collection: ages of the packets completed
+        self._latencies = LatencyLog()  # ages of the packets completed, in collection order
         # Arrival times of the packets still buffered from chunks already let go, oldest first.
         self._carry = [_NONE] * k
         self._carry_head = [0] * k
@@ -103,12 +104,13 @@ class RelayBank:
         self._mirror: tuple[np.ndarray, ...] | None = None
         # the stepped intake's table: the step times, and at each one every relay's next_idx
         self._step_times: list[float] = []
-        self._step_rows: list[list[int]] = []
+        self._step_rows: list[tuple[int, ...]] = []
         self._step_at = 0  # the table's next row
-        self._relay_times: list[np.ndarray] | None = None
+        self._relay_times: list[tuple[np.ndarray, int]] | None = None  # (arrivals, first index) per relay
 
     def _retire(self) -> None:
         """Every arrival of the chunk is taken in: keep the buffered ones' times, let the chunk go."""
+        self._latencies.settle(self.times)  # the runs noted index this chunk's times
         times, dropped = self.times, self.dropped
         for r in range(self.count):
             lo, hi = self.head_idx[r], self.next_idx[r]
@@ -120,6 +122,12 @@ class RelayBank:
                     self._carry_head[r] = 0
             self._received_before[r] += hi - int(self.seg_start[r])
         self._key_counts += np.bincount(self._chunk.key, minlength=len(self._key_counts))
+
+    @property
+    def latencies(self) -> list[np.ndarray]:
+        """The ages in seconds of the packets collected, in collection order (arrays of one or more
+        collections each)."""
+        return self._latencies.arrays(self.times)
 
     # NumPy views for analysis and metrics (copies: the lists are the state).
     @property
@@ -140,6 +148,15 @@ class RelayBank:
 
     def sync(self, t: float) -> None:
         """Take in every arrival with time <= t."""
+        at = self._step_at
+        if at < len(self._step_times) and self._step_times[at] == t and t > self._high:
+            # The stepped table's next row (made within the chunk and the horizon). ``_previous``
+            # is left alone: only ``_lists_pay`` reads it, and never for a stepped bank.
+            self.now = self._high = t
+            self._step_at = at + 1
+            self._cursor = None  # made again from next_idx if another path needs it
+            self._advance(enumerate(self._step_rows[at]))
+            return
         if t == self.now:
             return
         if t > self._horizon + 1e-6:
@@ -155,29 +172,25 @@ class RelayBank:
             self._take_in(math.inf)
             self._retire()
             self._load(next(self._chunks))
-        if self._step is not None:
-            at = self._step_at
-            on_table = at < len(self._step_times) and self._step_times[at] == t
-            if not on_table and stepped:  # a run of steps starts, or goes on past the table
-                self._make_step_table(t)
-                at, on_table = 0, True
-            if on_table:
-                self._step_at = at + 1
-                self._cursor = None  # made again from next_idx if another path needs it
-                self._advance(enumerate(self._step_rows[at]))
-                return
+        if stepped:  # (off the table: its rows take the path above) a run of steps starts, or goes on
+            # past the table: a table for it, its first row taken now
+            self._make_step_table(t)
+            self._step_at = 1
+            self._cursor = None
+            self._advance(enumerate(self._step_rows[0]))
+            return
         self._take_in(t)
 
-    def _next_indices(self, times: np.ndarray) -> np.ndarray:
-        """(len(times), K): each relay's index after its last arrival at or before each time."""
+    def _next_index_columns(self, times: np.ndarray) -> list[np.ndarray]:
+        """Per relay, its index after its last arrival at or before each of ``times``."""
         if self._relay_times is None:  # each relay's arrivals, as views (made once per chunk)
             seg = self._chunk.seg_start.tolist()
-            self._relay_times = [self.times[a:b] for a, b in zip(seg, seg[1:])]
-        out = np.empty((len(times), self.count), dtype=np.int64)
-        for r, arrivals in enumerate(self._relay_times):
-            out[:, r] = arrivals.searchsorted(times, side="right")
-        out += self.seg_start
-        return out
+            self._relay_times = [(self.times[a:b], a) for a, b in zip(seg, seg[1:])]
+        return [arrivals.searchsorted(times, side="right") + first for arrivals, first in self._relay_times]
+
+    def _next_indices(self, times: np.ndarray) -> np.ndarray:
+        """(len(times), K): ``_next_index_columns`` as a matrix."""
+        return np.stack(self._next_index_columns(times), axis=1) if self.count else np.zeros((len(times), 0), dtype=np.int64)
 
     def _make_step_table(self, t: float) -> None:
         """The table for syncs at t, t + step, ... (within the chunk and the horizon)."""
@@ -189,7 +202,9 @@ class RelayBank:
         listed = times.tolist()
         n = min(bisect_left(listed, self._chunk.end_s), bisect_right(listed, self._horizon + 1e-6))
         self._step_times = listed[:n]
-        self._step_rows = self._next_indices(times[:n]).tolist()
+        # rows as tuples straight from the per-relay columns (a quarter less than a matrix's tolist)
+        columns = [c.tolist() for c in self._next_index_columns(times[:n])]
+        self._step_rows = list(zip(*columns)) if columns else [()] * n
 
     def _advance(self, newest) -> None:
         """Take in each relay's new arrivals, given as (relay, index after its last one) pairs:
@@ -223,6 +238,11 @@ class RelayBank:
         return self._cursor
 
     def _take_in(self, t: float) -> None:
+        if self._step is not None and self._arrival_time is None:
+            # a stepped bank never makes the lists (``_lists_pay``): its few syncs off the table are
+            # per-relay searches, with no need of the chunk sorted in time order to count them
+            self._sync_bulk(t, None)
+            return
         start = self._taken()
         if self._arrival_time is not None:
             end = bisect_right(self._arrival_time, t, start)
@@ -252,14 +272,15 @@ class RelayBank:
         self.dropped_total_bits += lost * self._pkt[r]
         self._maybe_dropped[r] = True
 
-    def _sync_bulk(self, t: float, end: int) -> None:
+    def _sync_bulk(self, t: float, end: int | None) -> None:
         """``sync`` for many arrivals (a long gap, or heavy traffic): all relays at once.
 
         Nothing leaves a buffer during a sync and a relay's packets are all the same size, so of a
         relay's n new packets the first ``room`` are taken in and the rest dropped, exactly as the
         packet loop would. Each relay's n comes from a search of its arrivals: with few relays one
         ``searchsorted`` each, otherwise a galloping search run for all relays together
-        (comparisons on the exact times, O(log n) vector steps).
+        (comparisons on the exact times, O(log n) vector steps). ``end``: the arrivals of the chunk
+        taken in once done (its time-order cursor), or None when not known (made from next_idx).
         """
         if self._mirror is None:
             self._mirror = tuple(np.array(x, dtype=np.int64) for x in (self.room, self.buffered, self.next_idx, self.dropped_count))
@@ -326,7 +347,7 @@ class RelayBank:
         carry, ch = self._carry[k], self._carry_head[k]
         if completed and ch < len(carry):  # the oldest packets are those carried over
             n = min(completed, len(carry) - ch)
-            self.latencies.append(t - carry[ch:ch + n])
+            self._latencies.add(t - carry[ch:ch + n], self.times)
             completed -= n
             if ch + n == len(carry):
                 self._carry[k], self._carry_head[k] = _NONE, 0
@@ -335,10 +356,10 @@ class RelayBank:
         lo, hi = self.head_idx[k], self.next_idx[k]
         if completed and self._maybe_dropped[k]:
             held = lo + np.flatnonzero(~self.dropped[lo:hi])  # buffered packets, oldest first
-            self.latencies.append(t - self.times[held[:completed]])
+            self._latencies.add(t - self.times[held[:completed]], self.times)
             self.head_idx[k] = int(held[completed]) if completed < len(held) else hi
         elif completed:
-            self.latencies.append(t - self.times[lo : lo + completed])
+            self._latencies.add_run(t, lo, completed)
             self.head_idx[k] = lo + completed
         self.head_taken[k] = done_bits % pkt
         self.buffered[k] -= take

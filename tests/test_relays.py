@@ -197,10 +197,10 @@ def test_stepped_intake_equals_the_unstepped_bank(world, step, budget, small_blo
             t += step
         if t > horizon:
             break
-        before = _state(plain)
+        before, row = _state(plain), stepped._step_at
         for bank in (stepped, plain):
             bank.sync(t)
-        table_syncs += stepped._cursor is None  # the table was read (other paths set the cursor)
+        table_syncs += stepped._step_at != row  # a row of the table was read
         assert _state(stepped) == _state(plain)
         if kind == "back":  # every arrival up to t was in already
             assert _state(plain) == before
@@ -219,10 +219,10 @@ def test_the_stepped_intake_drops_as_the_unstepped_bank_on_filling_buffers():
         t = 0.0
         for i in range(300):
             t += 60.0
-            before = sum(stepped.dropped_count)
+            before, row = sum(stepped.dropped_count), stepped._step_at
             for bank in (stepped, plain):
                 bank.sync(t)
-            if stepped._cursor is None:  # read from the table
+            if stepped._step_at != row:  # read from the table
                 table_syncs += 1
                 drops += sum(stepped.dropped_count) - before
             if i % 5 == 0:
@@ -230,3 +230,24 @@ def test_the_stepped_intake_drops_as_the_unstepped_bank_on_filling_buffers():
                     bank.collect(i % bank.count, 50_000, t)
             assert _state(stepped) == _state(plain)
     assert table_syncs > 1000 and drops > 0
+
+
+@settings(max_examples=20, deadline=None)
+@given(world=st.integers(0, 2**31 - 1), budget=st.integers(1, 400_000), small_blocks=st.booleans(),
+       jumps=st.sets(st.integers(0, 299), max_size=8))
+def test_latencies_read_once_at_the_end_equal_those_read_after_every_collection(world, budget, small_blocks, jumps):
+    """A collection of a chunk's oldest packets only notes them; their ages are computed together
+    when read or before the chunk goes. Read once at the end, over many chunks (packets carried
+    over, drops between buffered packets), they are the ages read after every collection."""
+    late, eager = _stepped_and_plain(world, 60.0, small_blocks)[:2]
+    t = 0.0
+    for i in range(300):
+        t += 900.0 if i in jumps else 60.0
+        if t > late._horizon:
+            break
+        for bank in (late, eager):
+            bank.sync(t)
+            bank.collect(i % bank.count, budget, t)
+        eager.latencies  # read: the runs noted so far are computed
+    assert np.concatenate(late.latencies or [np.zeros(0)]).tolist() == np.concatenate(eager.latencies or [np.zeros(0)]).tolist()
+    assert len(late.latencies) <= len(eager.latencies)  # runs computed together: fewer arrays
