@@ -29,13 +29,14 @@ import simpy
 from simulator.energy import hover_energy_j, move_energy_j, park_energy_j, tx_energy_j
 from simulator.grid import cells_in_range
 from simulator.moves import Move
-from simulator.observation import Observation, RelayTable, trusted
+from simulator.observation import Observation, RelayTable, trusted_builder
 from simulator.relays import RelayBank
 from simulator.scenario import Scenario
 from simulator.trace import Trace
 from simulator.traffic import TrafficPlan, build_traffic
 
 EPS = 1e-9
+_relay_table, _observation = trusted_builder(RelayTable), trusted_builder(Observation)
 _EMPTY: frozenset[int] = frozenset()
 
 
@@ -116,14 +117,15 @@ class Simulation:
         self.depleted = False
         self.done = False
         self.end_time_s: float | None = None
-        self.visits = np.zeros(k, dtype=np.int64)
-        self.collections = np.zeros(k, dtype=np.int64)
+        self.visits = [0] * k  # per relay (Python ints: a NumPy scalar's += costs ~0.15 us)
+        self.collections = [0] * k
         self.last_collected = [None] * k
         self.last_visited = [None] * k
         self.relay_tx_j = 0.0
         self.mobile_rx_j = 0.0
         self._in_range_now: frozenset[int] = frozenset()
         self.trace = Trace(k, int(self.bank.capacity_bits.max()) if k else 0)
+        self._buffered = self.bank.buffered  # the bank's list, updated in place
         self.last_reward = 0.0
         self.last_bits = 0
 
@@ -132,7 +134,8 @@ class Simulation:
         self.pending: Observation | None = None
         self.process = self.env.process(self._mobile())
         self._static_columns: tuple | None = None
-        self._snapshots: tuple | None = None
+        # the relays' columns but buffered_bits, while none of them changes (None: to be made)
+        self._relay_values: dict | None = None
         self._obs_constants = {  # the Observation's fields that do not change during an episode
             "grid_size": self.grid, "cell_m": float(s.grid.cell_m), "horizon_s": float(s.horizon_s),
             "slot_s": self.slot_s, "battery_j": float(s.mobile.battery_j), "move_energy_j": self.move_j,
@@ -154,7 +157,7 @@ class Simulation:
             self._some_inactive = len(self._active_idx) < self.bank.count
             self._next_activation = self._upcoming_activation(t)
             self._static_columns = None
-            self._snapshots = None
+            self._relay_values = None
 
     # --- observation -------------------------------------------------------------------------
 
@@ -174,35 +177,28 @@ class Simulation:
                 self.bank.capacity_bits[idx].astype(float).tolist(),
                 len(idx) == self.bank.count,
             )
-        ids, xs, ys, caps, every = self._static_columns
-        if self._snapshots is None:  # copy-on-write: observations already handed out keep theirs
+        if self._relay_values is None:  # copy-on-write: observations already handed out keep theirs
+            ids, xs, ys, caps, every = self._static_columns
             collected = self.bank.collected
-            self._snapshots = (
-                collected[:] if every else [collected[i] for i in ids],
-                list(self.last_collected) if every else [self.last_collected[i] for i in ids],
-                list(self.last_visited) if every else [self.last_visited[i] for i in ids],
-            )
-        collected, last_collected, last_visited = self._snapshots
-        buffered = self.bank.buffered
-        relays = trusted(
-            RelayTable,
-            {
+            self._relay_values = {  # in the fields' order; buffered_bits is filled in each time
                 "id": ids,
                 "x": xs,
                 "y": ys,
-                "buffered_bits": buffered[:] if every else [buffered[i] for i in ids],
+                "buffered_bits": None,
                 "capacity_bits": caps,
-                "collected_bits": collected,
-                "last_collected_s": last_collected,
-                "last_visited_s": last_visited,
-            },
-        )
+                "collected_bits": collected[:] if every else [collected[i] for i in ids],
+                "last_collected_s": list(self.last_collected) if every else [self.last_collected[i] for i in ids],
+                "last_visited_s": list(self.last_visited) if every else [self.last_visited[i] for i in ids],
+            }
+        relay_values = self._relay_values.copy()
+        buffered = self._buffered
+        relay_values["buffered_bits"] = buffered[:] if not self._some_inactive else [buffered[i] for i in relay_values["id"]]
         values = self._obs_constants.copy()  # a copy and four stores: ~40% less than {**constants, ...}
         values["time_s"] = float(now)
         values["position"] = list(self.position)
         values["energy_j"] = self.energy_j
-        values["relays"] = relays
-        return trusted(Observation, values)
+        values["relays"] = _relay_table(relay_values)
+        return _observation(values)
 
     # --- the mobile node's process -----------------------------------------------------------
 
@@ -300,7 +296,7 @@ class Simulation:
         if self.record:
             x, y = self.position
             tx, ty = (-1, -1) if self._target is None else self._target
-            self.trace.append((float(now), x, y, action, refused, self.energy_j, bits, served, reward, tx, ty), self.bank.buffered[:])
+            self.trace.append((now, x, y, action, refused, self.energy_j, bits, served, reward, tx, ty), self._buffered[:])
 
     def _collect(self, now: float, near: frozenset[int]) -> tuple[int, int, float]:
         buffered = self.bank.buffered
@@ -323,7 +319,7 @@ class Simulation:
         self.relay_tx_j += tx_energy_j(self.scenario.radio, bits, self._relay_distance2_m2(k))
         self.collections[k] += 1
         self.last_collected[k] = float(now)
-        self._snapshots = None
+        self._relay_values = None
         return bits, k, rx_j
 
     def _relay_distance2_m2(self, k: int) -> float:
@@ -343,7 +339,7 @@ class Simulation:
                 self.last_visited[k] = float(now)
                 if k not in self._in_range_now:
                     self.visits[k] += 1
-            self._snapshots = None
+            self._relay_values = None
         self._in_range_now = near
         return near
 
@@ -370,7 +366,7 @@ class Simulation:
         self.recharge_time_s += duration
         if self.record:
             x, y = self.position
-            self.trace.append((float(self.env.now), x, y, "recharge", False, self.energy_j, 0, -1, 0.0, -1, -1), self.bank.buffered[:])
+            self.trace.append((float(self.env.now), x, y, "recharge", False, self.energy_j, 0, -1, 0.0, -1, -1), self._buffered[:])
 
     # --- driving -----------------------------------------------------------------------------
 

@@ -9,7 +9,7 @@ Relays are given column-wise (one list per attribute) so batches are compact and
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Callable
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -99,7 +99,11 @@ class Decision(_Model):
     target_kind: str | None = Field(None, description="'relay', 'safe_spot' or None")
 
 
-_setattr = object.__setattr__
+# The slots every pydantic model instance has, set through their descriptors (one call each,
+# about 40% less than ``object.__setattr__`` by name, on a path taken twice every slot).
+_slot_setters = {name: BaseModel.__dict__[name].__set__ for name in ("__dict__", "__pydantic_fields_set__", "__pydantic_extra__", "__pydantic_private__")}
+_set_dict, _set_fields_set = _slot_setters["__dict__"], _slot_setters["__pydantic_fields_set__"]
+_set_extra, _set_private = _slot_setters["__pydantic_extra__"], _slot_setters["__pydantic_private__"]
 _new = object.__new__
 # Every trusted model has all fields set; sharing the set is safe (assignment only re-adds names).
 _ALL_FIELDS = {c: set(c.model_fields) for c in (RelayTable, Observation, Decision)}
@@ -113,8 +117,24 @@ def trusted(cls: type[BaseModel], values: dict) -> BaseModel:
     """
     m = _new(cls)
     every = _ALL_FIELDS.get(cls)
-    _setattr(m, "__dict__", values)
-    _setattr(m, "__pydantic_fields_set__", every if every is not None and len(values) == len(every) else set(values))
-    _setattr(m, "__pydantic_extra__", None)
-    _setattr(m, "__pydantic_private__", None)
+    _set_dict(m, values)
+    _set_fields_set(m, every if every is not None and len(values) == len(every) else set(values))
+    _set_extra(m, None)
+    _set_private(m, None)
     return m
+
+
+def trusted_builder(cls: type[BaseModel]) -> Callable[[dict], BaseModel]:
+    """``trusted`` for one class and values that always set every field (a little less work a
+    call: the simulator's path, twice a slot)."""
+    every = _ALL_FIELDS[cls]
+
+    def build(values: dict) -> BaseModel:
+        m = _new(cls)
+        _set_dict(m, values)
+        _set_fields_set(m, every)
+        _set_extra(m, None)
+        _set_private(m, None)
+        return m
+
+    return build

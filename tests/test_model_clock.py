@@ -149,7 +149,7 @@ def test_collection_at_link_rate_from_the_fullest_relay_in_range(clock, tiny, sc
     clock.advance(20.5)
     # relay 0 now holds 11,440 bits, relay 1 30,720: the fuller one is served
     assert sim.trace.relay[1] == 1 and sim.trace.bits[1] == 30 * PKT
-    assert sim.visits.tolist() == [1, 1]
+    assert sim.visits == [1, 1]
 
 
 def test_simulator_observations_pass_validation(tiny):
