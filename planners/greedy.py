@@ -29,7 +29,7 @@ def dwell_or_none(obs: Observation, geo: Layout | None = None) -> Decision | Non
     if here is None or obs.relays.buffered_bits[here] <= 0:
         return None
     # Without hover a dwell slot is a move: it may end one step further from home than the relay.
-    if not affordable(obs, geo.fewest + geo.back[here]):
+    if not affordable(obs, geo.fewest + geo.back[here], geo.slot_energy):
         return None
     return head_for_relay(obs, here, geo)
 

@@ -61,8 +61,10 @@ def nearest_safe_steps(x: int, y: int, obs: Observation) -> tuple[int, list[int]
 
 # Estimated bytes of the cached geometry (measured with tracemalloc on CPython 3.11): one in-range
 # cell, one more relay in a cell's list, one memoised heading, one cell's trip lengths (per relay
-# and in all); the LRU below bounds their sum.
+# and in all), one (x, y, relay) key of the relay headings (the Decision is shared); the LRU below
+# bounds their sum.
 CELL_BYTES, INDEX_BYTES, HEADING_BYTES, LAYOUT_BYTES = 240, 8, 460, 1024
+RELAY_HEADING_BYTES = 160
 TRIP_RELAY_BYTES, TRIP_BYTES = 72, 400
 CACHE_BUDGET_BYTES = 64 * 2**20
 
@@ -78,6 +80,7 @@ class Layout:
         reach = max(abs(dx) + abs(dy) for dx, dy in disk)
         self.back = [nearest_safe_steps(x, y, obs)[0] + reach for x, y in zip(rel.x, rel.y)]
         self.heading: dict[tuple, Decision] = {}  # (x, y, tx, ty, radius, kind) -> Decision
+        self.relay_heading: dict[tuple[int, int, int], Decision] = {}  # (x, y, relay index) -> Decision
         self.trips: dict[tuple[int, int], tuple[list[int], list[int]]] = {}  # cell -> trips_from's lists
         self.cached = False  # in the layout cache (LayoutCache sets it)
         self.fewest = collect_slots(obs)
@@ -141,9 +144,10 @@ def slot_energy(obs: Observation) -> float:
     return max(obs.move_energy_j, obs.hover_energy_j) + obs.link_rate_bps * obs.slot_s * obs.rx_j_per_bit
 
 
-def affordable(obs: Observation, slots: int) -> bool:
-    """Can the node spend ``slots`` more slots and still have energy left (small margin)?"""
-    return obs.energy_j - slots * slot_energy(obs) > 1e-6 * obs.battery_j
+def affordable(obs: Observation, slots: int, per_slot: float | None = None) -> bool:
+    """Can the node spend ``slots`` more slots and still have energy left (small margin)?
+    ``per_slot``: ``slot_energy(obs)`` if the caller has it (a Layout's ``slot_energy``)."""
+    return obs.energy_j - slots * (slot_energy(obs) if per_slot is None else per_slot) > 1e-6 * obs.battery_j
 
 
 _move_table_cache: list = [None, ()]
@@ -188,7 +192,8 @@ def move_toward(obs: Observation, tx: int, ty: int, radius: float) -> Move:
 def relay_in_range(obs: Observation, geo: Layout | None = None) -> int | None:
     """Index (into the relay columns) of the relay in range holding the most data, if any
     (ties: the first), as the simulator serves it."""
-    near = (geo or layout(obs)).in_range.get(tuple(obs.position))
+    position = obs.position
+    near = (geo or layout(obs)).in_range.get((position[0], position[1]))
     if near is None:
         return None
     buffered = obs.relays.buffered_bits
@@ -234,7 +239,8 @@ def trips_from(obs: Observation, geo: Layout | None = None) -> tuple[list[int], 
     (``steps_into_range``), and the slots of a trip there (at least ``collect_slots``) plus a bound
     on those on to a safe spot (``Layout.back``). Lists memoised per cell of the layout."""
     geo = geo or layout(obs)
-    cell = (obs.position[0], obs.position[1])
+    position = obs.position
+    cell = (position[0], position[1])
     found = geo.trips.get(cell)
     if found is None:
         x, y = cell
@@ -262,4 +268,11 @@ def trip_arrays(obs: Observation, geo: Layout | None = None) -> tuple[np.ndarray
 
 
 def head_for_relay(obs: Observation, i: int, geo: Layout | None = None) -> Decision:
-    return heading_to(obs, obs.relays.x[i], obs.relays.y[i], obs.range_cells, "relay", geo)
+    """``heading_to`` relay i's range, memoised per cell and relay as well."""
+    geo = geo or layout(obs)
+    x, y = obs.position
+    found = geo.relay_heading.get((x, y, i))
+    if found is None:
+        found = heading_to(obs, geo.x[i], geo.y[i], geo.radius, "relay", geo)
+        _cache.remember(geo, geo.relay_heading, (x, y, i), found, RELAY_HEADING_BYTES)
+    return found
