@@ -9,6 +9,7 @@ Relays are given column-wise (one list per attribute) so batches are compact and
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Annotated, Callable
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -109,32 +110,26 @@ _new = object.__new__
 _ALL_FIELDS = {c: set(c.model_fields) for c in (RelayTable, Observation, Decision)}
 
 
+def _build(cls: type[BaseModel], fields_set: set[str], values: dict) -> BaseModel:
+    m = _new(cls)
+    _set_dict(m, values)
+    _set_fields_set(m, fields_set)
+    _set_extra(m, None)
+    _set_private(m, None)
+    return m
+
+
 def trusted(cls: type[BaseModel], values: dict) -> BaseModel:
     """Build a model from values the caller guarantees valid and complete, skipping validation.
 
     Our own simulator builds an Observation every slot; validating what it just computed would
     cost more than the rest of the slot. Everything received from outside is validated.
     """
-    m = _new(cls)
     every = _ALL_FIELDS.get(cls)
-    _set_dict(m, values)
-    _set_fields_set(m, every if every is not None and len(values) == len(every) else set(values))
-    _set_extra(m, None)
-    _set_private(m, None)
-    return m
+    return _build(cls, every if every is not None and len(values) == len(every) else set(values), values)
 
 
 def trusted_builder(cls: type[BaseModel]) -> Callable[[dict], BaseModel]:
-    """``trusted`` for one class and values that always set every field (a little less work a
-    call: the simulator's path, twice a slot)."""
-    every = _ALL_FIELDS[cls]
-
-    def build(values: dict) -> BaseModel:
-        m = _new(cls)
-        _set_dict(m, values)
-        _set_fields_set(m, every)
-        _set_extra(m, None)
-        _set_private(m, None)
-        return m
-
-    return build
+    """``trusted`` for one class and values that always set every field (no per-call checks: the
+    simulator's path, twice a slot)."""
+    return partial(_build, cls, _ALL_FIELDS[cls])
