@@ -28,7 +28,8 @@ With few relays (``STEPPED_MAX_RELAYS``) and a known step (the model's slot), sy
 ahead for the coming steps: one ``searchsorted`` per relay over a run of step times (the same
 float additions the model makes), so a slot's intake is a pass over the relays, with the same
 room-then-drop rule. A sync off the steps (after a recharge, at the horizon) takes the paths
-above, and so do banks without a step or with many relays.
+above (a stepped bank's, one search per relay), and so do banks without a step or with many relays.
+The ages of collected packets are kept by a ``LatencyLog``, computed for many collections at once.
 """
 
 from __future__ import annotations
