@@ -124,8 +124,13 @@ def layouts_built() -> int:
 
 
 def layout(obs: Observation) -> Layout:
+    """The cached Layout of the observation's relays, safe spots, moves and constants. The last one
+    is returned at once for an observation holding the very same lists and range (the simulator's,
+    slot after slot); a copy of an observation with other energies, rates or grid but the same lists
+    (``model_copy(update=...)``) is not told apart: build it with new lists."""
     rel = obs.relays
-    if rel.x is _last[0] and rel.y is _last[1] and obs.safe_spots is _last[2] and obs.allowed_moves is _last[4]:
+    if (rel.x is _last[0] and rel.y is _last[1] and obs.safe_spots is _last[2] and obs.allowed_moves is _last[4]
+            and obs.range_cells == _last[3].radius):
         return _last[3]
     key = (
         tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells, obs.grid_size,

@@ -137,3 +137,20 @@ def test_tsp_follows_its_tour_instead_of_turning_round_on_relays_passed_by():
     s = load_scenario(Path(__file__).parent.parent / "scenarios" / "large.yaml").with_seed(9)
     _, m = run_episode(s, make_planner("tsp"), record=False)
     assert m["collection_ratio"] > 0.9 and m["recharges"] < 60
+
+
+def test_a_copy_with_another_range_gets_its_own_layout_and_headings():
+    """The layout's shortcut for an observation holding the previous one's lists also checks the
+    range: a copy that only changes ``range_cells`` is planned with its own radius."""
+    from planners.navigation import head_for_relay, heading_to, layout, relay_in_range
+    from simulator.model import Simulation
+
+    scenario = load_scenario("scenarios/diurnal.yaml")
+    obs = Simulation(scenario, record=False).begin()
+    wide = obs.model_copy(update={"range_cells": 9.0})
+    assert layout(obs) is not layout(wide) and layout(wide).radius == 9.0
+    for o in (obs, wide, obs):
+        for i in range(len(o.relays)):
+            ref = heading_to(o, o.relays.x[i], o.relays.y[i], o.range_cells, "relay")
+            assert head_for_relay(o, i) is ref or head_for_relay(o, i) == ref
+    assert relay_in_range(wide) is not None  # nine cells reach a relay from the start

@@ -171,6 +171,12 @@ def _stepped_and_plain(world: int, step: float, small_blocks: bool) -> tuple[Rel
         traffic_blocks.BLOCK_DRAWS, relays.STEPPED_MAX_RELAYS = saved
 
 
+def _read_a_table_row(bank: RelayBank, row: int, table: list) -> bool:
+    """Did the last sync read a row of the step table: the next row of the table it had, or the
+    first row of a new one (a new chunk also replaces the table, with none read)?"""
+    return bank._step_at == row + 1 if bank._step_times is table else bank._step_at == 1
+
+
 @settings(max_examples=30, deadline=None)
 @given(world=st.integers(0, 2**31 - 1), step=st.floats(2.0, 200.0), budget=st.integers(0, 400_000),
        small_blocks=st.booleans(),
@@ -197,10 +203,10 @@ def test_stepped_intake_equals_the_unstepped_bank(world, step, budget, small_blo
             t += step
         if t > horizon:
             break
-        before, row = _state(plain), stepped._step_at
+        before, row, table = _state(plain), stepped._step_at, stepped._step_times
         for bank in (stepped, plain):
             bank.sync(t)
-        table_syncs += stepped._step_at != row  # a row of the table was read
+        table_syncs += _read_a_table_row(stepped, row, table)
         assert _state(stepped) == _state(plain)
         if kind == "back":  # every arrival up to t was in already
             assert _state(plain) == before
@@ -219,10 +225,10 @@ def test_the_stepped_intake_drops_as_the_unstepped_bank_on_filling_buffers():
         t = 0.0
         for i in range(300):
             t += 60.0
-            before, row = sum(stepped.dropped_count), stepped._step_at
+            before, row, table = sum(stepped.dropped_count), stepped._step_at, stepped._step_times
             for bank in (stepped, plain):
                 bank.sync(t)
-            if stepped._step_at != row:  # read from the table
+            if _read_a_table_row(stepped, row, table):
                 table_syncs += 1
                 drops += sum(stepped.dropped_count) - before
             if i % 5 == 0:

@@ -83,7 +83,7 @@ def test_relay_state_does_not_depend_on_the_chunk_size(small_blocks, world):
             b.collect(k, budget, t)
         states = [_bank_state(b) for b in banks]
         assert states[1] == states[0] and states[2] == states[0]
-    assert sum(banks[0].dropped_count) > 0 and len(banks[0].latencies) > 10
+    assert sum(banks[0].dropped_count) > 0 and len(np.concatenate(banks[0].latencies)) > 10
     assert len(banks[0].times) < len(banks[2].times)  # the one-block bank holds one block
 
 
