@@ -49,7 +49,7 @@ BULK_SYNC = 256  # arrivals in one sync above which relays are brought up to dat
 # the packet loop reads; the lists are made once light syncs look frequent enough to repay them.
 LIST_COST_SYNCS = 1000
 STEPPED_MAX_RELAYS = 16  # up to this many relays, per-relay searches beat the paths that scan arrivals
-STEPPED_TABLE_STEPS = 64  # steps of one table (a table's cost is mostly fixed; recharges cut runs short)
+STEPPED_TABLE_STEPS = 64  # steps of one table (its cost grows with its rows; recharges cut runs short)
 _NONE = np.zeros(0)
 
 
