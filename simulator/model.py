@@ -161,6 +161,10 @@ class Simulation:
 
     # --- observation -------------------------------------------------------------------------
 
+    def _active_values(self, column: list) -> list:
+        """A copy of a per-relay list, of the active relays only."""
+        return column[:] if not self._some_inactive else [column[i] for i in self._static_columns[0]]
+
     def observe(self, now: float | None = None) -> Observation:
         """The Observation at ``now`` (the clock's time: the model passes it to save a look-up)."""
         now = self.env.now if now is None else now
@@ -175,24 +179,22 @@ class Simulation:
                 self.relay_cells[idx, 0].tolist(),
                 self.relay_cells[idx, 1].tolist(),
                 self.bank.capacity_bits[idx].astype(float).tolist(),
-                len(idx) == self.bank.count,
             )
         if self._relay_values is None:  # copy-on-write: observations already handed out keep theirs
-            ids, xs, ys, caps, every = self._static_columns
-            collected = self.bank.collected
+            ids, xs, ys, caps = self._static_columns
             self._relay_values = {  # in the fields' order; buffered_bits is filled in each time
                 "id": ids,
                 "x": xs,
                 "y": ys,
                 "buffered_bits": None,
                 "capacity_bits": caps,
-                "collected_bits": collected[:] if every else [collected[i] for i in ids],
-                "last_collected_s": list(self.last_collected) if every else [self.last_collected[i] for i in ids],
-                "last_visited_s": list(self.last_visited) if every else [self.last_visited[i] for i in ids],
+                "collected_bits": self._active_values(self.bank.collected),
+                "last_collected_s": self._active_values(self.last_collected),
+                "last_visited_s": self._active_values(self.last_visited),
             }
         relay_values = self._relay_values.copy()
-        buffered = self._buffered
-        relay_values["buffered_bits"] = buffered[:] if not self._some_inactive else [buffered[i] for i in relay_values["id"]]
+        buffered = self._buffered  # (every slot: the common case without a call)
+        relay_values["buffered_bits"] = buffered[:] if not self._some_inactive else self._active_values(buffered)
         values = self._obs_constants.copy()  # a copy and four stores: ~40% less than {**constants, ...}
         values["time_s"] = float(now)
         values["position"] = list(self.position)

@@ -102,9 +102,9 @@ class Decision(_Model):
 
 # The slots every pydantic model instance has, set through their descriptors (one call each,
 # about 40% less than ``object.__setattr__`` by name, on a path taken twice every slot).
-_slot_setters = {name: BaseModel.__dict__[name].__set__ for name in ("__dict__", "__pydantic_fields_set__", "__pydantic_extra__", "__pydantic_private__")}
-_set_dict, _set_fields_set = _slot_setters["__dict__"], _slot_setters["__pydantic_fields_set__"]
-_set_extra, _set_private = _slot_setters["__pydantic_extra__"], _slot_setters["__pydantic_private__"]
+_set_dict, _set_fields_set, _set_extra, _set_private = (
+    BaseModel.__dict__[name].__set__ for name in ("__dict__", "__pydantic_fields_set__", "__pydantic_extra__", "__pydantic_private__")
+)
 _new = object.__new__
 # Every trusted model has all fields set; sharing the set is safe (assignment only re-adds names).
 _ALL_FIELDS = {c: set(c.model_fields) for c in (RelayTable, Observation, Decision)}
