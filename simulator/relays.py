@@ -27,7 +27,10 @@ With few relays (``STEPPED_MAX_RELAYS``) and a known step (the model's slot), sy
 (the model's slots between recharges) read each relay's next arrival index from a table made
 ahead for the coming steps: one ``searchsorted`` per relay over a run of step times (the same
 float additions the model makes), so a slot's intake is a pass over the relays, with the same
-room-then-drop rule. A sync off the steps (after a recharge, at the horizon) takes the paths
+room-then-drop rule. The search runs over a window of the relay's next arrivals, not the whole
+chunk (a table's rows stop before the first one a full window cannot vouch for, and the window
+doubles); on the chunk's whole arrays a table took half again as long, in cache misses more
+than in instructions. A sync off the steps (after a recharge, at the horizon) takes the paths
 above (a stepped bank's, one search per relay), and so do banks without a step or with many relays.
 The ages of collected packets are kept by a ``LatencyLog``, computed for many collections at once.
 """
@@ -50,6 +53,7 @@ BULK_SYNC = 256  # arrivals in one sync above which relays are brought up to dat
 LIST_COST_SYNCS = 1000
 STEPPED_MAX_RELAYS = 16  # up to this many relays, per-relay searches beat the paths that scan arrivals
 STEPPED_TABLE_STEPS = 64  # steps of one table (its cost grows with its rows; recharges cut runs short)
+STEPPED_WINDOW = 256  # a table's first search window, in arrivals per relay
 _NONE = np.zeros(0)
 
 
@@ -79,6 +83,9 @@ class RelayBank:
         self._energy_table = plan.energy_table
         self._key_counts = np.zeros(len(self._energy_table), dtype=np.int64)  # packets per energy row
         self._step = step_s if step_s is not None and step_s > 0 and k <= STEPPED_MAX_RELAYS else None
+        if self._step is not None:
+            self._steps = np.full(STEPPED_TABLE_STEPS, self._step)  # the step table's increments
+        self._window = STEPPED_WINDOW  # arrivals per relay a step table searches (doubles when short)
         self._chunks = plan.chunks()
         self._load(next(self._chunks))
 
@@ -184,10 +191,14 @@ class RelayBank:
 
     def _next_index_columns(self, times: np.ndarray) -> list[np.ndarray]:
         """Per relay, its index after its last arrival at or before each of ``times``."""
-        if self._relay_times is None:  # each relay's arrivals, as views (made once per chunk)
+        return [arrivals.searchsorted(times, side="right") + first for arrivals, first in self._per_relay_arrivals()]
+
+    def _per_relay_arrivals(self) -> list[tuple[np.ndarray, int]]:
+        """Each relay's arrivals in the chunk (a view) and the index of its first (made once per chunk)."""
+        if self._relay_times is None:
             seg = self._chunk.seg_start.tolist()
             self._relay_times = [(self.times[a:b], a) for a, b in zip(seg, seg[1:])]
-        return [arrivals.searchsorted(times, side="right") + first for arrivals, first in self._relay_times]
+        return self._relay_times
 
     def _next_indices(self, times: np.ndarray) -> np.ndarray:
         """(len(times), K): ``_next_index_columns`` as a matrix."""
@@ -195,17 +206,39 @@ class RelayBank:
 
     def _make_step_table(self, t: float) -> None:
         """The table for syncs at t, t + step, ... (within the chunk and the horizon)."""
-        steps = np.full(STEPPED_TABLE_STEPS, self._step)
-        steps[0] = t
-        # cumsum adds one step at a time, as the model advances its clock: the times compare equal
-        # (and a time that did not would only miss the table)
+        steps = self._steps  # [t, step, step, ...]: cumsum adds one step at a time, as the model
+        steps[0] = t  # advances its clock, so the times compare equal (one that did not would only miss the table)
         times = steps.cumsum()
         listed = times.tolist()
         n = min(bisect_left(listed, self._chunk.end_s), bisect_right(listed, self._horizon + 1e-6))
         self._step_times = listed[:n]
-        # rows as tuples straight from the per-relay columns (a quarter less than a matrix's tolist)
-        columns = [c.tolist() for c in self._next_index_columns(times[:n])]
-        self._step_rows = list(zip(*columns)) if columns else [()] * n
+        if not self.count:
+            self._step_rows = [()] * n
+            return
+        while True:
+            counts, exact = self._window_counts(times[:n])
+            if exact < n:  # a window ran out before the table's end: wider ones from now on
+                self._window *= 2
+            if exact:
+                break
+        del self._step_times[exact:]
+        # rows straight from the per-relay counts: a row is each relay's next_idx after its step
+        self._step_rows = (counts[:, :exact] + np.array(self.next_idx)[:, None]).T.tolist()
+
+    def _window_counts(self, times: np.ndarray) -> tuple[np.ndarray, int]:
+        """(K, len(times)): per relay, its new arrivals at or before each of ``times``, searched in a
+        window of its next ``_window`` arrivals (a search over a few hundred times, not the whole
+        chunk's); and how many leading times are exact (a count that reaches the end of a full
+        window may miss arrivals past it)."""
+        window, exact = self._window, len(times)
+        columns = []
+        for (arrivals, first), at in zip(self._per_relay_arrivals(), self.next_idx):
+            seen = arrivals[at - first:at - first + window]
+            counts = seen.searchsorted(times, side="right")
+            if len(seen) == window and counts[-1] == window:
+                exact = min(exact, int(counts.searchsorted(window)))
+            columns.append(counts)
+        return np.array(columns), exact
 
     def _advance(self, newest) -> None:
         """Take in each relay's new arrivals, given as (relay, index after its last one) pairs:

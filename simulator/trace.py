@@ -118,7 +118,7 @@ class Trace:
         columns[3] = [_ACTION_CODE[a] for a in columns[3]]
         for i, values in enumerate(columns):
             col = self._columns[i] = _room(self._columns[i], start + m)
-            col[start : start + m] = values
+            col[start : start + m] = np.fromiter(values, col.dtype, m)  # (a fifth less than from the tuple)
         self._n = start + m
         self._keep_samples(start, self._staged_buffered)
         staged.clear()
@@ -127,7 +127,7 @@ class Trace:
     def _keep_samples(self, first_row: int, vectors: list[list[int]]) -> None:
         while True:
             stride = self._stride
-            take = [v for r, v in enumerate(vectors, start=first_row) if r % stride == 0]
+            take = vectors if stride == 1 else [v for r, v in enumerate(vectors, start=first_row) if r % stride == 0]
             if self._n_samples + len(take) <= self._max_samples:
                 break
             kept = self._samples[: self._n_samples : 2].copy()  # rows 0, 2s, 4s, ...: a stride of 2s

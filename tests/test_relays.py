@@ -179,15 +179,17 @@ def _read_a_table_row(bank: RelayBank, row: int, table: list) -> bool:
 
 @settings(max_examples=30, deadline=None)
 @given(world=st.integers(0, 2**31 - 1), step=st.floats(2.0, 200.0), budget=st.integers(0, 400_000),
-       small_blocks=st.booleans(),
+       small_blocks=st.booleans(), window=st.sampled_from([1, 3, relays.STEPPED_WINDOW]),
        moves=st.lists(st.tuples(st.integers(0, 199), st.sampled_from(["jump", "back", "table"]), st.floats(0.1, 3600.0)),
                       max_size=12))
-def test_stepped_intake_equals_the_unstepped_bank(world, step, budget, small_blocks, moves):
+def test_stepped_intake_equals_the_unstepped_bank(world, step, budget, small_blocks, window, moves):
     """Syncs a step apart (the model's slots) read the table made ahead. Between them: jumps off
     the steps (a recharge), syncs back in time (nothing to take in) and jumps that land on a
     later time of the table; chunk ends on the way. After every sync and collection the state is
-    that of a bank without a step."""
+    that of a bank without a step, also when the tables' search windows start too small (the
+    tables stop short and the windows grow)."""
     stepped, plain, horizon = _stepped_and_plain(world, step, small_blocks)
+    stepped._window = window
     special = {i: (kind, dt) for i, kind, dt in moves}
     t, table_syncs = 0.0, 0
     for i in range(600):
@@ -222,6 +224,8 @@ def test_the_stepped_intake_drops_as_the_unstepped_bank_on_filling_buffers():
     drops = table_syncs = 0
     for world in range(12):
         stepped, plain, _ = _stepped_and_plain(world, 60.0, small_blocks=world % 2 == 1)
+        if world % 3 == 0:  # a search window of one arrival: short tables, and the window grows
+            stepped._window = 1
         t = 0.0
         for i in range(300):
             t += 60.0
@@ -235,6 +239,8 @@ def test_the_stepped_intake_drops_as_the_unstepped_bank_on_filling_buffers():
                 for bank in (stepped, plain):
                     bank.collect(i % bank.count, 50_000, t)
             assert _state(stepped) == _state(plain)
+        if world % 3 == 0:
+            assert stepped._window > 1
     assert table_syncs > 1000 and drops > 0
 
 
