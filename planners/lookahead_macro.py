@@ -33,7 +33,8 @@ class LookaheadMacroPlanner(MacroPlanner):
 
     def __init__(self, macro_switch: float | None = SHIPPED_SWITCH):
         """``macro_switch``: end a relay macro on its way once lookahead values its relay below
-        (1 - this) of its best plan (``planners.dqn.macro``); None keeps every trip to its end."""
+        (1 - this) of its best plan, and a park macro once it so values waiting
+        (``planners.dqn.macro``); None keeps every macro to its end."""
         try:
             self.macro_switch = check_macro_switch(macro_switch)
         except ValueError as e:

@@ -1,6 +1,6 @@
 """A relay macro with ``switch_below`` (a model's ``run.macro_switch``) ends on its way once lookahead
-values heading for its relay far below its best plan; the env trains and the planner serves the
-same rule."""
+values heading for its relay far below its best plan, and a park macro once it so values waiting;
+the env trains and the planner serves the same rule."""
 
 from __future__ import annotations
 
@@ -42,6 +42,21 @@ def test_a_relay_macro_ends_on_its_way_once_another_plan_is_far_better():
     assert None not in committed  # without the rule it keeps heading for relay 0
     assert switching[0] == committed[0]
     assert None not in _walk(Macro("relay", relay_id=1, switch_below=0.5), obs, 2)  # the best plan's relay: no switch
+
+
+def test_a_park_macro_ends_once_serving_a_relay_now_is_far_better_than_waiting():
+    # a full relay next to the node, the pad ten steps away: waiting loses what overflows
+    far = observation([(10, 11, 2.0e7, 2.0e7, 0.0), (1, 1, 1.0e5, 2.0e7, 3000.0)], position=(10, 10), spots=((0, 0),))
+    assert outvalued(far, None, 0.5) and not outvalued(far, None, 0.999)
+    switching = _walk(Macro("park", switch_below=0.5), far, 6)
+    assert switching[0] is not None and switching[1] is None  # one move towards the pad, then it ends
+    committed = _walk(Macro("park"), far, 6)
+    assert None not in committed and switching[0] == committed[0]  # without the rule: on to the pad
+    # on the pad, the relays just emptied: waiting is the best plan, the macro parks to its end
+    idle = observation([(9, 9, 1.0e4, 2.0e7, 3590.0), (11, 11, 1.0e4, 2.0e7, 3590.0)], position=(5, 5))
+    assert not outvalued(idle, None, 0.5)
+    parked = _walk(Macro("park", switch_below=0.5), idle, 20)
+    assert parked == _walk(Macro("park"), idle, 20) and parked[-1] is None and len(parked) > 2
 
 
 def _with_switch(path, h: float):

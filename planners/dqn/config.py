@@ -127,7 +127,7 @@ class RunSpec:
     hover: bool | None = True  # random worlds allow hover (True), never (False) or draw it per world (None)
     encoding: str = ""  # the encoding of a targets or moves model (planners.dqn.encodings); "" the kind's own
     price_share: float = 0.5  # the "relative" reward's energy price, a share of lookahead's foreseen bits/J
-    macro_switch: float | None = None  # dqn-target: a relay macro ends once lookahead values it below (1 - this) of its best; None: never
+    macro_switch: float | None = None  # dqn-target: a macro ends once lookahead values it below (1 - this) of its best; None: never
 
     def __post_init__(self) -> None:
         if not self.reward:

@@ -12,7 +12,12 @@ With ``switch_below`` h (a model's ``run.macro_switch``; None: never), a relay m
 ends early, so that the planner decides again, once lookahead values heading for that relay now
 at less than (1 - h) of its best plan (``LookaheadPlanner.plan_values``): a burst elsewhere, or
 waiting on the pad, has become much better. Below that threshold the macro keeps its commitment,
-which is what spares it lookahead's slot-by-slot changes of mind.
+which is what spares it lookahead's slot-by-slot changes of mind. A park macro chosen with the
+switch (since 2026-12-24) ends the same way after its first slot, on its way to the pad or
+parked on it, once lookahead values its best plan that waits first at less than (1 - h) of its
+best plan: a relay to serve now has become much better than waiting. (Without it, a park macro
+that took the node away from a relay it could have served slot by slot, as lookahead does, went
+to the pad and waited there twelve slots; on a slow robot that left a busy relay overflowing.)
 """
 
 from __future__ import annotations
@@ -73,6 +78,8 @@ class Macro:
         return self._relay(obs)
 
     def _park(self, obs: Observation) -> Move | None:
+        if self.switch_below is not None and self.slots > 0 and outvalued(obs, None, self.switch_below):
+            return None
         x, y = obs.position
         if [x, y] not in obs.safe_spots:
             if self.parked or self.stepped_off:  # stepped off a pad to wait: come straight back
@@ -119,13 +126,16 @@ class Macro:
         return mv
 
 
-def outvalued(obs: Observation, i: int, h: float) -> bool:
+def outvalued(obs: Observation, i: int | None, h: float) -> bool:
     """Does lookahead's best plan score more than 1 / (1 - h) times its best plan that heads for
-    relay column i now (or is relay i not among its candidates at all)?"""
+    relay column i now (or is relay i not among its candidates at all)? With i None: more than
+    1 / (1 - h) times its best plan that waits first (a plan that waits scores at least 0 here)."""
     cand, now, later, _ = LOOKAHEAD.plan_values(obs)
     best = best_score(now, later)
     if not best > 0:
         return False
+    if i is None:
+        return float(later.max(initial=0.0)) < (1.0 - h) * best
     mine = now[cand == i]
     return not len(mine) or float(mine[0]) < (1.0 - h) * best
 
@@ -133,5 +143,5 @@ def outvalued(obs: Observation, i: int, h: float) -> bool:
 def macro_for(action: int, candidates: np.ndarray, obs: Observation, switch_below: float | None = None) -> Macro:
     """The macro a target-picking action names: PARK, or go collect the relay in that candidate slot."""
     if action == PARK or action - 1 >= len(candidates):
-        return Macro("park")
+        return Macro("park", switch_below=switch_below)
     return Macro("relay", relay_id=obs.relays.id[int(candidates[action - 1])], switch_below=switch_below)

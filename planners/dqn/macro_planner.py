@@ -29,7 +29,7 @@ class MacroPlanner(Planner):
     @property
     def costly(self) -> bool:
         """An encoding that carries lookahead's choice runs lookahead for every observation, and
-        so does a macro switch on every slot of a relay trip."""
+        so does a macro switch on every slot of a macro."""
         return self.encoding.expert is not None or self.macro_switch is not None
 
     def reset(self, seed: int | None = None) -> None:

@@ -40,7 +40,7 @@ class TargetEnv(CollectorSimEnv):
             raise ValueError(f"price_share: must be in [0, 10], got {price_share}")
         self.gamma = gamma
         self.price_share = price_share
-        self.macro_switch = check_macro_switch(macro_switch)  # Macro.switch_below of every relay macro
+        self.macro_switch = check_macro_switch(macro_switch)  # Macro.switch_below of every macro it picks
         self._foreseen = [0.0, 0]  # sum and count of the positive best-plan scores this episode
         self.candidates = np.zeros(0, dtype=np.int64)
         super().__init__(*args, encoding=encoding, **kwargs)
