@@ -112,7 +112,7 @@ class RelayBank:
         self._mirror: tuple[np.ndarray, ...] | None = None
         # the stepped intake's table: the step times, and at each one every relay's next_idx
         self._step_times: list[float] = []
-        self._step_rows: list[tuple[int, ...]] = []
+        self._step_rows: list[list[int]] = []
         self._step_at = 0  # the table's next row
         self._relay_times: list[tuple[np.ndarray, int]] | None = None  # (arrivals, first index) per relay
 

@@ -154,7 +154,8 @@ class DQNTargetPlanner(MacroPlanner, _Learned):
         self._start_macros()
 
     def _start_macros(self) -> None:
-        """No macro yet, and the macro rule the model was trained with (``RunSpec.macro_switch``)."""
+        """No macro yet, and the macro switch the model records (``RunSpec.macro_switch``; a model trained
+        before 2026-12-24 was trained with it on relay trips only, and is served with it on parking too)."""
         self.macro = None
         run = self.meta.get("run") or {}
         if not isinstance(run, dict):

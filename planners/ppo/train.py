@@ -75,7 +75,7 @@ class PPOSpec:
     activation: str = "tanh"
     encoding: str = TARGETS_VERSION  # the target encoding (planners.dqn.encodings)
     price_share: float = 0.5  # the relative reward's price, a share of lookahead's foreseen bits/J
-    macro_switch: float | None = None  # the relay macros' switch (RunSpec.macro_switch); None: never
+    macro_switch: float | None = None  # the macros' switch (RunSpec.macro_switch); None: never
 
     def to_json(self) -> dict:
         d = asdict(self)

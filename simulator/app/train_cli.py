@@ -83,7 +83,7 @@ def train(
     eps_expt: float = typer.Option(_CFG.eps_expt, "--eps-expt", min=0.0, max=1.0, help="stop exploring below this epsilon"),
     expert_margin: float = typer.Option(_CFG.expert_margin, "--expert-margin", min=0.0, max=100.0, help="weight of the margin loss towards lookahead's action (DQfD; dqn, or dqn-target with a plans encoding); 0: none"),
     margin: float = typer.Option(_CFG.margin, "--margin", min=0.0, max=100.0, help="the margin loss's margin l(a_E, a)"),
-    macro_switch: Optional[float] = typer.Option(None, "--macro-switch", help="dqn-target: end a relay macro on its way once lookahead values it below (1 - this) of its best plan, in (0, 1) (default: never)"),
+    macro_switch: Optional[float] = typer.Option(None, "--macro-switch", help="dqn-target: end a macro (a relay trip, or parking) once lookahead values it below (1 - this) of its best plan, in (0, 1) (default: never)"),
     bootstrap: str = typer.Option(_CFG.bootstrap, "--bootstrap", help="TD target: max (Q-learning) or expert (lookahead's next action: Q evaluates the expert, acting on it improves on it)"),
     behaviour: str = typer.Option(_CFG.behaviour, "--behaviour", help="training actions when not exploring: greedy (on Q) or expert (lookahead's)"),
     deviate_margin: Optional[float] = typer.Option(None, "--deviate-margin", min=0.0, max=100.0, help="acting: keep lookahead's action unless another's Q is more than this above it (default: the plain argmax)"),
