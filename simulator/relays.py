@@ -43,6 +43,7 @@ from bisect import bisect_left, bisect_right
 
 import numpy as np
 
+from simulator.gallop import gallop
 from simulator.latency_log import LatencyLog
 from simulator.traffic import TrafficPlan
 from simulator.traffic_blocks import Chunk
@@ -319,7 +320,7 @@ class RelayBank:
         if self._mirror is None:
             self._mirror = tuple(np.array(x, dtype=np.int64) for x in (self.room, self.buffered, self.next_idx, self.dropped_count))
         room, buffered, before, dropped_count = self._mirror
-        lo = self._next_indices(np.array([t]))[0] if self.count <= STEPPED_MAX_RELAYS else self._gallop(before, t)
+        lo = self._next_indices(np.array([t]))[0] if self.count <= STEPPED_MAX_RELAYS else gallop(self.times, before, self._seg_end_a, t)
         n = lo - before
         taken = np.minimum(room, n)
         lost = n - taken
@@ -344,31 +345,6 @@ class RelayBank:
             for r in hit.tolist():
                 self._maybe_dropped[r] = True
         self._cursor = end
-
-    def _gallop(self, before: np.ndarray, t: float) -> np.ndarray:
-        """Each relay's index after its last arrival at or before t, searched from ``before``."""
-        times, end_ = self.times, self._seg_end_a
-        lo, hi = before.copy(), end_.copy()
-        # Gallop from each relay's next arrival (probes 1, 2, 4, ... ahead: few steps when a sync
-        # brings a few packets per relay), then bisect the last stride.
-        stride = np.ones(len(lo), dtype=np.int64)
-        open_ = lo < end_
-        while open_.any():
-            probe = np.minimum(lo + stride - 1, end_ - 1)
-            le = times[np.where(open_, probe, 0)] <= t
-            ahead = open_ & le
-            hi = np.where(open_ & ~le, probe, hi)
-            lo = np.where(ahead, probe + 1, lo)
-            stride = np.where(ahead, stride * 2, stride)
-            open_ = ahead & (lo < end_)
-        while True:
-            open_ = lo < hi
-            if not open_.any():
-                return lo
-            mid = (lo + hi) >> 1
-            le = times[np.where(open_, mid, 0)] <= t
-            lo = np.where(open_ & le, mid + 1, lo)
-            hi = np.where(open_ & ~le, mid, hi)
 
     def collect(self, k: int, budget_bits: int, t: float) -> int:
         """Move up to ``budget_bits`` from relay k's buffer (FIFO); returns the bits collected."""
