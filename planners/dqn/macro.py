@@ -60,6 +60,11 @@ class Macro:
         _, cell = nearest_safe_steps(x, y, obs)
         return move_toward(obs, cell[0], cell[1], 0.0)
 
+    def _switched(self, obs: Observation, i: int | None) -> bool:
+        """Does the switch end this macro now (never on its first slot)? i: its relay's column, None
+        for a park macro (``outvalued``)."""
+        return self.switch_below is not None and self.slots > 0 and outvalued(obs, i, self.switch_below)
+
     def next_move(self, obs: Observation) -> Move | None:
         """The next move of this macro, or None when it is over."""
         mv = self._next(obs)
@@ -78,7 +83,7 @@ class Macro:
         return self._relay(obs)
 
     def _park(self, obs: Observation) -> Move | None:
-        if self.switch_below is not None and self.slots > 0 and outvalued(obs, None, self.switch_below):
+        if self._switched(obs, None):
             return None
         x, y = obs.position
         if [x, y] not in obs.safe_spots:
@@ -117,7 +122,7 @@ class Macro:
                 self.dwell += 1
                 return dwell
             return None
-        if self.switch_below is not None and self.slots > 0 and outvalued(obs, i, self.switch_below):
+        if self._switched(obs, i):
             return None
         mv = move_toward(obs, rx, ry, obs.range_cells)
         if not self._open(obs, mv):
