@@ -298,7 +298,7 @@ class Simulation:
         if self.record:
             x, y = self.position
             tx, ty = (-1, -1) if self._target is None else self._target
-            self.trace.append((now, x, y, action, refused, self.energy_j, bits, served, reward, tx, ty), self._buffered[:])
+            self.trace.append((now, x, y, action, refused, self.energy_j, bits, served, reward, tx, ty), self._buffered)
 
     def _collect(self, now: float, near: frozenset[int]) -> tuple[int, int, float]:
         buffered = self.bank.buffered
@@ -368,7 +368,7 @@ class Simulation:
         self.recharge_time_s += duration
         if self.record:
             x, y = self.position
-            self.trace.append((float(self.env.now), x, y, "recharge", False, self.energy_j, 0, -1, 0.0, -1, -1), self._buffered[:])
+            self.trace.append((float(self.env.now), x, y, "recharge", False, self.energy_j, 0, -1, 0.0, -1, -1), self._buffered)
 
     # --- driving -----------------------------------------------------------------------------
 

@@ -1,9 +1,13 @@
 """The episode trace: one row per slot (and per recharge), stored column by column.
 
 Memory is O(rows), in NumPy columns (about 50 bytes a row), not a Python tuple per row: the model
-appends a row as one tuple to a small staging list, and a full stage (``stage_rows``: at most
-4,096 rows, fewer for many relays so that it holds at most ~64k relay values) is moved into the
-columns in one go; the columns grow by doubling.
+appends a row as one tuple to a small staging list and its relays' buffered bits to one flat
+staging list, and a full stage (``stage_rows``: 256 rows, fewer for many relays so that it holds
+at most ~16k relay values, at least 32 rows) is moved into the columns in one go; the columns grow
+by doubling. No list per row and a small stage keep the cyclic garbage collector out of an
+episode (a staged list stays tracked until its flush; 4,096 of them made the young generation's
+survivors promote until a full collection of the heap ran, about one episode in three) and the
+stage in the processor's cache (~115 kB of Python objects, where it was ~1.6 MB).
 
 Each row's per-relay buffered bits go to a (samples x K) integer matrix (int32 when every relay's
 capacity fits in it, else int64). It keeps every row while it holds at most ``BUFFERED_CELLS``
@@ -17,8 +21,6 @@ or before it); ``buffered_samples`` and ``buffered_sample_rows`` give the kept s
 
 from __future__ import annotations
 
-from itertools import chain
-
 import numpy as np
 
 # target_x, target_y: the cell the planner said it heads for (its Decision's target), -1 when none
@@ -28,8 +30,9 @@ _DTYPES = (np.float64, np.int32, np.int32, np.uint8, np.bool_, np.float64, np.in
 _ACTION_CODE = {name: code for code, name in enumerate(ACTIONS)}
 
 BUFFERED_CELLS = 10_000_000  # relay values the buffered matrix holds at most
-STAGE_ROWS = 4096
-STAGE_CELLS = 65_536  # relay values staged at most (Python ints) before they move into the matrix
+STAGE_ROWS = 256
+STAGE_MIN_ROWS = 32
+STAGE_CELLS = 16_384  # relay values staged at most (Python ints) before they move into the matrix
 _INT32_MAX = np.iinfo(np.int32).max
 
 
@@ -41,11 +44,11 @@ class Trace:
         if relays < 0:
             raise ValueError(f"relays: {relays} is negative")
         self.relays = relays
-        self.stage_rows = max(1, min(STAGE_ROWS, STAGE_CELLS // max(relays, 1)))
+        self.stage_rows = max(STAGE_MIN_ROWS, min(STAGE_ROWS, STAGE_CELLS // max(relays, 1)))
         self._buffered_dtype = np.int32 if capacity_bits <= _INT32_MAX else np.int64
         self._max_samples = max(1, BUFFERED_CELLS // max(relays, 1))
         self._staged: list[tuple] = []
-        self._staged_buffered: list[list[int]] = []
+        self._staged_buffered: list[int] = []  # the staged rows' buffered bits, row after row
         self._n = 0  # rows moved into the columns
         self._columns = [np.empty(0, dtype=d) for d in _DTYPES]
         self._samples = np.empty((0, relays), dtype=self._buffered_dtype)
@@ -53,11 +56,11 @@ class Trace:
         self._stride = 1  # rows per kept buffered vector
 
     def append(self, row: tuple, buffered: list[int]) -> None:
-        """Add a row (the values of TRACE_FIELDS, in order) and its relays' buffered bits (a
-        list the trace keeps: pass a copy)."""
+        """Add a row (the values of TRACE_FIELDS, in order) and its relays' buffered bits (copied:
+        one flat list for the whole stage, no list per row)."""
         staged = self._staged
         staged.append(row)
-        self._staged_buffered.append(buffered)
+        self._staged_buffered.extend(buffered)
         if len(staged) >= self.stage_rows:
             self._flush()
 
@@ -120,26 +123,29 @@ class Trace:
             col = self._columns[i] = _room(self._columns[i], start + m)
             col[start : start + m] = np.fromiter(values, col.dtype, m)  # (a fifth less than from the tuple)
         self._n = start + m
-        self._keep_samples(start, self._staged_buffered)
+        self._keep_samples(start, m, self._staged_buffered)
         staged.clear()
         self._staged_buffered.clear()
 
-    def _keep_samples(self, first_row: int, vectors: list[list[int]]) -> None:
+    def _keep_samples(self, first_row: int, rows: int, values: list[int]) -> None:
+        """Keep the buffered vectors of rows ``first_row`` .. ``first_row + rows - 1`` (``values``:
+        theirs, row after row) that fall on the stride."""
         while True:
             stride = self._stride
-            take = vectors if stride == 1 else [v for r, v in enumerate(vectors, start=first_row) if r % stride == 0]
-            if self._n_samples + len(take) <= self._max_samples:
+            first = -first_row % stride  # the first of these rows on the stride
+            n = len(range(first, rows, stride))
+            if self._n_samples + n <= self._max_samples:
                 break
             kept = self._samples[: self._n_samples : 2].copy()  # rows 0, 2s, 4s, ...: a stride of 2s
             self._samples[: len(kept)] = kept
             self._n_samples = len(kept)
             self._stride = 2 * stride
-        if not take:
+        if not n:
             return
-        n, k = len(take), self.relays
+        k = self.relays
         self._samples = _room(self._samples, self._n_samples + n, self._max_samples)
-        block = np.fromiter(chain.from_iterable(take), dtype=self._buffered_dtype, count=n * k)
-        self._samples[self._n_samples : self._n_samples + n] = block.reshape(n, k)
+        block = np.fromiter(values, dtype=self._buffered_dtype, count=rows * k).reshape(rows, k)
+        self._samples[self._n_samples : self._n_samples + n] = block[first::stride]
         self._n_samples += n
 
 

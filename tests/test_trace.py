@@ -88,6 +88,23 @@ def test_buffered_matrix_is_bounded_by_a_doubling_stride(monkeypatch):
     assert len(t.x) == n  # the other columns keep every row
 
 
+def test_stride_sampling_is_exact_across_unaligned_flushes(monkeypatch):
+    """Reads mid-episode flush the stage at rows that are not multiples of the stride: the samples
+    kept are still exactly rows 0, s, 2s, ..."""
+    monkeypatch.setattr(trace_module, "BUFFERED_CELLS", 3 * 50)  # 50 vectors of 3 relays at most
+    t = Trace(3)
+    n = 1000
+    rows, buffered = make_rows(n, 3, seed=5)
+    for i, (row, held) in enumerate(zip(rows, buffered)):
+        t.append(row, held)
+        if i % 37 == 0:
+            t.column("x")  # a flush of the rows so far
+    stride = t.buffered_stride
+    assert stride == 32  # 1000 rows in 50 samples
+    assert t.buffered_sample_rows.tolist() == list(range(0, n, stride))
+    assert t.buffered_samples.tolist() == [buffered[r] for r in range(0, n, stride)]
+
+
 def test_buffered_dtype_follows_the_largest_capacity():
     small, large = Trace(2, capacity_bits=2**31 - 1), Trace(2, capacity_bits=10**12)
     for t, held in ((small, [2**31 - 1, 0]), (large, [10**12, 2**40])):
