@@ -25,6 +25,15 @@ def test_check_env_passes(env_id):
     check_env(env.unwrapped, skip_render_check=True)
 
 
+def test_observations_of_many_full_relays_are_in_the_observation_space():
+    """The total fill grows with the relay count: seed 63's training world (60 relays, buffers
+    filling) read 5.007 in it, outside the [-5, 5] box declared before."""
+    env = CollectorSimEnv(window_s=1800.0)
+    obs, _ = env.reset(seed=63)
+    assert env.observation_space.contains(obs)
+    assert float(abs(obs).max()) > 5.0  # the world that broke the old box
+
+
 def test_env_runs_the_simulator_itself():
     """Driving the env with greedy's moves gives exactly greedy's in-process episode."""
     s = load_scenario("scenarios/static.yaml").with_seed(4)

@@ -97,7 +97,9 @@ class CollectorSimEnv(gym.Env):
         self.hover = hover
         self.expert = expert
         self._lookahead = None
-        self.observation_space = gym.spaces.Box(-5.0, 5.0, shape=(self.obs_dim(),), dtype=np.float32)
+        # Unbounded: most features lie in [-1, 1] and a few ratios reach 5, but the total fill
+        # grows with the relay count (K / 10), so a box of [-5, 5] did not hold past K = 50.
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.obs_dim(),), dtype=np.float32)
         self.action_space = gym.spaces.Discrete(self.n_actions())
         self.sim: Simulation | None = None
         self.obs: Observation | None = None
