@@ -26,8 +26,8 @@ def test_check_env_passes(env_id):
 
 
 def test_observations_of_many_full_relays_are_in_the_observation_space():
-    """The total fill grows with the relay count: seed 63's training world (60 relays, buffers
-    filling) read 5.007 in it, outside the [-5, 5] box declared before."""
+    """The total fill grows with the relay count: seed 63's training world (58 relays, buffers
+    filling) reads 5.007 in it, outside the [-5, 5] box declared before."""
     env = CollectorSimEnv(window_s=1800.0)
     obs, _ = env.reset(seed=63)
     assert env.observation_space.contains(obs)
