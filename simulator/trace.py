@@ -2,8 +2,8 @@
 
 Memory is O(rows), in NumPy columns (about 50 bytes a row), not a Python tuple per row: the model
 appends a row as one tuple to a small staging list and its relays' buffered bits to one flat
-staging list, and a full stage (``stage_rows``: 256 rows, fewer for many relays so that it holds
-at most ~16k relay values, at least 32 rows) is moved into the columns in one go; the columns grow
+staging list, and a full stage (``stage_rows``: 256 rows; with more than 64 relays fewer, about
+16k relay values, but never fewer than 32 rows) is moved into the columns in one go; the columns grow
 by doubling. No list per row and a small stage keep the cyclic garbage collector out of an
 episode (a staged list stays tracked until its flush; 4,096 of them made the young generation's
 survivors promote until a full collection of the heap ran, about one episode in three) and the
@@ -32,7 +32,7 @@ _ACTION_CODE = {name: code for code, name in enumerate(ACTIONS)}
 BUFFERED_CELLS = 10_000_000  # relay values the buffered matrix holds at most
 STAGE_ROWS = 256
 STAGE_MIN_ROWS = 32
-STAGE_CELLS = 16_384  # relay values staged at most (Python ints) before they move into the matrix
+STAGE_CELLS = 16_384  # relay values a stage holds with many relays (more above 512 relays: 32 rows)
 _INT32_MAX = np.iinfo(np.int32).max
 
 
