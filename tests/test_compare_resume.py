@@ -41,8 +41,16 @@ def start(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
     (it once did, with the whole suite running on two cores)."""
     cmd = [*CLI, "compare", str(scenario), "--planners", PLANNERS, "--seeds", str(SEEDS), "--out", str(out),
            "--workers", "1", "-q", *extra]
+    # nice execs the command: the pid is the sweep's. It starts with Ctrl-C's default action, as from a
+    # terminal: an ignored SIGINT is inherited across exec, and Python then installs no handler, so a
+    # test process that ignores it (one did, once another test had run in the same worker) would
+    # start a sweep that Ctrl-C cannot stop.
     return subprocess.Popen(["nice", "-n", "10", *cmd], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)  # nice execs the command: the pid is the sweep's
+                            text=True, preexec_fn=_default_sigint)
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def wait_for_episodes(proc: subprocess.Popen, out: Path, at_least: int, timeout: float = 60.0) -> None:
@@ -51,6 +59,17 @@ def wait_for_episodes(proc: subprocess.Popen, out: Path, at_least: int, timeout:
         assert proc.poll() is None, f"sweep ended before it could be interrupted: {proc.stderr.read()}"
         assert time.monotonic() < deadline, "no progress"
         time.sleep(0.01)
+
+
+def sigint_of(pid: int) -> str:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return "gone"
+    fields = dict(line.split(":\t", 1) for line in status.splitlines() if ":\t" in line)
+    ign, cgt = int(fields["SigIgn"], 16), int(fields["SigCgt"], 16)
+    bit = 1 << (signal.SIGINT - 1)
+    return "ignored" if ign & bit else "caught" if cgt & bit else "default"
 
 
 def gone(pid: int) -> bool:
@@ -73,12 +92,13 @@ def test_resume_after_ctrl_c_and_sigkill_runs_only_the_missing_episodes(tmp_path
     first = start(scenario, out)
     try:
         wait_for_episodes(first, out, 3)
+        disposition = sigint_of(first.pid)
         first.send_signal(signal.SIGINT)
         _, err = first.communicate(timeout=60)
     finally:
         if first.poll() is None:
             first.kill()
-    assert first.returncode == 130, err
+    assert first.returncode == 130, f"{err} [test process SIGINT handler: {signal.getsignal(signal.SIGINT)!r}; sweep's: {disposition}]"
     assert "--resume" in err and "Traceback" not in err
     after_first = episodes(out)
     assert 3 <= len(after_first) < total
