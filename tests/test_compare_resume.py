@@ -81,11 +81,11 @@ def gone(pid: int) -> bool:
 
 
 def test_resume_after_ctrl_c_and_sigkill_runs_only_the_missing_episodes(tmp_path):
-    # Day-long episodes: long enough that the sweep is still running when the signal lands, even on
-    # a loaded machine (with 4 h ones the faster planners finished all 40 before a starved test could
-    # send it; with 12 h ones they did once more, 2026-12-24, the suite sharing two cores with
-    # another test run)
-    scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=86400)
+    # 12 h episodes: long enough that the sweep is still running when the signal lands, even on a
+    # loaded machine (with 4 h ones the faster planners finished all 40 before a starved test could
+    # send it). (Three full runs on 2026-12-24 failed here for another reason: the sweep had
+    # inherited an ignored SIGINT, see start.)
+    scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=43200)
     out = tmp_path / "cmp"
     total = 2 * SEEDS
 
