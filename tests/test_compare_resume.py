@@ -61,23 +61,26 @@ def wait_for_episodes(proc: subprocess.Popen, out: Path, at_least: int, timeout:
         time.sleep(0.01)
 
 
-def sigint_of(pid: int) -> str:
+def proc_status(pid: int) -> dict[str, str] | None:
+    """The fields of /proc/PID/status (None once the process is gone)."""
     try:
-        status = Path(f"/proc/{pid}/status").read_text()
+        text = Path(f"/proc/{pid}/status").read_text()
     except FileNotFoundError:
+        return None
+    return dict(line.split(":\t", 1) for line in text.splitlines() if ":\t" in line)
+
+
+def sigint_of(pid: int) -> str:
+    status = proc_status(pid)
+    if status is None:
         return "gone"
-    fields = dict(line.split(":\t", 1) for line in status.splitlines() if ":\t" in line)
-    ign, cgt = int(fields["SigIgn"], 16), int(fields["SigCgt"], 16)
     bit = 1 << (signal.SIGINT - 1)
-    return "ignored" if ign & bit else "caught" if cgt & bit else "default"
+    return "ignored" if int(status["SigIgn"], 16) & bit else "caught" if int(status["SigCgt"], 16) & bit else "default"
 
 
 def gone(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/status").read_text()
-    except FileNotFoundError:
-        return True
-    return "\nState:\tZ" in state
+    status = proc_status(pid)
+    return status is None or status["State"].startswith("Z")
 
 
 def test_resume_after_ctrl_c_and_sigkill_runs_only_the_missing_episodes(tmp_path):
