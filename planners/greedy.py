@@ -10,28 +10,33 @@ from planners.base import Planner
 from planners.navigation import (
     VECTOR_MIN_RELAYS,
     Layout,
-    affordable,
-    head_for_relay,
+    heading_for_relay,
     heading_to,
     layout,
+    layout_of_fields,
     nearest_safe_steps,
-    relay_in_range,
+    serving_relay,
     trip_arrays,
-    trips_from,
+    trips_from_cell,
 )
 from simulator.observation import Decision, Observation
 
 
 def dwell_or_none(obs: Observation, geo: Layout | None = None) -> Decision | None:
     """Keep collecting from the relay in range while it has data and the way home stays affordable."""
-    geo = geo or layout(obs)
-    here = relay_in_range(obs, geo)
-    if here is None or obs.relays.buffered_bits[here] <= 0:
+    position = obs.position
+    return _dwell(geo or layout(obs), obs, obs.__dict__, (position[0], position[1]), obs.relays.buffered_bits)
+
+
+def _dwell(geo: Layout, obs: Observation, o: dict, cell: tuple[int, int], buffered: list[float]) -> Decision | None:
+    here = serving_relay(geo, cell, buffered)
+    if here is None or buffered[here] <= 0:
         return None
     # Without hover a dwell slot is a move: it may end one step further from home than the relay.
-    if not affordable(obs, geo.fewest + geo.back[here], geo.slot_energy):
+    # (navigation.affordable, on the fields)
+    if not o["energy_j"] - (geo.fewest + geo.back[here]) * geo.slot_energy > 1e-6 * o["battery_j"]:
         return None
-    return head_for_relay(obs, here, geo)
+    return heading_for_relay(geo, obs, (*cell, here))
 
 
 def go_recharge(obs: Observation) -> Decision:
@@ -44,10 +49,13 @@ def best_relay(obs: Observation, geo: Layout | None = None) -> int | None:
     """The relay (column index) with the most buffered bits per slot of the way into its range
     (at least one slot) among those whose trip and way back to a safe spot leave energy to spare;
     ties: the lowest index. None when no relay with data qualifies."""
-    geo = geo or layout(obs)
+    position = obs.position
+    return _best(geo or layout(obs), obs, obs.__dict__, (position[0], position[1]), obs.relays.buffered_bits)
+
+
+def _best(geo: Layout, obs: Observation, o: dict, cell: tuple[int, int], buffered: list[float]) -> int | None:
     per_slot = geo.slot_energy  # slot_energy(obs), computed once per layout
-    spare = obs.energy_j - 1e-6 * obs.battery_j  # as in navigation.affordable
-    buffered = obs.relays.buffered_bits
+    spare = o["energy_j"] - 1e-6 * o["battery_j"]  # as in navigation.affordable
     if len(buffered) >= VECTOR_MIN_RELAYS:
         steps, need = trip_arrays(obs, geo)
         bits = np.asarray(buffered, dtype=np.float64)
@@ -56,13 +64,12 @@ def best_relay(obs: Observation, geo: Layout | None = None) -> int | None:
         if not ok.any():
             return None
         return int(np.argmax(np.where(ok, value, -np.inf)))  # the first of the best, as the loop below
-    steps, need = trips_from(obs, geo)
+    _, _, slots, need_j = trips_from_cell(geo, cell)
     best, best_value = None, 0.0
     for i, bits in enumerate(buffered):
         if bits > 0:
-            there = steps[i]
-            value = bits / (there if there > 1 else 1)
-            if value > best_value and need[i] * per_slot < spare:
+            value = bits / slots[i]
+            if value > best_value and need_j[i] < spare:
                 best, best_value = i, value
     return best
 
@@ -72,11 +79,16 @@ class GreedyPlanner(Planner):
     description = "best buffered-data-per-travel-slot relay that still leaves a way to a safe spot"
 
     def decide(self, obs: Observation) -> Decision:
-        geo = layout(obs)
-        stay = dwell_or_none(obs, geo)
+        o = obs.__dict__  # each field read once (see planners.navigation on reading fields)
+        rel = o["relays"].__dict__
+        geo = layout_of_fields(obs, o, rel)
+        position = o["position"]
+        cell = (position[0], position[1])
+        buffered = rel["buffered_bits"]
+        stay = _dwell(geo, obs, o, cell, buffered)
         if stay is not None:
             return stay
-        best = best_relay(obs, geo)
+        best = _best(geo, obs, o, cell, buffered)
         if best is None:
             return go_recharge(obs)
-        return head_for_relay(obs, best, geo)
+        return heading_for_relay(geo, obs, (*cell, best))

@@ -8,6 +8,12 @@ Geometry derived from the relay layout is cached per layout: planners stay state
 is a pure function of the observation) and cheap enough to be asked every slot. With many relays
 (``VECTOR_MIN_RELAYS``) the per-relay trip lengths are computed in NumPy instead of per cell in
 Python: the same integers, so the same decisions.
+
+Reading fields: a pydantic model's attribute costs ~80 ns on CPython 3.11, a look-up in its
+``__dict__`` (where pydantic keeps the fields) ~20 ns: ``BaseModel`` defines ``__getattr__``, and
+the interpreter does not specialise attribute loads on such classes. The per-slot paths the
+simulator runs (``layout``, greedy's decision) read an observation's ``__dict__`` once and its
+fields from there; everything else reads attributes.
 """
 
 from __future__ import annotations
@@ -65,7 +71,7 @@ def nearest_safe_steps(x: int, y: int, obs: Observation) -> tuple[int, list[int]
 # bounds their sum.
 CELL_BYTES, INDEX_BYTES, HEADING_BYTES, LAYOUT_BYTES = 240, 8, 460, 1024
 RELAY_HEADING_BYTES = 160
-TRIP_RELAY_BYTES, TRIP_BYTES = 72, 400
+TRIP_RELAY_BYTES, TRIP_BYTES = 72, 600  # (a cell's four lists: 548 + 55 per relay measured)
 CACHE_BUDGET_BYTES = 64 * 2**20
 
 
@@ -128,10 +134,16 @@ def layout(obs: Observation) -> Layout:
     is returned at once for an observation holding the very same lists and range (the simulator's,
     slot after slot); a copy of an observation with other energies, rates or grid but the same lists
     (``model_copy(update=...)``) is not told apart: build it with new lists."""
-    rel = obs.relays
-    if (rel.x is _last[0] and rel.y is _last[1] and obs.safe_spots is _last[2] and obs.allowed_moves is _last[4]
-            and obs.range_cells == _last[3].radius):
+    o = obs.__dict__  # (the module's note on reading fields)
+    return layout_of_fields(obs, o, o["relays"].__dict__)
+
+
+def layout_of_fields(obs: Observation, o: dict, rel: dict) -> Layout:
+    """``layout`` given the observation's fields and its relays' (their ``__dict__``)."""
+    if (rel["x"] is _last[0] and rel["y"] is _last[1] and o["safe_spots"] is _last[2] and o["allowed_moves"] is _last[4]
+            and o["range_cells"] == _last[3].radius):
         return _last[3]
+    rel = obs.relays
     key = (
         tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells, obs.grid_size,
         tuple(obs.allowed_moves), obs.move_energy_j, obs.hover_energy_j, obs.park_energy_j,
@@ -198,10 +210,14 @@ def relay_in_range(obs: Observation, geo: Layout | None = None) -> int | None:
     """Index (into the relay columns) of the relay in range holding the most data, if any
     (ties: the first), as the simulator serves it."""
     position = obs.position
-    near = (geo or layout(obs)).in_range.get((position[0], position[1]))
+    return serving_relay(geo or layout(obs), (position[0], position[1]), obs.relays.buffered_bits)
+
+
+def serving_relay(geo: Layout, cell: tuple[int, int], buffered: list[float]) -> int | None:
+    """``relay_in_range`` from the node's cell and the relays' buffered bits."""
+    near = geo.in_range.get(cell)
     if near is None:
         return None
-    buffered = obs.relays.buffered_bits
     best = near[0]
     for i in near:
         if buffered[i] > buffered[best] or (buffered[i] == buffered[best] and i < best):
@@ -243,9 +259,13 @@ def trips_from(obs: Observation, geo: Layout | None = None) -> tuple[list[int], 
     """Per relay (column order), from the node's cell: the steps into its range
     (``steps_into_range``), and the slots of a trip there (at least ``collect_slots``) plus a bound
     on those on to a safe spot (``Layout.back``). Lists memoised per cell of the layout."""
-    geo = geo or layout(obs)
     position = obs.position
-    cell = (position[0], position[1])
+    return trips_from_cell(geo or layout(obs), (position[0], position[1]))[:2]
+
+
+def trips_from_cell(geo: Layout, cell: tuple[int, int]) -> tuple[list[int], list[int], list[int], list[float]]:
+    """``trips_from`` the given cell, and two lists more per relay: the slots of the way into its
+    range counted as at least one, and the trip's ``need`` times the layout's ``slot_energy``."""
     found = geo.trips.get(cell)
     if found is None:
         x, y = cell
@@ -256,7 +276,8 @@ def trips_from(obs: Observation, geo: Layout | None = None) -> tuple[list[int], 
             steps.append(dx + dy - table[dx if dx < big else big][dy if dy < big else big])
         fewest = geo.fewest
         need = [(s if s > fewest else fewest) + b for s, b in zip(steps, geo.back)]
-        found = (steps, need)
+        per_slot = geo.slot_energy
+        found = (steps, need, [s if s > 1 else 1 for s in steps], [n * per_slot for n in need])
         _cache.remember(geo, geo.trips, cell, found, TRIP_BYTES + TRIP_RELAY_BYTES * len(steps))
     return found
 
@@ -274,10 +295,14 @@ def trip_arrays(obs: Observation, geo: Layout | None = None) -> tuple[np.ndarray
 
 def head_for_relay(obs: Observation, i: int, geo: Layout | None = None) -> Decision:
     """``heading_to`` relay i's range, memoised per cell and relay as well."""
-    geo = geo or layout(obs)
-    x, y = obs.position
-    found = geo.relay_heading.get((x, y, i))
+    position = obs.position
+    return heading_for_relay(geo or layout(obs), obs, (position[0], position[1], i))
+
+
+def heading_for_relay(geo: Layout, obs: Observation, key: tuple[int, int, int]) -> Decision:
+    """``head_for_relay`` by its memo key: the node's cell and the relay index."""
+    found = geo.relay_heading.get(key)
     if found is None:
-        found = heading_to(obs, geo.x[i], geo.y[i], geo.radius, "relay", geo)
-        _cache.remember(geo, geo.relay_heading, (x, y, i), found, RELAY_HEADING_BYTES)
+        found = heading_to(obs, geo.x[key[2]], geo.y[key[2]], geo.radius, "relay", geo)
+        _cache.remember(geo, geo.relay_heading, key, found, RELAY_HEADING_BYTES)
     return found

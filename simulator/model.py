@@ -88,7 +88,7 @@ class Simulation:
         # the reward's constants, read once (a pydantic attribute read costs ~60 ns, every slot)
         self._reward_table = (r.data_threshold_bits, r.energy_threshold_j, r.r_ed, r.r_sd, r.r_ee, r.r_ne, r.r_move)
         self._recharge_level = s.mobile.recharge_below * s.mobile.battery_j - EPS
-        # move -> the arguments of _finish_slot; a str equal to a move's name works as well
+        # move -> _finish_slot's move argument; a str equal to a move's name works as well
         self._move_info = {}
         for mv in s.moves:
             hover = mv is Move.hover  # (reading an Enum member costs ~0.5 us: done once, here)
@@ -223,8 +223,8 @@ class Simulation:
                 self.pending = None
                 now = env.now
             elif decides:
-                decision = planner.decide(obs)
-                move, self._target = decision.move, decision.target
+                decision = planner.decide(obs).__dict__  # (one field read, not two: see planners.navigation)
+                move, self._target = decision["move"], decision["target"]
             else:
                 move = planner.act(obs)
             info = move_info.get(move)
@@ -232,7 +232,7 @@ class Simulation:
                 raise PlannerMoveError(f"planner answered {move!r}, not one of the scenario's moves {sorted(m.value for m in self.allowed)}")
             yield env.timeout(slot_s)
             now += slot_s  # the clock's time now: a timeout ends at its start plus its delay
-            finish(now, *info)
+            finish(now, info)
             if on_slot is not None:
                 on_slot(self)
             if self.done:
@@ -245,7 +245,8 @@ class Simulation:
         self.end_time_s = env.now if self.depleted else self.stop_s
         self.bank.sync(self.end_time_s)
 
-    def _finish_slot(self, now: float, action: str, dx: int, dy: int, cost: float, hover: bool) -> None:
+    def _finish_slot(self, now: float, move: tuple[str, int, int, float, bool]) -> None:
+        action, dx, dy, cost, hover = move  # (one tuple: no call with *args every slot)
         position = self.position
         nx, ny = position[0] + dx, position[1] + dy
         refused = not (0 <= nx < self.grid and 0 <= ny < self.grid)
