@@ -23,6 +23,13 @@ class Planner(ABC):
     # True when ``decide_batch`` answers every observation as a freshly reset planner (same seed)
     # would, so the service may batch an episodic planner's stateless requests.
     fresh_batches: ClassVar[bool] = False
+    # False when the planner reads an observation only while deciding on it and keeps nothing of
+    # it for later (a list held only to tell, by identity, that a later observation has the same
+    # one is fine): the simulator then hands it one Observation for the whole episode, its fields
+    # set anew in place every slot, and ``relays.buffered_bits`` may be the simulator's own list,
+    # changed in place between decisions (read it, never change it). Read from the planner's own
+    # class: a subclass, which may keep what it is given, says it again to have it.
+    keeps_observations: ClassVar[bool] = True
     # True when one decision costs about what lookahead's search costs (about 0.5 ms, growing with
     # the relays) instead of 0.01-0.05 ms: the service gives such planners smaller request limits.
     costly: bool = False

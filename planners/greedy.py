@@ -77,6 +77,7 @@ def _best(geo: Layout, obs: Observation, o: dict, cell: tuple[int, int], buffere
 class GreedyPlanner(Planner):
     name = "greedy"
     description = "best buffered-data-per-travel-slot relay that still leaves a way to a safe spot"
+    keeps_observations = False
 
     def decide(self, obs: Observation) -> Decision:
         o = obs.__dict__  # each field read once (see planners.navigation on reading fields)

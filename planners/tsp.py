@@ -205,6 +205,7 @@ def tour_length(cells: list[tuple[int, int]], tour: list[int]) -> int:
 class TSPPlanner(Planner):
     name = "tsp"
     description = "cycle a near-optimal tour over the relays (exact or deterministic local search), recharging when needed"
+    keeps_observations = False  # (it keeps the relay columns by identity only, to tell a layout)
 
     def __init__(self, cache_size: int = 256):
         # relay set -> (relay id -> tour position, the tour positions in column order)

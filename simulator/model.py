@@ -168,6 +168,35 @@ class Simulation:
     def observe(self, now: float | None = None) -> Observation:
         """The Observation at ``now`` (the clock's time: the model passes it to save a look-up)."""
         now = self.env.now if now is None else now
+        relay_values = self._relay_columns(now).copy()
+        buffered = self._buffered  # (every slot: the common case without a call)
+        relay_values["buffered_bits"] = buffered[:] if not self._some_inactive else self._active_values(buffered)
+        values = self._obs_constants.copy()  # a copy and four stores: ~40% less than {**constants, ...}
+        values["time_s"] = float(now)
+        values["position"] = list(self.position)
+        values["energy_j"] = self.energy_j
+        values["relays"] = _relay_table(relay_values)
+        return _observation(values)
+
+    def _observe_into(self, obs: Observation, now: float) -> Observation:
+        """``observe``, written into an Observation ``observe`` made, for a planner that keeps none
+        (``Planner.keeps_observations``): its fields and its relays' are set anew in place, no model
+        is made. The relays' columns are new lists whenever their values change, as in ``observe``,
+        but buffered_bits, which is the bank's own list."""
+        columns = self._relay_values
+        fields, relays = obs.__dict__, obs.__dict__["relays"].__dict__
+        if columns is None or now >= self._next_activation or now != self.bank.now:
+            relays.update(self._relay_columns(now))
+        # the bank's own list (no copy: the planner reads it only while deciding, when it holds)
+        relays["buffered_bits"] = self._buffered if not self._some_inactive else self._active_values(self._buffered)
+        fields["time_s"] = float(now)
+        fields["position"] = list(self.position)
+        fields["energy_j"] = self.energy_j
+        return obs
+
+    def _relay_columns(self, now: float) -> dict:
+        """The relays synced to ``now`` and their columns but buffered_bits (the same lists until
+        one of them changes)."""
         if now != self.bank.now:
             self.bank.sync(now)
         if now >= self._next_activation:
@@ -192,15 +221,7 @@ class Simulation:
                 "last_collected_s": self._active_values(self.last_collected),
                 "last_visited_s": self._active_values(self.last_visited),
             }
-        relay_values = self._relay_values.copy()
-        buffered = self._buffered  # (every slot: the common case without a call)
-        relay_values["buffered_bits"] = buffered[:] if not self._some_inactive else self._active_values(buffered)
-        values = self._obs_constants.copy()  # a copy and four stores: ~40% less than {**constants, ...}
-        values["time_s"] = float(now)
-        values["position"] = list(self.position)
-        values["energy_j"] = self.energy_j
-        values["relays"] = _relay_table(relay_values)
-        return _observation(values)
+        return self._relay_values
 
     # --- the mobile node's process -----------------------------------------------------------
 
@@ -213,8 +234,13 @@ class Simulation:
         planner, decides = self.planner, self._decides
         move_info, finish, on_slot, safe = self._move_info, self._finish_slot, self.on_slot, self.safe
         now = env.now
+        # the same Observation every slot, updated in place, for a planner whose own class says it
+        # keeps none (not a subclass that does not say it again, nor a decide set on the instance)
+        reuse = (decides and type(planner).__dict__.get("keeps_observations") is False
+                 and "decide" not in getattr(planner, "__dict__", ()))
+        obs = None
         while now + slot_s <= last_start:
-            obs = self.observe(now)
+            obs = self._observe_into(obs, now) if reuse and obs is not None else self.observe(now)
             if planner is None:
                 self.pending = obs
                 self._decision = env.event()
