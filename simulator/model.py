@@ -29,14 +29,14 @@ import simpy
 from simulator.energy import hover_energy_j, move_energy_j, park_energy_j, tx_energy_j
 from simulator.grid import cells_in_range
 from simulator.moves import Move
-from simulator.observation import Observation, RelayTable, trusted_builder
+from simulator.observation import Observation
+from simulator.observing import Observing
 from simulator.relays import RelayBank
 from simulator.scenario import Scenario
 from simulator.trace import Trace
 from simulator.traffic import TrafficPlan, build_traffic
 
 EPS = 1e-9
-_relay_table, _observation = trusted_builder(RelayTable), trusted_builder(Observation)
 _EMPTY: frozenset[int] = frozenset()
 
 
@@ -48,7 +48,7 @@ class PlannerMoveError(ValueError):
     """The planner answered a move the scenario does not allow."""
 
 
-class Simulation:
+class Simulation(Observing):
     def __init__(
         self,
         scenario: Scenario,
@@ -158,70 +158,6 @@ class Simulation:
             self._next_activation = self._upcoming_activation(t)
             self._static_columns = None
             self._relay_values = None
-
-    # --- observation -------------------------------------------------------------------------
-
-    def _active_values(self, column: list) -> list:
-        """A copy of a per-relay list, of the active relays only."""
-        return column[:] if not self._some_inactive else [column[i] for i in self._static_columns[0]]
-
-    def observe(self, now: float | None = None) -> Observation:
-        """The Observation at ``now`` (the clock's time: the model passes it to save a look-up)."""
-        now = self.env.now if now is None else now
-        relay_values = self._relay_columns(now).copy()
-        buffered = self._buffered  # (every slot: the common case without a call)
-        relay_values["buffered_bits"] = buffered[:] if not self._some_inactive else self._active_values(buffered)
-        values = self._obs_constants.copy()  # a copy and four stores: ~40% less than {**constants, ...}
-        values["time_s"] = float(now)
-        values["position"] = list(self.position)
-        values["energy_j"] = self.energy_j
-        values["relays"] = _relay_table(relay_values)
-        return _observation(values)
-
-    def _observe_into(self, obs: Observation, now: float) -> Observation:
-        """``observe``, written into an Observation ``observe`` made, for a planner that keeps none
-        (``Planner.keeps_observations``): its fields and its relays' are set anew in place, no model
-        is made. The relays' columns are new lists whenever their values change, as in ``observe``,
-        but buffered_bits, which is the bank's own list."""
-        columns = self._relay_values
-        fields, relays = obs.__dict__, obs.__dict__["relays"].__dict__
-        if columns is None or now >= self._next_activation or now != self.bank.now:
-            relays.update(self._relay_columns(now))
-        # the bank's own list (no copy: the planner reads it only while deciding, when it holds)
-        relays["buffered_bits"] = self._buffered if not self._some_inactive else self._active_values(self._buffered)
-        fields["time_s"] = float(now)
-        fields["position"] = list(self.position)
-        fields["energy_j"] = self.energy_j
-        return obs
-
-    def _relay_columns(self, now: float) -> dict:
-        """The relays synced to ``now`` and their columns but buffered_bits (the same lists until
-        one of them changes)."""
-        if now != self.bank.now:
-            self.bank.sync(now)
-        if now >= self._next_activation:
-            self._refresh_active(now)
-        if self._static_columns is None:
-            idx = self._active_idx
-            self._static_columns = (
-                idx.tolist(),
-                self.relay_cells[idx, 0].tolist(),
-                self.relay_cells[idx, 1].tolist(),
-                self.bank.capacity_bits[idx].astype(float).tolist(),
-            )
-        if self._relay_values is None:  # copy-on-write: observations already handed out keep theirs
-            ids, xs, ys, caps = self._static_columns
-            self._relay_values = {  # in the fields' order; buffered_bits is filled in each time
-                "id": ids,
-                "x": xs,
-                "y": ys,
-                "buffered_bits": None,
-                "capacity_bits": caps,
-                "collected_bits": self._active_values(self.bank.collected),
-                "last_collected_s": self._active_values(self.last_collected),
-                "last_visited_s": self._active_values(self.last_visited),
-            }
-        return self._relay_values
 
     # --- the mobile node's process -----------------------------------------------------------
 
