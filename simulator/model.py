@@ -85,7 +85,7 @@ class Simulation(Observing):
         self._altitude2 = float(s.mobile.platform.altitude_m) ** 2
         self.safe = {tuple(c) for c in s.safe_spots}
         self.reward_cfg = r = s.reward
-        # the reward's constants, read once (a pydantic attribute read costs ~60 ns, every slot)
+        # the reward's constants, read once (a pydantic attribute read costs ~80 ns, every slot)
         self._reward_table = (r.data_threshold_bits, r.energy_threshold_j, r.r_ed, r.r_sd, r.r_ee, r.r_ne, r.r_move)
         self._recharge_level = s.mobile.recharge_below * s.mobile.battery_j - EPS
         # move -> _finish_slot's move argument; a str equal to a move's name works as well
@@ -136,6 +136,7 @@ class Simulation(Observing):
         self._static_columns: tuple | None = None
         # the relays' columns but buffered_bits, while none of them changes (None: to be made)
         self._relay_values: dict | None = None
+        self._columns_shown: dict | None = None  # those in the Observation _observe_into sets in place
         self._obs_constants = {  # the Observation's fields that do not change during an episode
             "grid_size": self.grid, "cell_m": float(s.grid.cell_m), "horizon_s": float(s.horizon_s),
             "slot_s": self.slot_s, "battery_j": float(s.mobile.battery_j), "move_energy_j": self.move_j,
@@ -176,7 +177,7 @@ class Simulation(Observing):
                  and "decide" not in getattr(planner, "__dict__", ()))
         obs = None
         while now + slot_s <= last_start:
-            obs = self._observe_into(obs, now) if reuse and obs is not None else self.observe(now)
+            obs = self._observe_into(obs, now) if reuse else self.observe(now)
             if planner is None:
                 self.pending = obs
                 self._decision = env.event()

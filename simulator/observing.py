@@ -30,15 +30,23 @@ class Observing:
         values["relays"] = _relay_table(relay_values)
         return _observation(values)
 
-    def _observe_into(self, obs: Observation, now: float) -> Observation:
-        """``observe``, written into an Observation ``observe`` made, for a planner that keeps none
-        (``Planner.keeps_observations``): its fields and its relays' are set anew in place, no model
-        is made. The relays' columns are new lists whenever their values change, as in ``observe``,
-        but buffered_bits, which is the bank's own list."""
-        columns = self._relay_values
+    def _observe_into(self, obs: Observation | None, now: float) -> Observation:
+        """``observe``, for a planner that keeps no observation (``Planner.keeps_observations``):
+        the first time (``obs`` None) a new one, then that one with its fields and its relays' set
+        anew in place, no model made. The relays' columns are replaced whenever the model's change
+        (new lists, as ``observe`` makes them), even when an ``observe`` from elsewhere made those;
+        buffered_bits is the bank's own list."""
+        if obs is None:
+            self._columns_shown = self._relay_columns(now)  # the lists in the Observation made now
+            return self.observe(now)
         fields, relays = obs.__dict__, obs.__dict__["relays"].__dict__
-        if columns is None or now >= self._next_activation or now != self.bank.now:
-            relays.update(self._relay_columns(now))
+        # (a columns dict is replaced, never changed: the one shown is still right while it is the
+        # model's, the relays synced and none due to switch on)
+        if self._relay_values is not self._columns_shown or now != self.bank.now or now >= self._next_activation:
+            columns = self._relay_columns(now)
+            if columns is not self._columns_shown:
+                relays.update(columns)
+                self._columns_shown = columns
         # the bank's own list (no copy: the planner reads it only while deciding, when it holds)
         relays["buffered_bits"] = self._buffered if not self._some_inactive else self._active_values(self._buffered)
         fields["time_s"] = float(now)
