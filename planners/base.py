@@ -55,7 +55,8 @@ class Planner(ABC):
         """Start a new episode. Stateless planners need not override this."""
 
     @abstractmethod
-    def decide(self, observation: Observation) -> Decision: ...
+    def decide(self, observation: Observation) -> Decision:
+        """The Decision for ``observation`` (a ``Decision``: the simulator reads its fields directly)."""
 
     def act(self, observation: Observation) -> Move:
         return self.decide(observation).move

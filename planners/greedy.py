@@ -16,6 +16,7 @@ from planners.navigation import (
     layout_of_fields,
     nearest_safe_steps,
     serving_relay,
+    spares_energy,
     trip_arrays,
     trips_from_cell,
 )
@@ -28,15 +29,14 @@ def dwell_or_none(obs: Observation, geo: Layout | None = None) -> Decision | Non
     return _dwell(geo or layout(obs), obs, obs.__dict__, (position[0], position[1]), obs.relays.buffered_bits)
 
 
-def _dwell(geo: Layout, obs: Observation, o: dict, cell: tuple[int, int], buffered: list[float]) -> Decision | None:
+def _dwell(geo: Layout, obs: Observation, fields: dict, cell: tuple[int, int], buffered: list[float]) -> Decision | None:
     here = serving_relay(geo, cell, buffered)
     if here is None or buffered[here] <= 0:
         return None
     # Without hover a dwell slot is a move: it may end one step further from home than the relay.
-    # (navigation.affordable, on the fields)
-    if not o["energy_j"] - (geo.fewest + geo.back[here]) * geo.slot_energy > 1e-6 * o["battery_j"]:
+    if not spares_energy(fields["energy_j"], fields["battery_j"], geo.fewest + geo.back[here], geo.slot_energy):
         return None
-    return heading_for_relay(geo, obs, (*cell, here))
+    return heading_for_relay(geo, obs, cell, here)
 
 
 def go_recharge(obs: Observation) -> Decision:
@@ -53,9 +53,9 @@ def best_relay(obs: Observation, geo: Layout | None = None) -> int | None:
     return _best(geo or layout(obs), obs, obs.__dict__, (position[0], position[1]), obs.relays.buffered_bits)
 
 
-def _best(geo: Layout, obs: Observation, o: dict, cell: tuple[int, int], buffered: list[float]) -> int | None:
+def _best(geo: Layout, obs: Observation, fields: dict, cell: tuple[int, int], buffered: list[float]) -> int | None:
     per_slot = geo.slot_energy  # slot_energy(obs), computed once per layout
-    spare = o["energy_j"] - 1e-6 * o["battery_j"]  # as in navigation.affordable
+    spare = fields["energy_j"] - 1e-6 * fields["battery_j"]  # as in navigation.spares_energy
     if len(buffered) >= VECTOR_MIN_RELAYS:
         steps, need = trip_arrays(obs, geo)
         bits = np.asarray(buffered, dtype=np.float64)
@@ -80,16 +80,16 @@ class GreedyPlanner(Planner):
     keeps_observations = False
 
     def decide(self, obs: Observation) -> Decision:
-        o = obs.__dict__  # each field read once (see planners.navigation on reading fields)
-        rel = o["relays"].__dict__
-        geo = layout_of_fields(obs, o, rel)
-        position = o["position"]
+        fields = obs.__dict__  # each field read once (planners.navigation's note on reading fields)
+        relay_fields = fields["relays"].__dict__
+        geo = layout_of_fields(obs, fields, relay_fields)
+        position = fields["position"]
         cell = (position[0], position[1])
-        buffered = rel["buffered_bits"]
-        stay = _dwell(geo, obs, o, cell, buffered)
+        buffered = relay_fields["buffered_bits"]
+        stay = _dwell(geo, obs, fields, cell, buffered)
         if stay is not None:
             return stay
-        best = _best(geo, obs, o, cell, buffered)
+        best = _best(geo, obs, fields, cell, buffered)
         if best is None:
             return go_recharge(obs)
-        return heading_for_relay(geo, obs, (*cell, best))
+        return heading_for_relay(geo, obs, cell, best)

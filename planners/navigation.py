@@ -71,7 +71,7 @@ def nearest_safe_steps(x: int, y: int, obs: Observation) -> tuple[int, list[int]
 # bounds their sum.
 CELL_BYTES, INDEX_BYTES, HEADING_BYTES, LAYOUT_BYTES = 240, 8, 460, 1024
 RELAY_HEADING_BYTES = 160
-TRIP_RELAY_BYTES, TRIP_BYTES = 72, 600  # (a cell's four lists: 548 + 55 per relay measured)
+TRIP_RELAY_BYTES, TRIP_BYTES = 112, 600  # (a cell's four lists: four slots, a float and two ints a relay)
 CACHE_BUDGET_BYTES = 64 * 2**20
 
 
@@ -87,7 +87,7 @@ class Layout:
         self.back = [nearest_safe_steps(x, y, obs)[0] + reach for x, y in zip(rel.x, rel.y)]
         self.heading: dict[tuple, Decision] = {}  # (x, y, tx, ty, radius, kind) -> Decision
         self.relay_heading: dict[tuple[int, int, int], Decision] = {}  # (x, y, relay index) -> Decision
-        self.trips: dict[tuple[int, int], tuple[list[int], list[int]]] = {}  # cell -> trips_from's lists
+        self.trips: dict[tuple[int, int], tuple[list, list, list, list]] = {}  # cell -> trips_from_cell's lists
         self.cached = False  # in the layout cache (LayoutCache sets it)
         self.fewest = collect_slots(obs)
         self.slot_energy = slot_energy(obs)  # its constants are part of the layout's key
@@ -134,14 +134,14 @@ def layout(obs: Observation) -> Layout:
     is returned at once for an observation holding the very same lists and range (the simulator's,
     slot after slot); a copy of an observation with other energies, rates or grid but the same lists
     (``model_copy(update=...)``) is not told apart: build it with new lists."""
-    o = obs.__dict__  # (the module's note on reading fields)
-    return layout_of_fields(obs, o, o["relays"].__dict__)
+    fields = obs.__dict__  # (the module's note on reading fields)
+    return layout_of_fields(obs, fields, fields["relays"].__dict__)
 
 
-def layout_of_fields(obs: Observation, o: dict, rel: dict) -> Layout:
-    """``layout`` given the observation's fields and its relays' (their ``__dict__``)."""
-    if (rel["x"] is _last[0] and rel["y"] is _last[1] and o["safe_spots"] is _last[2] and o["allowed_moves"] is _last[4]
-            and o["range_cells"] == _last[3].radius):
+def layout_of_fields(obs: Observation, fields: dict, relay_fields: dict) -> Layout:
+    """``layout``, given the observation's ``__dict__`` and its relays'."""
+    if (relay_fields["x"] is _last[0] and relay_fields["y"] is _last[1] and fields["safe_spots"] is _last[2]
+            and fields["allowed_moves"] is _last[4] and fields["range_cells"] == _last[3].radius):
         return _last[3]
     rel = obs.relays
     key = (
@@ -164,7 +164,12 @@ def slot_energy(obs: Observation) -> float:
 def affordable(obs: Observation, slots: int, per_slot: float | None = None) -> bool:
     """Can the node spend ``slots`` more slots and still have energy left (small margin)?
     ``per_slot``: ``slot_energy(obs)`` if the caller has it (a Layout's ``slot_energy``)."""
-    return obs.energy_j - slots * (slot_energy(obs) if per_slot is None else per_slot) > 1e-6 * obs.battery_j
+    return spares_energy(obs.energy_j, obs.battery_j, slots, slot_energy(obs) if per_slot is None else per_slot)
+
+
+def spares_energy(energy_j: float, battery_j: float, slots: int, per_slot: float) -> bool:
+    """``affordable`` on the observation's energy and battery (read by the caller)."""
+    return energy_j - slots * per_slot > 1e-6 * battery_j
 
 
 _move_table_cache: list = [None, ()]
@@ -296,13 +301,14 @@ def trip_arrays(obs: Observation, geo: Layout | None = None) -> tuple[np.ndarray
 def head_for_relay(obs: Observation, i: int, geo: Layout | None = None) -> Decision:
     """``heading_to`` relay i's range, memoised per cell and relay as well."""
     position = obs.position
-    return heading_for_relay(geo or layout(obs), obs, (position[0], position[1], i))
+    return heading_for_relay(geo or layout(obs), obs, (position[0], position[1]), i)
 
 
-def heading_for_relay(geo: Layout, obs: Observation, key: tuple[int, int, int]) -> Decision:
-    """``head_for_relay`` by its memo key: the node's cell and the relay index."""
+def heading_for_relay(geo: Layout, obs: Observation, cell: tuple[int, int], i: int) -> Decision:
+    """``head_for_relay`` from the node's cell."""
+    key = (*cell, i)
     found = geo.relay_heading.get(key)
     if found is None:
-        found = heading_to(obs, geo.x[key[2]], geo.y[key[2]], geo.radius, "relay", geo)
+        found = heading_to(obs, geo.x[i], geo.y[i], geo.radius, "relay", geo)
         _cache.remember(geo, geo.relay_heading, key, found, RELAY_HEADING_BYTES)
     return found
