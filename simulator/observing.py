@@ -37,8 +37,9 @@ class Observing:
         (new lists, as ``observe`` makes them), even when an ``observe`` from elsewhere made those;
         buffered_bits is the bank's own list."""
         if obs is None:
-            self._columns_shown = self._relay_columns(now)  # the lists in the Observation made now
-            return self.observe(now)
+            obs = self.observe(now)
+            self._columns_shown = self._relay_values  # the lists in the Observation just made
+            return obs
         fields, relays = obs.__dict__, obs.__dict__["relays"].__dict__
         # (a columns dict is replaced, never changed: the one shown is still right while it is the
         # model's, the relays synced and none due to switch on)
