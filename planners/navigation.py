@@ -138,17 +138,24 @@ def layout(obs: Observation) -> Layout:
     return layout_of_fields(obs, fields, fields["relays"].__dict__)
 
 
+def layout_key(obs: Observation) -> tuple:
+    """What a Layout is cached by: an observation with another key gets tables of its own (the
+    service bounds a request's distinct keys, ``service.limits``)."""
+    rel = obs.relays
+    return (
+        tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells, obs.grid_size,
+        tuple(obs.allowed_moves), obs.move_energy_j, obs.hover_energy_j, obs.park_energy_j,
+        obs.link_rate_bps, obs.slot_s, obs.rx_j_per_bit,
+    )
+
+
 def layout_of_fields(obs: Observation, fields: dict, relay_fields: dict) -> Layout:
     """``layout``, given the observation's ``__dict__`` and its relays'."""
     if (relay_fields["x"] is _last[0] and relay_fields["y"] is _last[1] and fields["safe_spots"] is _last[2]
             and fields["allowed_moves"] is _last[4] and fields["range_cells"] == _last[3].radius):
         return _last[3]
     rel = obs.relays
-    key = (
-        tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells, obs.grid_size,
-        tuple(obs.allowed_moves), obs.move_energy_j, obs.hover_energy_j, obs.park_energy_j,
-        obs.link_rate_bps, obs.slot_s, obs.rx_j_per_bit,
-    )
+    key = layout_key(obs)
     found = _cache.get(key)
     if found is None:
         found = _cache.add(key, Layout(obs))

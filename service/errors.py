@@ -28,9 +28,13 @@ def _field_path(msg: str) -> list[str | int]:
     return [name if name else int(index) for name, index in _PART.findall(m.group(1))]
 
 
+MAX_ISSUES = 20  # issues listed in one 422; the rest are counted in a last one
+
+
 def validation_issues(exc: ValidationError, prefix: tuple = ("body",)) -> list[dict]:
     issues = []
-    for err in exc.errors(include_url=False, include_input=False, include_context=False):
+    errors = exc.errors(include_url=False, include_input=False, include_context=False)
+    for err in errors[:MAX_ISSUES]:
         loc = [*prefix, *err["loc"]]
         if err["type"] == "value_error":
             extra = _field_path(err["msg"])
@@ -40,6 +44,9 @@ def validation_issues(exc: ValidationError, prefix: tuple = ("body",)) -> list[d
             loc += extra
         issues.append({"loc": [p if isinstance(p, (str, int)) else str(p) for p in loc],
                        "msg": err["msg"], "type": err["type"]})
+    if len(errors) > MAX_ISSUES:
+        issues.append({"loc": list(prefix), "msg": f"and {len(errors) - MAX_ISSUES} more problems",
+                       "type": "too_many_errors"})
     return issues
 
 

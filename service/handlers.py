@@ -15,7 +15,7 @@ from starlette.responses import Response
 
 from planners import navigation
 from planners.dqn import encoding_geometry
-from service import limits
+from service import limits, shape
 from service.errors import error_response, json_response, validation_response
 from service.metrics import ServiceMetrics
 from service.parsing import parse
@@ -110,6 +110,17 @@ class Service:
 
         return handle
 
+    def read(self, model, body: bytes):
+        """(the request, None), or (None, its 422): lists over a limit first (``service.shape``),
+        then validation."""
+        issue = shape.oversized(body, self.settings)
+        if issue is not None:
+            return None, error_response(422, [issue])
+        try:
+            return parse(model, body), None
+        except ValidationError as e:
+            return None, validation_response(e)
+
     def label(self, name: str) -> str:
         return name if name in self.pool.entries else "(unknown)"
 
@@ -122,10 +133,9 @@ class Service:
             return None, error_response(503, str(e))
 
     def next_move(self, body: bytes) -> tuple[Response, str, int]:
-        try:
-            req = parse(NextMoveRequest, body)
-        except ValidationError as e:
-            return validation_response(e), "(invalid)", 0
+        req, problem = self.read(NextMoveRequest, body)
+        if problem is not None:
+            return problem, "(invalid)", 0
         found, problem = self.lookup(req.planner, req.seed)
         if problem is not None:
             return problem, self.label(req.planner), 0
@@ -143,10 +153,9 @@ class Service:
         return json_response(out), req.planner, 1
 
     def open_session(self, body: bytes, client: str = "") -> tuple[Response, str, int]:
-        try:
-            req = parse(SessionRequest, body)
-        except ValidationError as e:
-            return validation_response(e), "(invalid)", 0
+        req, problem = self.read(SessionRequest, body)
+        if problem is not None:
+            return problem, "(invalid)", 0
         try:
             session = self.sessions.open(self.pool.entry(req.planner), req.seed, client)
         except PlannerNotFound as e:
@@ -169,10 +178,9 @@ class Service:
         return response, req.planner, 0
 
     def session_step(self, session_id: str, body: bytes, secret: str | None) -> tuple[Response, str, int]:
-        try:
-            req = parse(SessionStepRequest, body)
-        except ValidationError as e:
-            return validation_response(e), "(invalid)", 0
+        req, problem = self.read(SessionStepRequest, body)
+        if problem is not None:
+            return problem, "(invalid)", 0
         try:
             session = self.sessions.get(session_id, secret)
             repeat = self.sessions.check_step(session, req.step)
@@ -206,10 +214,9 @@ class Service:
         return Response(status_code=204)
 
     def next_moves(self, body: bytes) -> tuple[Response, str, int]:
-        try:
-            req = parse(NextMovesRequest, body)
-        except ValidationError as e:
-            return validation_response(e), "(invalid)", 0
+        req, problem = self.read(NextMovesRequest, body)
+        if problem is not None:
+            return problem, "(invalid)", 0
         n = len(req.observations)
         if n > self.settings.max_batch:
             return error_response(422, [{

@@ -6,7 +6,9 @@ learned planner's encoder tables per layout (grid_size^2 x (relays + 1) cells; a
 tsp solves a tour per new relay set, every planner is linear in relays and safe spots, and all of
 it runs on the worker's event loop. A request whose work would exceed the service's settings
 (service.settings, documented in docs/service.md) is refused at once with 422 naming the field
-and the limit; so is a non-finite number (JSON has none, but the parser accepts ``NaN``,
+and the limit. Distinct layouts are counted by the planners' own cache keys
+(``navigation.layout_key``, ``encoding_geometry.layout_key``), so a batch that varies only the safe
+spots or the energies still pays for each table it would build; so is a non-finite number (JSON has none, but the parser accepts ``NaN``,
 ``Infinity`` and overflowing literals such as ``1e400``).
 """
 
@@ -15,6 +17,8 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
+from planners import navigation
+from planners.dqn import encoding_geometry
 from simulator.grid import disk_offsets
 
 SCALARS = ("cell_m", "time_s", "horizon_s", "slot_s", "energy_j", "battery_j", "move_energy_j", "hover_energy_j",
@@ -85,6 +89,7 @@ def check(observations, s, planner: str, where, encoder_tables: bool = False, co
             _one(observations[0], s, planner, list(where(0)), encoder_tables)
             return None
         layouts: dict[tuple, int] = {}
+        tables: dict[tuple, int] = {}
         tours: set[tuple] = set()
         points = 0
         most = s.points_limit(planner, costly)
@@ -95,15 +100,23 @@ def check(observations, s, planner: str, where, encoder_tables: bool = False, co
             if points > most:
                 raise OverLimit(list(where(i)), f"{points} relays and safe spots over the first {i + 1} observations; "
                                 f"this service takes at most {most} per request for {planner!r}", "too_long")
-            key = (obs.range_cells, tuple(rel.x), tuple(rel.y))
+            key = navigation.layout_key(obs)  # the planners' own cache keys: each new one builds tables
             if key not in layouts:
                 layouts[key] = cells
                 if sum(layouts.values()) > s.max_layout_cells:
-                    raise OverLimit(list(where(i)), f"{len(layouts)} distinct relay layouts of "
-                                    f"{sum(layouts.values())} layout cells in all; this service takes at most "
-                                    f"{s.max_layout_cells} per request")
+                    raise OverLimit(list(where(i)), f"{len(layouts)} distinct layouts (relays, safe spots, range, "
+                                    f"grid, moves and energies) of {sum(layouts.values())} layout cells in all; this "
+                                    f"service takes at most {s.max_layout_cells} per request")
+            if encoder_tables:
+                key = encoding_geometry.layout_key(obs)
+                if key not in tables:
+                    tables[key] = obs.grid_size * obs.grid_size * (len(rel.id) + 1)
+                    if sum(tables.values()) > s.max_learned_table_cells:
+                        raise OverLimit(list(where(i)), f"{len(tables)} distinct encoder layouts (grid, relays, safe "
+                                        f"spots, range) of {sum(tables.values())} cells in all; this service builds at "
+                                        f"most {s.max_learned_table_cells} per request for {planner!r}")
             if planner == "tsp":
-                tours.add((tuple(rel.id), key[1], key[2]))
+                tours.add((tuple(rel.id), tuple(rel.x), tuple(rel.y)))
                 if len(tours) > s.max_tsp_tours:
                     raise OverLimit(list(where(i)), f"{len(tours)} distinct relay sets; this service solves at "
                                     f"most {s.max_tsp_tours} tsp tours per request", "too_long")

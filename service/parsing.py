@@ -4,11 +4,15 @@ JSON has one number type, and JSON Schema counts ``537.0`` as an integer, so a c
 library that writes every number as a float) may send an integral float for an integer field. The
 strict parser refuses it; then, and only then (the hot path pays nothing), the body is parsed once
 more with those values turned into integers. Any other problem stays a 422 naming the field.
+That second pass reads and writes the body with the standard library's ``json``, which keeps
+integers of any size (orjson reads those beyond 64 bits as floats, so a big integer elsewhere in
+the body came back as a float and was blamed on its own field).
 """
 
 from __future__ import annotations
 
-import orjson
+import json
+
 from pydantic import BaseModel, ValidationError
 
 
@@ -18,8 +22,8 @@ def _integral_floats(body: bytes, exc: ValidationError) -> bytes | None:
     if not spots:
         return None
     try:
-        data = orjson.loads(body)
-    except orjson.JSONDecodeError:
+        data = json.loads(body)
+    except (ValueError, RecursionError):  # not JSON, or nested too deep: the first error stands
         return None
     changed = False
     for loc in spots:
@@ -40,8 +44,8 @@ def _integral_floats(body: bytes, exc: ValidationError) -> bytes | None:
     if not changed:
         return None
     try:
-        return orjson.dumps(data)
-    except orjson.JSONEncodeError:  # an integer beyond 64 bits: let the original error stand
+        return json.dumps(data).encode()
+    except (ValueError, RecursionError):
         return None
 
 

@@ -79,7 +79,8 @@ class ServiceSettings(BaseSettings):
     )
     max_learned_table_cells: int = Field(
         32_768, gt=0, description="grid_size^2 x (relays + 1) of an observation for a learned planner (dqn) or "
-        "lookahead-macro: the size of the tables the encoder builds for a new layout (a million cells: about a second)"
+        "lookahead-macro, and summed over the distinct encoder layouts of a request: the size of the tables the "
+        "encoder builds for a new layout (a million cells: about a second)"
     )
     max_tsp_tours: int = Field(2, ge=1, description="most distinct relay sets (tours to solve) in one tsp request")
     fair_share: float = Field(

@@ -14,7 +14,8 @@ from typing import Annotated, Callable
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from simulator.moves import MoveName
+from simulator import scenario_limits as L
+from simulator.moves import Move, MoveName
 
 Cell = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=2, max_length=2)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -55,17 +56,17 @@ class RelayTable(_Model):
 class Observation(_Model):
     grid_size: Annotated[int, Field(ge=2)]
     cell_m: Annotated[float, Field(gt=0)]
-    time_s: NonNeg
-    horizon_s: Annotated[float, Field(gt=0)]
+    time_s: Annotated[float, Field(ge=0, le=L.MAX_TIME_S)]
+    horizon_s: Annotated[float, Field(gt=0, le=L.MAX_TIME_S)]
     slot_s: Annotated[float, Field(gt=0)] = Field(description="duration of one move")
     position: Cell
     energy_j: NonNeg
-    battery_j: Annotated[float, Field(gt=0)] = Field(description="battery capacity")
+    battery_j: Annotated[float, Field(gt=0, le=L.MAX_BATTERY_J)] = Field(description="battery capacity")
     move_energy_j: NonNeg = Field(description="energy of one north/east/south/west slot")
     hover_energy_j: NonNeg = Field(description="energy of one hover slot away from a safe spot")
     park_energy_j: NonNeg = Field(0.0, description="energy of one hover slot parked on a safe spot")
-    rx_j_per_bit: NonNeg = 0.0
-    link_rate_bps: Annotated[float, Field(gt=0)]
+    rx_j_per_bit: Annotated[float, Field(ge=0, le=L.MAX_J_PER_BIT)] = 0.0
+    link_rate_bps: Annotated[float, Field(gt=0, le=L.MAX_LINK_BPS)]
     range_cells: NonNeg
     recharge_below: Annotated[float, Field(gt=0, le=1)] = 1.0
     relays: RelayTable
@@ -89,6 +90,10 @@ class Observation(_Model):
             raise ValueError(f"energy_j: {self.energy_j} exceeds battery_j {self.battery_j}")
         if len(set(self.allowed_moves)) != len(self.allowed_moves):
             raise ValueError("allowed_moves: duplicates")
+        x, y = self.position
+        if not any(0 <= x + dx < m and 0 <= y + dy < m for dx, dy in (Move(v).delta for v in self.allowed_moves)):
+            raise ValueError(f"allowed_moves: none of {[Move(v).value for v in self.allowed_moves]} keeps the node "
+                             f"on the {m}x{m} grid from position {self.position}")
         return self
 
 

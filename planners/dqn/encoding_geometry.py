@@ -166,13 +166,20 @@ def _dropped(lay: Layout) -> None:
 _cache = LayoutCache(CACHE_BUDGET_BYTES, _dropped)
 
 
+def layout_key(obs: Observation) -> tuple:
+    """What the encoder tables are cached by (``Layout(*key)`` builds them; the service bounds a
+    request's distinct keys, ``service.limits``)."""
+    rel = obs.relays
+    return obs.grid_size, tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells
+
+
 def layout_of(obs: Observation) -> Layout:
     rel = obs.relays
     last = _last[0]
     if (rel.x is last[0] and rel.y is last[1] and obs.safe_spots is last[2] and obs.grid_size == last[3]
             and obs.range_cells == last[4]):
         return last[5]
-    key = (obs.grid_size, tuple(rel.x), tuple(rel.y), tuple(map(tuple, obs.safe_spots)), obs.range_cells)
+    key = layout_key(obs)
     found = _cache.get(key)
     if found is None:
         found = _cache.add(key, Layout(*key))
