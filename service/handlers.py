@@ -15,7 +15,7 @@ from starlette.responses import Response
 
 from planners import navigation
 from planners.dqn import encoding_geometry
-from service import limits, shape
+from service import limits
 from service.errors import error_response, json_response, validation_response
 from service.metrics import ServiceMetrics
 from service.parsing import parse
@@ -111,11 +111,7 @@ class Service:
         return handle
 
     def read(self, model, body: bytes):
-        """(the request, None), or (None, its 422): lists over a limit first (``service.shape``),
-        then validation."""
-        issue = shape.oversized(body, self.settings)
-        if issue is not None:
-            return None, error_response(422, [issue])
+        """(the request, None), or (None, its 422)."""
         try:
             return parse(model, body), None
         except ValidationError as e:

@@ -2,11 +2,17 @@
 
 JSON has one number type, and JSON Schema counts ``537.0`` as an integer, so a client (or a JSON
 library that writes every number as a float) may send an integral float for an integer field. The
-strict parser refuses it; then, and only then (the hot path pays nothing), the body is parsed once
-more with those values turned into integers. Any other problem stays a 422 naming the field.
-That second pass reads and writes the body with the standard library's ``json``, which keeps
-integers of any size (orjson reads those beyond 64 bits as floats, so a big integer elsewhere in
-the body came back as a float and was blamed on its own field).
+strict parser refuses it; then, and only then (the hot path pays nothing), the body is parsed again
+with those values turned into integers. Any other problem stays a 422 naming the field.
+
+- Lists report their first wrong element only (``fail_fast``), so an error at
+  ``relays.x[0]`` stands for the whole field: every integral float at that field's place is
+  turned, in every element of every list on the way (``observations[*].relays.x[*]``). A batch
+  reports its first wrong observation only, so this is repeated (``ROUNDS`` times at most) while
+  it fixes something.
+- The retry reads and writes the body with the standard library's ``json``, which keeps integers
+  of any size (orjson reads those beyond 64 bits as floats, which the retry then wrote back as
+  floats and blamed on their own field).
 """
 
 from __future__ import annotations
@@ -15,38 +21,39 @@ import json
 
 from pydantic import BaseModel, ValidationError
 
+ROUNDS = 4
+ANY = None  # a list index in a field's place: every element
 
-def _integral_floats(body: bytes, exc: ValidationError) -> bytes | None:
-    spots = [e["loc"] for e in exc.errors(include_url=False, include_context=False)
-             if e["type"] == "int_type" and isinstance(e.get("input"), float) and e["input"].is_integer()]
-    if not spots:
-        return None
-    try:
-        data = json.loads(body)
-    except (ValueError, RecursionError):  # not JSON, or nested too deep: the first error stands
-        return None
+
+def _places(exc: ValidationError) -> set[tuple]:
+    """The places (list indices as ``ANY``) of the integer fields given an integral float."""
+    return {tuple(ANY if isinstance(part, int) else part for part in e["loc"])
+            for e in exc.errors(include_url=False, include_context=False)
+            if e["type"] == "int_type" and isinstance(e.get("input"), float) and e["input"].is_integer()}
+
+
+def _turn(node, place: tuple) -> bool:
+    """Turn the integral floats at ``place`` under ``node`` into integers; whether any was."""
+    if not place:
+        return False
+    head, rest = place[0], place[1:]
+    if head is ANY:
+        if not isinstance(node, list):
+            return False
+        items = range(len(node))
+    else:
+        if not isinstance(node, dict) or head not in node:
+            return False
+        items = (head,)
     changed = False
-    for loc in spots:
-        node = data
-        for part in loc[:-1]:
-            if isinstance(node, dict) and isinstance(part, str) and part in node:
-                node = node[part]
-            elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
-                node = node[part]
-            else:
-                node = None
-                break
-        last = loc[-1] if loc else None
-        if isinstance(node, dict) and isinstance(last, str) and isinstance(node.get(last), float):
-            node[last], changed = int(node[last]), True
-        elif isinstance(node, list) and isinstance(last, int) and 0 <= last < len(node) and isinstance(node[last], float):
-            node[last], changed = int(node[last]), True
-    if not changed:
-        return None
-    try:
-        return json.dumps(data).encode()
-    except (ValueError, RecursionError):
-        return None
+    for key in items:
+        value = node[key]
+        if not rest:
+            if isinstance(value, float) and value.is_integer():
+                node[key], changed = int(value), True
+        else:
+            changed = _turn(value, rest) or changed
+    return changed
 
 
 def parse(model: type[BaseModel], body: bytes):
@@ -54,7 +61,20 @@ def parse(model: type[BaseModel], body: bytes):
     try:
         return model.model_validate_json(body)
     except ValidationError as e:
-        fixed = _integral_floats(body, e)
-        if fixed is None:
-            raise
-        return model.model_validate_json(fixed)
+        first, places = e, _places(e)
+    if not places:
+        raise first
+    try:
+        data = json.loads(body)
+    except (ValueError, RecursionError):  # not JSON, or nested too deep: the first error stands
+        raise first from None
+    for _ in range(ROUNDS):
+        if not any([_turn(data, place) for place in places]):
+            raise first
+        try:
+            return model.model_validate_json(json.dumps(data))
+        except ValidationError as e:
+            places = _places(e)
+            if not places:
+                raise
+    raise first

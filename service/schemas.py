@@ -37,7 +37,7 @@ class NextMoveRequest(_Strict):
 
 class NextMovesRequest(_Strict):
     planner: PlannerName
-    observations: Annotated[list[Observation], Field(min_length=1)]
+    observations: Annotated[list[Observation], Field(min_length=1, fail_fast=True)]  # the first wrong one only
     seed: Seed = None
 
 

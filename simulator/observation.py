@@ -19,6 +19,9 @@ from simulator.moves import Move, MoveName
 
 Cell = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=2, max_length=2)]
 NonNeg = Annotated[float, Field(ge=0)]
+# A list reports its first wrong element only: a body of 100,000 wrong ones would otherwise cost
+# seconds of validation and a reply of 100 MB (a review found it against the service).
+FAIL_FAST = Field(fail_fast=True)
 
 
 class _Model(BaseModel):
@@ -28,14 +31,14 @@ class _Model(BaseModel):
 class RelayTable(_Model):
     """Per-relay columns; every list has one entry per relay, in the same order."""
 
-    id: list[Annotated[int, Field(ge=0)]]
-    x: list[Annotated[int, Field(ge=0)]]
-    y: list[Annotated[int, Field(ge=0)]]
-    buffered_bits: list[NonNeg]
-    capacity_bits: list[Annotated[float, Field(gt=0)]]
-    collected_bits: list[NonNeg]
-    last_collected_s: list[NonNeg | None] = Field(description="time of the last collection, null if never")
-    last_visited_s: list[NonNeg | None] = Field(
+    id: Annotated[list[Annotated[int, Field(ge=0)]], FAIL_FAST]
+    x: Annotated[list[Annotated[int, Field(ge=0)]], FAIL_FAST]
+    y: Annotated[list[Annotated[int, Field(ge=0)]], FAIL_FAST]
+    buffered_bits: Annotated[list[NonNeg], FAIL_FAST]
+    capacity_bits: Annotated[list[Annotated[float, Field(gt=0)]], FAIL_FAST]
+    collected_bits: Annotated[list[NonNeg], FAIL_FAST]
+    last_collected_s: Annotated[list[NonNeg | None], FAIL_FAST] = Field(description="time of the last collection, null if never")
+    last_visited_s: Annotated[list[NonNeg | None], FAIL_FAST] = Field(
         description="last time the mobile node was in range of the relay, null if never"
     )
 
@@ -70,8 +73,8 @@ class Observation(_Model):
     range_cells: NonNeg
     recharge_below: Annotated[float, Field(gt=0, le=1)] = 1.0
     relays: RelayTable
-    safe_spots: Annotated[list[Cell], Field(min_length=1)]
-    allowed_moves: Annotated[list[MoveName], Field(min_length=1)]
+    safe_spots: Annotated[list[Cell], Field(min_length=1), FAIL_FAST]
+    allowed_moves: Annotated[list[MoveName], Field(min_length=1), FAIL_FAST]
 
     @model_validator(mode="after")
     def _consistent(self) -> Observation:

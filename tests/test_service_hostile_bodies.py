@@ -1,7 +1,7 @@
 """Small bodies that used to cost a worker seconds, against the real service (uvicorn on loopback):
-lists over a limit are refused by their length before validation looks at their elements, a 422
-lists at most ``MAX_ISSUES`` problems, and a batch's distinct layouts are counted by the planners'
-own cache keys, so varying only the safe spots or the energies still pays for every table built."""
+a list reports its first wrong element only (``fail_fast``), a 422 lists at most ``MAX_ISSUES``
+problems, and a batch's distinct layouts are counted by the planners' own cache keys, so varying
+only the safe spots or the energies still pays for every table built."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from planners.dqn import encoding_geometry
 from planners.greedy import GreedyPlanner
 from service.errors import MAX_ISSUES
 from service.limits import disk_cells
-from service.shape import SHAPE_CHECK_BYTES
 from simulator.observation import Observation
 from tests.service_support import issue_locs, layout, shared_observations, shared_svc  # noqa: F401
 
@@ -38,17 +37,17 @@ def only_issue(r: httpx.Response) -> dict:
     return detail[0]
 
 
-def test_a_batch_of_many_empty_observations_is_refused_by_its_length(client):
-    # 60 kB; validating it reported 300,000 missing fields in a 40 MB reply
+def test_a_batch_of_many_empty_observations_reports_the_first_one(client):
+    # 60 kB; validation reported 300,000 missing fields in a 40 MB reply (100,000: 17.6 s, 135 MB)
     r = client.post("/v1/next-moves", json={"planner": "greedy", "observations": [{}] * 20_000})
-    issue = only_issue(r)
-    assert issue["loc"] == ["body", "observations"] and issue["type"] == "too_long"
-    assert "20000 observations" in issue["msg"]
-    assert len(r.content) < 1000
+    assert r.status_code == 422
+    locs = issue_locs(r)
+    assert ["body", "observations", 0, "grid_size"] in locs and all(loc[:3] == ["body", "observations", 0] for loc in locs)
+    assert len(r.content) < 5000
 
 
 @pytest.mark.parametrize("column", ["id", "buffered_bits", "last_visited_s"])
-def test_a_long_relay_column_is_refused_by_its_length(client, base, column):
+def test_a_long_wrong_relay_column_reports_its_first_element(client, base, column):
     obs = json.loads(json.dumps(base))
     obs["relays"][column] = [-1] * 50_000  # every element wrong: 50,000 issues before
     for path, payload, loc in [
@@ -57,11 +56,11 @@ def test_a_long_relay_column_is_refused_by_its_length(client, base, column):
     ]:
         r = client.post(path, json=payload)
         issue = only_issue(r)
-        assert issue["loc"] == [*loc, "relays", column] and issue["type"] == "too_long", issue
+        assert issue["loc"] == [*loc, "relays", column, 0] and issue["type"] == "greater_than_equal", issue
         assert len(r.content) < 1000
 
 
-def test_long_safe_spots_moves_and_too_many_points_are_refused_by_their_length(client, base):
+def test_long_valid_lists_are_refused_by_the_limits(client, base):
     spots = {**base, "safe_spots": [[0, 0]] * 5000}
     assert only_issue(client.post("/v1/next-move", json={"planner": "greedy", "observation": spots}))["loc"] == [
         "body", "observation", "safe_spots"]
@@ -73,23 +72,16 @@ def test_long_safe_spots_moves_and_too_many_points_are_refused_by_their_length(c
     assert issue["loc"] == ["body", "observations", 10] and "2048" in issue["msg"]
 
 
-def test_a_small_body_is_validated_as_before(client, base):
-    """Under ``SHAPE_CHECK_BYTES`` nothing is parsed twice; the limits after validation still hold."""
-    obs = json.loads(json.dumps(base))
-    obs["relays"]["id"] = obs["relays"]["id"][:1]  # shorter than the other columns
-    payload = {"planner": "greedy", "observation": obs}
-    assert len(json.dumps(payload)) < SHAPE_CHECK_BYTES
-    r = client.post("/v1/next-move", json=payload)
-    assert issue_locs(r) == [["body", "observation", "relays", "x"]] and "relays.id has 1" in r.text
-
-
-def test_a_422_lists_at_most_max_issues_problems_and_counts_the_rest(client):
-    r = client.post("/v1/next-moves", json={"planner": "greedy", "observations": [{}] * 40})  # 15 missing fields each
+def test_a_422_lists_at_most_max_issues_problems_and_counts_the_rest(client, base):
+    wrong = {name: "x" for name in base if name != "relays"}  # every field of the wrong type
+    wrong["relays"] = {name: ["x"] for name in base["relays"]}
+    r = client.post("/v1/next-move", json={"planner": "greedy", "observation": wrong})
     assert r.status_code == 422
     detail = r.json()["detail"]
-    assert len(detail) == MAX_ISSUES + 1
+    count = len(Observation.model_fields) - 1 + len(base["relays"])  # one problem a field
+    assert count > MAX_ISSUES and len(detail) == MAX_ISSUES + 1
     assert detail[-1]["type"] == "too_many_errors" and detail[-1]["loc"] == ["body"]
-    assert f"and {40 * 15 - MAX_ISSUES} more" in detail[-1]["msg"]
+    assert detail[-1]["msg"] == f"and {count - MAX_ISSUES} more problems"
 
 
 def _with_spot(obs: dict, i: int) -> dict:

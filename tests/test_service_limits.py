@@ -43,9 +43,7 @@ def timed_post(client, path: str, payload: dict) -> tuple[httpx.Response, float]
 
 
 @pytest.mark.parametrize("planner,relays,grid,range_cells,spots,loc", [
-    ("greedy", 1000, 10_000, 20.0, 2, ["relays", "id"]),        # the 36 KB body: 2.9 s, +310 MB before
-    # (its 1,000 relays are over the limit too, and lists are measured before validation: service.shape)
-    ("greedy", 100, 10_000, 20.0, 2, ["grid_size"]),
+    ("greedy", 1000, 10_000, 20.0, 2, ["grid_size"]),           # the 36 KB body: 2.9 s, +310 MB before
     ("greedy", 200, 1000, 20.0, 2, ["range_cells"]),          # relays x disk over the layout cells
     ("greedy", 10, 10_000, 5.0, 2, ["grid_size"]),
     ("greedy", 10, 100, 50.0, 2, ["range_cells"]),
