@@ -15,7 +15,7 @@ from typing import Annotated, Callable
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from simulator import scenario_limits as L
-from simulator.moves import Move, MoveName
+from simulator.moves import MoveName
 
 Cell = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=2, max_length=2)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -94,8 +94,9 @@ class Observation(_Model):
         if len(set(self.allowed_moves)) != len(self.allowed_moves):
             raise ValueError("allowed_moves: duplicates")
         x, y = self.position
-        if not any(0 <= x + dx < m and 0 <= y + dy < m for dx, dy in (Move(v).delta for v in self.allowed_moves)):
-            raise ValueError(f"allowed_moves: none of {[Move(v).value for v in self.allowed_moves]} keeps the node "
+        on_edge = not (0 < x < m - 1 and 0 < y < m - 1)  # inside, every move stays on the grid
+        if on_edge and not any(0 <= x + v.delta[0] < m and 0 <= y + v.delta[1] < m for v in self.allowed_moves):
+            raise ValueError(f"allowed_moves: none of {[v.value for v in self.allowed_moves]} keeps the node "
                              f"on the {m}x{m} grid from position {self.position}")
         return self
 
