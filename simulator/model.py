@@ -223,6 +223,7 @@ class Simulation(Observing):
             if cost > energy + EPS or (cost >= energy - EPS and dest not in self.safe):
                 self._deplete(now, action, hover, refused)
                 return
+            cost = min(cost, energy)  # a move onto a safe spot may cost up to EPS more than is left
             self.energy_j = energy - cost
             if refused:
                 self.refused_moves += 1

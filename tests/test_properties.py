@@ -95,3 +95,19 @@ def test_invariants_hold_for_any_move_sequence(data, moves):
     check_invariants(sim, m)
     if m["depleted"]:
         assert sim.energy_j == 0.0 and m["end_time_s"] <= s.horizon_s
+
+
+def test_a_move_onto_a_safe_spot_with_a_hair_too_little_energy_leaves_the_battery_at_zero():
+    """Such a move is allowed (it ends on the charger), and the battery used to keep the difference:
+    -5e-10 J with a 1 J move and 2.9999999995 J (a review found it). It is at zero now, and only
+    the energy drawn is booked."""
+    data = deep_update(TINY, {"grid": {"size": 5, "cell_m": 1.0}, "horizon_s": 6.0,
+                              "mobile": {"platform": {"type": "ugv", "speed_mps": 0.5, "move_j_per_m": 1.0, "idle_w": 0.0},
+                                         "battery_j": 2.9999999995, "start": [3, 0]},
+                              "moves": ["north", "east", "south", "west"]})
+    from tests.conftest import Scripted
+
+    sim, m = run_episode(parse_scenario(data), Scripted(["west"] * 3))
+    check_invariants(sim, m)
+    assert sim.position == (0, 0) and not m["depleted"]
+    assert m["final_energy_j"] == 0.0 and sim.energy_used_j == 2.9999999995
