@@ -53,7 +53,7 @@ def load_reference(target: str) -> type[Planner]:
     except (ImportError, AttributeError) as e:
         raise UnknownPlannerError(target, f"{target}: cannot be imported ({type(e).__name__}: {e})") from e
     if not (isinstance(cls, type) and issubclass(cls, Planner)):
-        raise TypeError(f"{target} is not a planners.base.Planner subclass")
+        raise UnknownPlannerError(target, f"{target} is not a planners.base.Planner subclass")
     return cls
 
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from simulator import atomic
+from simulator.budget import DEFAULT_LIMITS, Limits
 from simulator.model import Simulation
 from simulator.relays import RelayBank
 from simulator.scenario import Scenario, ScenarioError, parse_scenario
@@ -103,15 +104,17 @@ def read_metrics(path: Path) -> dict:
     return metrics
 
 
-def run_scenario(run_dir: Path, metrics: dict, scenario: Scenario | None = None) -> Scenario:
-    """The run's scenario: ``scenario`` if given, else ``run_dir/scenario.json``; with the run's seed."""
+def run_scenario(run_dir: Path, metrics: dict, scenario: Scenario | None = None,
+                 limits: Limits = DEFAULT_LIMITS) -> Scenario:
+    """The run's scenario: ``scenario`` if given, else ``run_dir/scenario.json`` within the work
+    budget ``limits`` (the folder may not be the one a run wrote); with the run's seed."""
     if scenario is None:
         path = run_dir / "scenario.json"
         if not path.is_file():
             raise ReplayError(f"{run_dir}: no scenario.json in the run folder; give the scenario file (--scenario FILE)")
         try:
-            scenario = parse_scenario(json.loads(path.read_text(encoding="utf-8")), str(path), limits=None)
-        except (OSError, ValueError) as e:  # ScenarioError is a ValueError
+            scenario = parse_scenario(json.loads(path.read_text(encoding="utf-8")), str(path), limits=limits)
+        except (OSError, ValueError, RecursionError) as e:  # ScenarioError is a ValueError
             raise ReplayError(str(e) if isinstance(e, ScenarioError) else f"{path}: {e}") from None
     if scenario.seed != metrics["seed"]:  # the run may have overridden the file's seed (--seed)
         try:
@@ -328,7 +331,8 @@ def episode_page(sim: Simulation, metrics: dict, title: str, max_frames: int | N
 
 
 def write_replay(run_dir: str | Path, scenario: Scenario | None = None, *, sim: Simulation | None = None,
-                 out: str | Path | None = None, max_frames: int | None = None) -> Path:
+                 out: str | Path | None = None, max_frames: int | None = None,
+                 limits: Limits = DEFAULT_LIMITS) -> Path:
     """Write ``run_dir/replay.html`` (or ``out``) from the run's trace.csv and metrics.json.
 
     ``scenario`` defaults to ``run_dir/scenario.json``. ``sim``, the episode just run, gives its
@@ -341,7 +345,7 @@ def write_replay(run_dir: str | Path, scenario: Scenario | None = None, *, sim: 
     metrics = read_metrics(run_dir / "metrics.json")
     if sim is not None:
         scenario = scenario or sim.scenario
-    scenario = run_scenario(run_dir, metrics, scenario)
+    scenario = run_scenario(run_dir, metrics, scenario, limits)
     title = run_dir.resolve().name
     if sim is not None:
         data = exact_data(sim, scenario, metrics, title, max_frames)

@@ -21,6 +21,12 @@ _UNION_FIELDS = {"traffic", "platform"}  # discriminated unions: pydantic puts t
 _DEFAULT = object()
 
 
+def _cut(text: str, width: int = 200) -> str:
+    """A field path or message cut to ``width`` characters: a 200k-character key or tag the file
+    wrote must not flood the error."""
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
 def field_path(loc: tuple) -> str:
     parts: list[str] = []
     for i, p in enumerate(loc):
@@ -42,7 +48,7 @@ def format_validation_error(source: str, err: ValidationError) -> str:
         if inner:  # a model-level check names the field itself: fold it into the path
             path = ".".join(p for p in (path, inner.group(1)) if p)
             msg = inner.group(2)
-        lines.append(f"  {path or '<top level>'}: {msg}{shown}")
+        lines.append(f"  {_cut(path) or '<top level>'}: {_cut(msg)}{shown}")
     if len(errors) > MAX_LISTED:
         lines.append(f"  ... and {len(errors) - MAX_LISTED} more")
     return f"{source}: invalid scenario, {len(errors)} problem(s):\n" + "\n".join(lines)

@@ -283,3 +283,49 @@ def test_overflow_is_rebuilt_per_relay_and_flagged_per_frame(tmp_path):
 def _write(path: Path, text: str) -> Path:
     path.write_text(text)
     return path
+
+
+def _edited_copy(run_dir: Path, dest: Path, metrics=None, trace_row=None) -> Path:
+    import shutil
+
+    shutil.copytree(run_dir, dest)
+    if metrics is not None:
+        m = json.loads((dest / "metrics.json").read_text())
+        m.update(metrics)
+        (dest / "metrics.json").write_text(json.dumps(m))
+    if trace_row is not None:
+        lines = (dest / "trace.csv").read_text().splitlines()
+        cols = lines[1].split(",")
+        for i, value in trace_row.items():
+            cols[i] = value
+        lines[1] = ",".join(cols)
+        (dest / "trace.csv").write_text("\n".join(lines) + "\n")
+    return dest
+
+
+@pytest.mark.parametrize("metrics,trace_row", [
+    ({"end_time_s": float("nan")}, None), ({"end_time_s": "abc"}, None), ({"relays": 5}, None),
+    ({"relays": ["x"]}, None), (None, {5: "inf"}), (None, {0: "nan"}),
+])
+def test_a_run_folder_edited_by_hand_gets_an_error_not_a_traceback(day, tmp_path, metrics, trace_row):
+    """Found by a review: each of these ended in a traceback (ValueError, TypeError, AttributeError,
+    OverflowError)."""
+    run_dir, *_ = day
+    edited = _edited_copy(run_dir, tmp_path / "edited", metrics, trace_row)
+    result = replay_cli(edited, "--out", tmp_path / "page.html")
+    assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+    assert "edited" in result.output and not (tmp_path / "page.html").exists()
+
+
+def test_the_scenario_of_a_run_folder_is_held_to_the_work_budget(day, tmp_path):
+    """replay regenerates the run's traffic from scenario.json: an edited file used to be read
+    without the budget (10^8 nodes ran out of memory)."""
+    run_dir, *_ = day
+    edited = _edited_copy(run_dir, tmp_path / "edited")
+    s = json.loads((edited / "scenario.json").read_text())
+    for c in s["clusters"]:
+        c["nodes"] = 100_000
+        c["traffic"]["mean_rate"] = 10.0
+    (edited / "scenario.json").write_text(json.dumps(s))
+    result = replay_cli(edited, "--out", tmp_path / "page.html")
+    assert result.exit_code == 2 and "budget" in result.output and "Traceback" not in result.output, result.output

@@ -24,8 +24,26 @@ import torch
 FIELDS = ("obs", "action", "ret", "discount", "next_obs", "next_mask", "expert", "next_expert")
 
 
+REPLAY_BUDGET_BYTES = 8 * 2**30  # the arrays of a replay memory, allocated up front
+
+
+class ReplayTooLarge(ValueError):
+    """A replay memory whose arrays would exceed ``REPLAY_BUDGET_BYTES``."""
+
+
+def replay_bytes(capacity: int, obs_dim: int, n_actions: int) -> int:
+    """Bytes of ``ReplayMemory``'s arrays per transition: two float32 observations, the next mask
+    (bool) and the cached target Q (float32) per action, the action, the two expert labels and the
+    target key (int64), the return and the discount (float32)."""
+    return capacity * (8 * obs_dim + 5 * n_actions + 40)
+
+
 class ReplayMemory:
     def __init__(self, capacity: int, obs_dim: int, n_actions: int, rng: np.random.Generator):
+        need = replay_bytes(capacity, obs_dim, n_actions)
+        if need > REPLAY_BUDGET_BYTES:
+            raise ReplayTooLarge(f"{capacity} transitions of {obs_dim} features need {need / 2**30:.1f} GiB of "
+                                 f"replay arrays; at most {REPLAY_BUDGET_BYTES / 2**30:.0f} GiB")
         if capacity < 1:
             raise ValueError(f"replay capacity: must be at least 1, got {capacity}")
         self.capacity = capacity

@@ -90,10 +90,11 @@ def run(
     try:
         options = {"model": model} if model is not None else {}
         agent = RemotePlanner.connect(planner_url, planner) if planner_url else make_planner(planner, **options)
-    except TypeError:
-        if model is None:
-            raise
-        fail(f"--model: planner {planner!r} does not take a model")
+    except TypeError as e:  # its constructor refused the arguments: a model it does not take, or its own
+        given = "--model" if model is not None else "--planner" if "@" in planner else None
+        if given:
+            fail(f"{given}: planner {planner.partition('@')[0]!r} does not take a model")
+        fail(f"--planner {planner}: could not be built: {e}")
     except RemotePlannerError as e:
         fail(f"--planner-url: {e}")
     except UnknownPlannerError as e:

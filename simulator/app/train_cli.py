@@ -15,9 +15,15 @@ from planners.dqn.encoding import MOVES_VERSION
 from planners.dqn.encoding_plans import PLANS_VERSIONS
 from planners.dqn.encodings import encodings_of
 from simulator.app.console import err_console, fail, scenario_or_exit
+from simulator.scenario_limits import MAX_SEED
 
 KIND_OF = {"dqn": "moves", "dqn-target": "targets", "dqn-map": "map-moves"}
 PLANNER_OF = {kind: name for name, kind in KIND_OF.items()}
+
+
+MAX_LAYERS, MAX_WIDTH = 8, 4096  # a network of at most 8 x 4096^2 weights (0.5 GB)
+MAX_EVAL_SEEDS = 1000
+MAX_ENVS, MAX_BATCH = 64, 65_536
 
 
 def _hidden(text: str) -> tuple[int, ...]:
@@ -27,6 +33,8 @@ def _hidden(text: str) -> tuple[int, ...]:
         widths = ()
     if not widths or any(w <= 0 for w in widths):
         fail(f"--hidden: expected comma-separated positive widths, got {text!r}")
+    if len(widths) > MAX_LAYERS or max(widths) > MAX_WIDTH:
+        fail(f"--hidden: at most {MAX_LAYERS} layers of at most {MAX_WIDTH} units, got {text!r}")
     return widths
 
 
@@ -37,6 +45,8 @@ def _seeds(text: str) -> list[int]:
         fail(f"--eval-seeds: expected comma-separated integers, got {text!r}")
     if not seeds:
         fail("--eval-seeds: give at least one seed")
+    if len(seeds) > MAX_EVAL_SEEDS or any(not 0 <= v <= MAX_SEED for v in seeds):
+        fail(f"--eval-seeds: at most {MAX_EVAL_SEEDS} seeds, each in 0..{MAX_SEED}, got {text!r}")
     return seeds
 
 
@@ -66,13 +76,13 @@ def train(
     hover: str = typer.Option(HOVER_NAMES[_RUN.hover], "--hover", help="random worlds: hover always, never or random (drawn per world)"),
     energy_price: float = typer.Option(_RUN.energy_price, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
     drop_penalty: float = typer.Option(_RUN.drop_penalty, "--drop-penalty", min=0.0, help="efficiency reward: penalty per buffer-full of dropped data"),
-    envs: int = typer.Option(_CFG.envs, "--envs", min=1, help="envs stepped together"),
+    envs: int = typer.Option(_CFG.envs, "--envs", min=1, max=MAX_ENVS, help="envs stepped together"),
     hidden: str = typer.Option(_widths(_CFG.hidden), "--hidden", help="hidden layer widths"),
     dueling: bool = typer.Option(_CFG.dueling, "--dueling/--no-dueling"),
     double: bool = typer.Option(_CFG.double, "--double/--no-double"),
     n_step: int = typer.Option(_CFG.n_step, "--n-step", min=1),
-    batch: int = typer.Option(_CFG.batch, "--batch", min=1, help="minibatch G"),
-    memory: int = typer.Option(_CFG.memory, "--memory", min=1, help="replay memory H"),
+    batch: int = typer.Option(_CFG.batch, "--batch", min=1, max=MAX_BATCH, help="minibatch G"),
+    memory: int = typer.Option(_CFG.memory, "--memory", min=1, help="replay memory H (at most REPLAY_BUDGET_BYTES of transitions)"),
     target_every: int = typer.Option(_CFG.target_every, "--target-every", min=1, help="U: copy theta to theta' every U updates"),
     train_every: int = typer.Option(_CFG.train_every, "--train-every", min=1, help="env steps per gradient update"),
     lr: float = typer.Option(_CFG.lr, "--lr", min=0.0),
@@ -96,6 +106,7 @@ def train(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from planners.dqn.checkpoint import CheckpointError
+    from planners.dqn.replay import ReplayTooLarge
     from planners.dqn.train import Trainer
 
     command = ["collector-sim", "train", *sys.argv[2:]] if sys.argv[1:2] == ["train"] else sys.argv[:]
@@ -173,6 +184,8 @@ def train(
             trainer = Trainer(spec, cfg, out, command, on_progress=tick)
     except CheckpointError as e:
         fail(f"--resume: {e}")
+    except ReplayTooLarge as e:
+        fail(f"--memory: {e}")
     except OSError as e:
         fail(f"cannot use the run folder: {e}")
     with progress:

@@ -30,13 +30,12 @@ def compare(
 ) -> None:
     """Compare planners over scenarios x paired seeds: results.csv, summary.csv/json, report.md/html."""
     from simulator.app.compare.backends import BackendError, check_ray_address, ray_module
-    from simulator.app.compare.plan import PlanError, build_plan, parse_planner_list
+    from simulator.app.compare.plan import PlanError, build_plan, check_seeds, parse_planner_list
     from simulator.scenario import ScenarioError, load_scenario
 
     try:
         names = parse_planner_list(planners)
-        if seeds < 1:
-            raise PlanError(f"--seeds {seeds}: need at least 1 seed per scenario and planner")
+        check_seeds(seeds)
         if workers is not None and workers < 1:
             raise PlanError(f"--workers {workers}: need at least 1 worker")
         if backend not in ("local", "ray"):

@@ -119,9 +119,20 @@ def _model_sha(planner: str) -> str:
         return ""
 
 
+MAX_SEEDS = 10_000  # paired seeds per scenario: a sweep's plan is built in memory before any episode
+MAX_EPISODES = 1_000_000  # scenarios x planners x seeds
+
+
+def check_seeds(n_seeds: int) -> None:
+    if not 1 <= n_seeds <= MAX_SEEDS:
+        raise PlanError(f"--seeds {n_seeds}: need 1 to {MAX_SEEDS} seeds per scenario and planner")
+
+
 def build_plan(scenarios: list[tuple[Path, Scenario]], planners: list[str], n_seeds: int) -> SweepPlan:
-    if n_seeds < 1:
-        raise PlanError(f"--seeds {n_seeds}: need at least 1 seed per scenario and planner")
+    check_seeds(n_seeds)
+    if len(scenarios) * len(planners) * n_seeds > MAX_EPISODES:
+        raise PlanError(f"{len(scenarios)} scenarios x {len(planners)} planners x {n_seeds} seeds: more than "
+                        f"{MAX_EPISODES} episodes in one sweep; split it")
     if not planners:
         raise PlanError("--planners: the list is empty")
     names: dict[str, Path] = {}
