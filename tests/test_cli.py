@@ -101,6 +101,13 @@ def test_there_are_at_least_ten_kinds_of_mistake():
         (["run", "no/such/file.yaml"], "no such scenario file"),
         (["run", "scenarios/diurnal.yaml", "--planner", "warp-drive"], "--planner"),
         (["validate", "README.md"], "README.md"),
+        # found by a review: the first two ended in a TypeError traceback, the others allocated
+        # without bound (a MemoryError or a hang) or took any seed
+        (["run", "scenarios/paper.yaml", "--planner", "collections:OrderedDict"], "not a planners.base.Planner"),
+        (["run", "scenarios/paper.yaml", "--planner", "greedy@README.md"], "does not take a model"),
+        (["compare", "scenarios/paper.yaml", "-p", "greedy", "--seeds", "100000000", "--out", "/nonexistent/sweep"], "--seeds"),
+        (["train", "-p", "dqn-target", "--eval-seeds", "-1", "--out", "/nonexistent/run"], "--eval-seeds"),
+        (["train", "-p", "dqn-target", "--hidden", "100000,100000", "--out", "/nonexistent/run"], "--hidden"),
     ],
 )
 def test_other_bad_input_exits_2(args, expect):
@@ -148,3 +155,18 @@ def test_validate_prints_the_work_estimate_and_run_honours_the_budget(tmp_path):
     assert res.exit_code == 2
     assert "--max-packets" in res.output and "clusters[0].traffic" in res.output
     assert not (tmp_path / "o").exists()
+
+
+def test_a_replay_memory_beyond_its_byte_budget_exits_2(tmp_path):
+    res = runner.invoke(app, ["train", "-p", "dqn-target", "--steps", "10", "--memory", "100000000000",
+                              "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and "--memory" in res.output and "GiB" in res.output
+    assert "Traceback" not in res.output
+
+
+def test_a_huge_key_in_a_scenario_is_cut_in_the_error(tmp_path):
+    path = tmp_path / "longkey.yaml"
+    path.write_text((ROOT / "scenarios" / "paper.yaml").read_text() + "? " + "k" * 200_000 + "\n: 1\n")
+    res = runner.invoke(app, ["validate", str(path)])
+    assert res.exit_code == 2 and "Extra inputs are not permitted" in res.output
+    assert len(res.output) < 2000
