@@ -81,6 +81,7 @@ def run(
     """Run one episode and write metrics.json, trace.csv, scenario.json, trajectory.png, timeline.png and replay.html."""
     from planners.registry import UnknownPlannerError, make_planner
     from simulator.episode import run_episode
+    from simulator.model import PlannerMoveError
 
     from simulator.app.remote import RemotePlanner, RemotePlannerError
 
@@ -120,6 +121,8 @@ def run(
                 sim, metrics = run_episode(s, agent, on_slot=tick)
     except RemotePlannerError as e:
         fail(f"--planner-url: {e}")
+    except PlannerMoveError as e:  # a remote planner answered a move the scenario does not allow
+        fail(f"--planner {planner}: {e}")
     except MemoryError:
         fail(f"{scenario}: the episode ran out of memory; lower the scenario's work (docs/model.md, Limits)")
     from simulator.outputs import write_episode

@@ -18,6 +18,7 @@ import httpx
 import orjson
 
 from simulator.moves import Move
+from simulator.scenario_yaml import _short
 from simulator.observation import Decision, Observation
 
 API_KEY_ENV = "COLLECTOR_SIM_API_KEY"
@@ -99,11 +100,19 @@ class RemotePlanner:
         return body
 
     def decide(self, observation: Observation) -> Decision:
-        body = self._answer(observation)
-        return Decision(move=body["move"], target=body.get("target"), target_kind=body.get("target_kind"))
+        return self._decision(self._answer(observation))
 
     def act(self, observation: Observation) -> Move:
-        return Move(self._answer(observation)["move"])
+        return Move(self.decide(observation).move)
+
+    def _decision(self, body) -> Decision:
+        """The Decision in a service's answer; RemotePlannerError if it holds none (a service
+        that is not ours, or a broken one, must not end a run in a traceback)."""
+        try:
+            return Decision(move=body["move"], target=body.get("target"), target_kind=body.get("target_kind"))
+        except (KeyError, TypeError, AttributeError, ValueError) as e:  # pydantic's ValidationError is a ValueError
+            raise RemotePlannerError(f"the planner service at {self.url} answered {_short(body)}, not a decision "
+                                     f"({type(e).__name__})") from None
 
     def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
         """As few /v1/next-moves requests as the service's limits for this planner allow (its
@@ -115,7 +124,11 @@ class RemotePlanner:
             self.requests += 1
             items = b",".join(o.model_dump_json().encode() for o in part)
             body = self._post("/v1/next-moves", b'"observations":[' + items + b"]")
-            out += [Decision(**d) for d in body["decisions"]]
+            decisions = body.get("decisions") if isinstance(body, dict) else None
+            if not isinstance(decisions, list) or len(decisions) != len(part):
+                raise RemotePlannerError(f"the planner service at {self.url} answered {_short(body)}, not "
+                                         f"{len(part)} decisions")
+            out += [self._decision(d) for d in decisions]
         return out
 
     def _parts(self, observations: Sequence[Observation]) -> list[list[Observation]]:
@@ -137,8 +150,13 @@ class RemotePlanner:
     def check(self) -> dict:
         """Fail early and clearly: is the service up, does it know the planner, is it available?"""
         info = self._get("/v1/planners")
-        by_name = {p["name"]: p for p in info.get("planners", [])}
+        try:
+            by_name = {p["name"]: p for p in info.get("planners", [])}
+        except (AttributeError, TypeError, KeyError):
+            raise RemotePlannerError(f"{self.url}/v1/planners answered {_short(info)}, not a list of planners") from None
         entry = by_name.get(self.planner)
+        if entry is not None and not isinstance(entry, dict):
+            raise RemotePlannerError(f"{self.url}/v1/planners describes {self.planner!r} as {_short(entry)}")
         if entry is None:
             raise RemotePlannerError(
                 f"the planner service at {self.url} has no planner {self.planner!r}; it has: {', '.join(sorted(by_name))}"
