@@ -205,3 +205,25 @@ def test_encoding_is_finite_and_bounded_at_the_extremes():
     features, _ = encode_map(far, VisitHistory())
     assert np.isfinite(features).all() and features.min() >= -1.0
     assert features.max() <= 5.0  # the env's observation box
+
+
+def test_a_large_layouts_link_coverage_is_kept_as_pairs_and_gives_the_same_channel(monkeypatch):
+    """A 500 x 500 grid with 1,000 relays held a dense (cells, K) matrix of 1 GB (a review found a
+    4.3 GB peak); above DENSE_COVERAGE_LIMIT the coverage is the (cell, relay) pairs of the range
+    disks, and the coverage channel is the matrix product's to float32 rounding."""
+    from planners.dqn import map_encoding
+    from planners.dqn.encoding_geometry import Layout
+
+    rng = np.random.default_rng(7)
+    m, k = 30, 12
+    lay = Layout(m, tuple(int(v) for v in rng.integers(0, m, k)), tuple(int(v) for v in rng.integers(0, m, k)),
+                 ((0, 0),), 2.5)
+    fill = rng.random(k).astype(np.float32)
+    dense = map_encoding._Static(lay)
+    monkeypatch.setattr(map_encoding, "DENSE_COVERAGE_LIMIT", 0)
+    sparse = map_encoding._Static(lay)
+    assert dense.pairs is None and sparse.coverage is None
+    cell, relay = sparse.pairs
+    assert len(cell) == int(dense.coverage.sum()) < m * m * k / 10
+    summed = np.bincount(cell, weights=fill[relay], minlength=m * m)
+    assert np.allclose(summed, dense.coverage @ fill, rtol=1e-6, atol=1e-7)

@@ -84,6 +84,12 @@ class VisitHistory:
         return self.grid
 
 
+# Above this many (cell, relay) entries the link coverage is kept as the pairs of the range disks:
+# a dense float32 (cells, K) matrix of a 500 x 500 grid with 1,000 relays took 1 GB (a review found
+# a 4.3 GB peak). Below it the matrix is kept, and its product is the one the shipped model saw.
+DENSE_COVERAGE_LIMIT = 4_000_000
+
+
 class _Static:
     """What a layout fixes: the grid's static channels, relay cells and link coverage."""
 
@@ -95,10 +101,20 @@ class _Static:
             self.base[1, x, y] = 1.0
         rx, ry = np.asarray(lay.relay_x, dtype=np.int64), np.asarray(lay.relay_y, dtype=np.int64)
         self.relay_cell = rx * m + ry
-        cx, cy = np.divmod(np.arange(m * m), m)
         r2 = lay.radius * lay.radius + 1e-9
-        covered = (cx[:, None] - rx) ** 2 + (cy[:, None] - ry) ** 2 <= r2  # (cells, K)
-        self.coverage = covered.astype(np.float32)
+        if m * m * len(rx) <= DENSE_COVERAGE_LIMIT:
+            cx, cy = np.divmod(np.arange(m * m), m)
+            covered = (cx[:, None] - rx) ** 2 + (cy[:, None] - ry) ** 2 <= r2  # (cells, K)
+            self.coverage, self.pairs = covered.astype(np.float32), None
+        else:  # (cell, relay) pairs of the range disks: K x pi r^2 entries, not cells x K
+            reach = int(np.floor(lay.radius + 1e-9))
+            dx, dy = (a.ravel() for a in np.mgrid[-reach:reach + 1, -reach:reach + 1])
+            near = dx * dx + dy * dy <= r2
+            dx, dy = dx[near], dy[near]
+            px, py = rx[:, None] + dx, ry[:, None] + dy  # (K, disk)
+            inside = (px >= 0) & (px < m) & (py >= 0) & (py < m)
+            relay = np.broadcast_to(np.arange(len(rx))[:, None], px.shape)[inside]
+            self.coverage, self.pairs = None, ((px * m + py)[inside], relay)
         self.pool = _pool_matrix(2 * m - 1, GLOBAL)  # (GLOBAL, 2m - 1)
         self.mean_scale = (GLOBAL / (2 * m - 1)) ** 2
 
@@ -137,7 +153,12 @@ def _grid_channels(obs: Observation, st: _Static, visits: np.ndarray) -> np.ndar
         flat = grid.reshape(N_CHANNELS, -1)
         np.add.at(flat[2], st.relay_cell, fill.astype(np.float32))
         np.add.at(flat[3], st.relay_cell, share.astype(np.float32))
-        flat[4] = np.log1p(st.coverage @ fill.astype(np.float32))
+        if st.pairs is None:
+            flat[4] = np.log1p(st.coverage @ fill.astype(np.float32))
+        else:
+            cell, relay = st.pairs
+            summed = np.bincount(cell, weights=fill.astype(np.float32)[relay], minlength=st.m * st.m)
+            flat[4] = np.log1p(summed.astype(np.float32))
     grid[5] = visits
     return grid
 
