@@ -14,7 +14,8 @@ fields alone (no random draws) in well under a millisecond, and a scenario over 
   buffer's worth, and at most its expected packets) plus those delivered (their latencies: at most
   a link budget's worth per slot, and at most the packets generated). 8 bytes each.
 - ``switches``: bursty on/off switches (drawn one at a time): ``2 horizon / (on + off)`` per relay.
-- ``migration``: expected migrations x relays (each migration picks among the active clusters).
+- ``migration``: expected migrations (each drawn and recorded one by one), and migrations x relays
+  (each picks among the active clusters).
 - ``slots``: decisions, at most ``horizon_s / slot_s`` (one planner call and trace row each).
 - ``trace``: slots x relays, the per-slot snapshot of every relay's buffer the trace keeps
   (limit: 20 x ``max_slots`` unless set).
@@ -47,6 +48,7 @@ class Limits:
     max_held_packets: float = 5e7  # arrival times of buffered and delivered packets, 8 bytes each: 400 MB
     max_switches: float = 2e6
     max_migration_work: float = 2e7
+    max_migrations: float = 2e6  # a Python step and four list entries each: 1e7 took 77 s and 2.8 GB
     max_slots: float = 5e5  # ~1 min and ~400 MB of trace at 20 relays; the shipped files have <= 8,640
     max_trace_cells: float | None = None  # None: 20 relays' worth of max_slots
 
@@ -193,7 +195,12 @@ def problems(s: Scenario, limits: Limits = DEFAULT_LIMITS) -> tuple[Work, list[s
             f"and link.rate_bps x slot per slot), whose arrival times are kept, over the budget of "
             f"{_g(limits.max_held_packets)} (8 bytes each)"
         )
-    if w.migration_work > limits.max_migration_work:
+    if w.migrations > limits.max_migrations:
+        out.append(
+            f"migration.rate_per_node_per_h: about {_g(w.migrations)} migrations (nodes x rate x time), over the "
+            f"budget of {_g(limits.max_migrations)} (each is drawn and recorded one by one)"
+        )
+    elif w.migration_work > limits.max_migration_work:
         out.append(
             f"migration.rate_per_node_per_h: about {_g(w.migrations)} migrations x {w.relays} relays to choose from "
             f"= {_g(w.migration_work)}, over the budget of {_g(limits.max_migration_work)}"

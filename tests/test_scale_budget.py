@@ -38,3 +38,15 @@ def test_more_nodes_than_the_limit_are_refused_before_anything_is_drawn():
     data["clusters"] = [{"count": 16, "nodes": 100_000, "radius_m": 50.0, "traffic": {"profile": "constant", "rate": 0.0}}]
     with pytest.raises(BudgetError, match=r"clusters\[0\]\.nodes: 1\.6e\+06 IoT nodes"):
         parse_scenario(data, "crowd")
+
+
+def test_many_migrations_among_few_relays_are_refused_naming_the_rate():
+    """migrations x relays allowed 10^7 migrations between two relays: 77 s and 2.8 GB of set-up for
+    an episode without a packet (a review found it). The migrations alone are bounded now."""
+    data = deep_update(TINY, {"horizon_s": 900.0, "migration": {"rate_per_node_per_h": 49.9}})
+    for c in data["clusters"]:
+        c.update(nodes=100_000, traffic={"profile": "constant", "rate": 0.0})
+    with pytest.raises(BudgetError, match=r"migration\.rate_per_node_per_h: about .* migrations \(nodes x rate"):
+        parse_scenario(data, "restless")
+    data["migration"]["rate_per_node_per_h"] = 0.05  # 2.5e3 migrations: fine
+    assert estimate(parse_scenario(data, "calm")).migrations < DEFAULT_LIMITS.max_migrations
