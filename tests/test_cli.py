@@ -170,3 +170,18 @@ def test_a_huge_key_in_a_scenario_is_cut_in_the_error(tmp_path):
     res = runner.invoke(app, ["validate", str(path)])
     assert res.exit_code == 2 and "Extra inputs are not permitted" in res.output
     assert len(res.output) < 2000
+
+
+def test_a_run_into_a_folder_of_another_run_leaves_none_of_its_files(tmp_path):
+    """Found by a review: a --no-plots run into the folder of a run with plots kept the old pictures
+    and replay beside the new metrics."""
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("trajectory.png", "timeline.png", "replay.html", "metrics.json"):
+        (out / name).write_text("an earlier run's file")
+    (out / "notes.txt").write_text("the user's own")
+    res = runner.invoke(app, ["run", str(short_copy(tmp_path, "paper", 0.5)), "-p", "greedy", "--no-plots", "-q",
+                              "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "notes.txt", "scenario.json", "trace.csv"]
+    assert json.loads((out / "metrics.json").read_text())["scenario"] == "paper"
