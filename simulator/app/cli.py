@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import re
 import sys
 from pathlib import Path
@@ -15,28 +14,17 @@ from rich.table import Table
 
 from service.cli import serve
 from simulator.app.compare.cli import compare
-from simulator.app.console import console, err_console, fail, scenario_or_exit
+from simulator.app.console import MAX_PACKETS_HELP, MAX_SLOTS_HELP, budget_limits, console, err_console, fail, scenario_or_exit
 from simulator.app.floor import floor
 from simulator.app.replay_cli import replay
 from simulator.app.train_cli import train
 from simulator.app.worlds_cli import worlds
-from simulator.budget import DEFAULT_LIMITS, Limits, limits_with
 from simulator.scenario import Scenario
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Mobile data collection in cluster-based IoT networks.")
 
 DEFAULT_PLANNER = "dqn-target"  # the best planner on the validation worlds (docs/dqn.md, "Results")
 _SAFE = re.compile(r"[^A-Za-z0-9._:-]")  # a planner name in the default output folder's name
-MAX_PACKETS_HELP = f"work budget: packet draws allowed (default {DEFAULT_LIMITS.max_packets:g}; docs/model.md, Limits)"
-MAX_SLOTS_HELP = f"work budget: slots allowed (default {DEFAULT_LIMITS.max_slots:g}; docs/model.md, Limits)"
-
-
-def budget_limits(max_packets: float | None, max_slots: float | None) -> Limits:
-    """The default budget with the command's --max-packets / --max-slots, checked."""
-    for flag, value in (("--max-packets", max_packets), ("--max-slots", max_slots)):
-        if value is not None and not (math.isfinite(value) and value > 0):
-            fail(f"{flag}: must be a positive finite number (got {value:g})")
-    return limits_with(max_packets=max_packets, max_slots=max_slots)
 
 
 def summary_table(m: dict, title: str) -> Table:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import NoReturn
 
@@ -9,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-from simulator.budget import DEFAULT_LIMITS, Limits
+from simulator.budget import DEFAULT_LIMITS, Limits, limits_with
 from simulator.scenario import Scenario, ScenarioError, load_scenario
 from simulator.scenario_limits import MAX_SEED
 from simulator.scenario_model import SEED
@@ -41,3 +42,15 @@ def scenario_or_exit(path: Path, seed: int | None = None, limits: Limits | None 
         return s.with_seed(seed) if seed is not None else s
     except ScenarioError as e:
         fail(str(e))
+
+
+MAX_PACKETS_HELP = f"work budget: packet draws allowed (default {DEFAULT_LIMITS.max_packets:g}; docs/model.md, Limits)"
+MAX_SLOTS_HELP = f"work budget: slots allowed (default {DEFAULT_LIMITS.max_slots:g}; docs/model.md, Limits)"
+
+
+def budget_limits(max_packets: float | None, max_slots: float | None) -> Limits:
+    """The default budget with the command's --max-packets / --max-slots, checked."""
+    for flag, value in (("--max-packets", max_packets), ("--max-slots", max_slots)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            fail(f"{flag}: must be a positive finite number (got {value:g})")
+    return limits_with(max_packets=max_packets, max_slots=max_slots)

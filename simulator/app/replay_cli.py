@@ -10,7 +10,7 @@ import typer
 
 from rich.markup import escape
 
-from simulator.app.console import console, err_console, fail, scenario_or_exit
+from simulator.app.console import MAX_PACKETS_HELP, MAX_SLOTS_HELP, budget_limits, console, err_console, fail, scenario_or_exit
 
 
 def replay(
@@ -22,16 +22,14 @@ def replay(
     max_frames: Optional[int] = typer.Option(
         None, "--max-frames", min=100, help="decimate to at most this many frames (default: 20,000, fewer for many relays)"
     ),
-    max_packets: Optional[float] = typer.Option(None, "--max-packets", help="work budget of the run's scenario, as for `run`"),
-    max_slots: Optional[float] = typer.Option(None, "--max-slots", help="work budget of the run's scenario, as for `run`"),
+    max_packets: Optional[float] = typer.Option(None, "--max-packets", help=MAX_PACKETS_HELP),
+    max_slots: Optional[float] = typer.Option(None, "--max-slots", help=MAX_SLOTS_HELP),
 ) -> None:
     """Write replay.html: the episode animated on the grid, one self-contained page (docs/replay.md)."""
     from simulator.replay import ReplayError, ReplayWarning, write_replay
 
     if not run_dir.is_dir():
         fail(f"{run_dir}: not a run folder (expected a folder with metrics.json and trace.csv)")
-    from simulator.app.cli import budget_limits
-
     limits = budget_limits(max_packets, max_slots)
     s = scenario_or_exit(scenario, limits=limits) if scenario is not None else None
     try:
