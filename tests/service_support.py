@@ -162,6 +162,19 @@ def shared_observations():
     return _shared["observations"]
 
 
+@pytest.fixture(scope="module")
+def client(shared_svc):
+    """An HTTP client of the shared service (for the module that imports it)."""
+    with httpx.Client(base_url=shared_svc.url, timeout=60) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def base(shared_observations) -> dict:
+    """The first shared observation as JSON."""
+    return shared_observations[0].model_dump(mode="json")
+
+
 def body(planner: str, obs, **extra) -> dict:
     return {"planner": planner, "observation": obs.model_dump(mode="json"), **extra}
 

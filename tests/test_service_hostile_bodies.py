@@ -16,18 +16,7 @@ from planners.greedy import GreedyPlanner
 from service.errors import MAX_ISSUES
 from service.limits import disk_cells
 from simulator.observation import Observation
-from tests.service_support import issue_locs, layout, shared_observations, shared_svc  # noqa: F401
-
-
-@pytest.fixture(scope="module")
-def client(shared_svc):
-    with httpx.Client(base_url=shared_svc.url, timeout=60) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
-def base(shared_observations) -> dict:
-    return shared_observations[0].model_dump(mode="json")
+from tests.service_support import base, client, issue_locs, layout, shared_observations, shared_svc  # noqa: F401
 
 
 def only_issue(r: httpx.Response) -> dict:

@@ -13,20 +13,9 @@ import time
 import httpx
 import pytest
 
-from tests.service_support import issue_locs, layout, shared_observations, shared_svc  # noqa: F401
+from tests.service_support import base, client, issue_locs, layout, shared_observations, shared_svc  # noqa: F401
 
 HOST = "127.0.0.1"
-
-
-@pytest.fixture(scope="module")
-def client(shared_svc):
-    with httpx.Client(base_url=shared_svc.url, timeout=30) as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
-def base(shared_observations) -> dict:
-    return shared_observations[0].model_dump(mode="json")
 
 
 def metric(client: httpx.Client, name: str) -> float:
