@@ -8,7 +8,8 @@ it runs on the worker's event loop. A request whose work would exceed the servic
 (service.settings, documented in docs/service.md) is refused at once with 422 naming the field
 and the limit. Distinct layouts are counted by the planners' own cache keys
 (``navigation.layout_key``, ``encoding_geometry.layout_key``), so a batch that varies only the safe
-spots or the energies still pays for each table it would build; so is a non-finite number (JSON has none, but the parser accepts ``NaN``,
+spots or the energies still pays for each table it would build. A non-finite number is refused
+the same way (JSON has none, but the parser accepts ``NaN``,
 ``Infinity`` and overflowing literals such as ``1e400``).
 """
 
@@ -111,10 +112,10 @@ def check(observations, s, planner: str, where, encoder_tables: bool = False, co
                 key = encoding_geometry.layout_key(obs)
                 if key not in tables:
                     tables[key] = obs.grid_size * obs.grid_size * (len(rel.id) + 1)
-                    if sum(tables.values()) > s.max_learned_table_cells:
+                    if sum(tables.values()) > s.max_request_table_cells:
                         raise OverLimit(list(where(i)), f"{len(tables)} distinct encoder layouts (grid, relays, safe "
                                         f"spots, range) of {sum(tables.values())} cells in all; this service builds at "
-                                        f"most {s.max_learned_table_cells} per request for {planner!r}")
+                                        f"most {s.max_request_table_cells} per request for {planner!r}")
             if planner == "tsp":
                 tours.add((tuple(rel.id), tuple(rel.x), tuple(rel.y)))
                 if len(tours) > s.max_tsp_tours:

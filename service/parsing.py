@@ -8,8 +8,8 @@ with those values turned into integers. Any other problem stays a 422 naming the
 - Lists report their first wrong element only (``fail_fast``), so an error at
   ``relays.x[0]`` stands for the whole field: every integral float at that field's place is
   turned, in every element of every list on the way (``observations[*].relays.x[*]``). A batch
-  reports its first wrong observation only, so this is repeated (``ROUNDS`` times at most) while
-  it fixes something.
+  reports its first wrong observation only, so this is repeated while it fixes something
+  (``ROUNDS`` times at most, more than there are integer places).
 - The retry reads and writes the body with the standard library's ``json``, which keeps integers
   of any size (orjson reads those beyond 64 bits as floats, which the retry then wrote back as
   floats and blamed on their own field).
@@ -21,7 +21,8 @@ import json
 
 from pydantic import BaseModel, ValidationError
 
-ROUNDS = 4
+ROUNDS = 16  # more than the integer places of the request models (grid, position, relay ids and cells, spots)
+MAX_ERRORS = 200  # a body with more problems than this is no float-writing client's: its first error stands
 ANY = None  # a list index in a field's place: every element
 
 
@@ -61,20 +62,23 @@ def parse(model: type[BaseModel], body: bytes):
     try:
         return model.model_validate_json(body)
     except ValidationError as e:
-        first, places = e, _places(e)
+        first = e
+    places = _places(first) if first.error_count() <= MAX_ERRORS else set()
     if not places:
         raise first
     try:
         data = json.loads(body)
     except (ValueError, RecursionError):  # not JSON, or nested too deep: the first error stands
         raise first from None
+    latest = first
     for _ in range(ROUNDS):
         if not any([_turn(data, place) for place in places]):
-            raise first
+            raise latest
         try:
             return model.model_validate_json(json.dumps(data))
         except ValidationError as e:
-            places = _places(e)
+            latest = e
+            places = _places(e) if e.error_count() <= MAX_ERRORS else set()
             if not places:
                 raise
-    raise first
+    raise latest

@@ -79,8 +79,11 @@ class ServiceSettings(BaseSettings):
     )
     max_learned_table_cells: int = Field(
         32_768, gt=0, description="grid_size^2 x (relays + 1) of an observation for a learned planner (dqn) or "
-        "lookahead-macro, and summed over the distinct encoder layouts of a request: the size of the tables the "
-        "encoder builds for a new layout (a million cells: about a second)"
+        "lookahead-macro: the size of the tables the encoder builds for a new layout (a million cells: about a second)"
+    )
+    max_request_table_cells: int = Field(
+        262_144, gt=0, description="grid_size^2 x (relays + 1) summed over the distinct encoder layouts of one "
+        "request for a learned planner or lookahead-macro (8 x max_learned_table_cells: about 50 ms of tables)"
     )
     max_tsp_tours: int = Field(2, ge=1, description="most distinct relay sets (tours to solve) in one tsp request")
     fair_share: float = Field(

@@ -58,10 +58,10 @@ class RelayTable(_Model):
 
 class Observation(_Model):
     grid_size: Annotated[int, Field(ge=2)]
-    cell_m: Annotated[float, Field(gt=0)]
+    cell_m: Annotated[float, Field(gt=0, le=L.MAX_CELL_M)]
     time_s: Annotated[float, Field(ge=0, le=L.MAX_TIME_S)]
     horizon_s: Annotated[float, Field(gt=0, le=L.MAX_TIME_S)]
-    slot_s: Annotated[float, Field(gt=0)] = Field(description="duration of one move")
+    slot_s: Annotated[float, Field(gt=0, le=L.MAX_CELL_M / L.MIN_SPEED_MPS)] = Field(description="duration of one move")
     position: Cell
     energy_j: NonNeg
     battery_j: Annotated[float, Field(gt=0, le=L.MAX_BATTERY_J)] = Field(description="battery capacity")

@@ -39,17 +39,18 @@ def trace_csv(sim: Simulation) -> str:
     return buf.getvalue()
 
 
-OUTPUTS = ("metrics.json", "trace.csv", "scenario.json", "trajectory.png", "timeline.png", "replay.html")
+PICTURES = ("trajectory.png", "timeline.png", "replay.html")  # written only with plots
 
 
 def write_episode(sim: Simulation, metrics: dict, out: Path, plots: bool = True) -> list[Path]:
-    """Write the episode's files into ``out``. An earlier episode's files there are removed first,
-    so the folder never mixes two runs (a run with ``plots=False`` into a folder of one with plots
-    left its pictures and replay beside the new metrics)."""
+    """Write the episode's files into ``out``, each atomically. Into the folder of an earlier
+    episode (it holds a metrics.json) without plots, that episode's pictures and replay are
+    removed, so the folder never mixes two runs; the other files are replaced."""
     metrics_text = metrics_json(metrics)  # before anything is written: a NaN fails here
     out.mkdir(parents=True, exist_ok=True)
-    for name in OUTPUTS:
-        (out / name).unlink(missing_ok=True)
+    if not plots and (out / "metrics.json").is_file():
+        for name in PICTURES:
+            (out / name).unlink(missing_ok=True)
     atomic.write_text(out / "metrics.json", metrics_text)
     atomic.write_text(out / "trace.csv", trace_csv(sim))
     atomic.write_text(out / "scenario.json", sim.scenario.model_dump_json(indent=2) + "\n")  # replay reads it

@@ -85,6 +85,8 @@ def read_trace(path: Path) -> dict[str, list]:
                     raise ReplayError(f"{path}, line {n}: {e}") from None
     except OSError as e:
         raise ReplayError(f"{path}: cannot read the trace: {e.strerror or e}") from None
+    except (csv.Error, UnicodeDecodeError) as e:  # e.g. a field over csv's size limit, bytes not UTF-8
+        raise ReplayError(f"{path}: not a readable trace: {e}") from None
     if len(extra) == 2:
         cols["target"] = targets
     return cols

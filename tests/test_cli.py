@@ -105,13 +105,11 @@ def test_there_are_at_least_ten_kinds_of_mistake():
         # without bound (a MemoryError or a hang) or took any seed
         (["run", "scenarios/paper.yaml", "--planner", "collections:OrderedDict"], "not a planners.base.Planner"),
         (["run", "scenarios/paper.yaml", "--planner", "greedy@README.md"], "does not take a model"),
-        (["compare", "scenarios/paper.yaml", "-p", "greedy", "--seeds", "100000000", "--out", "/nonexistent/sweep"], "--seeds"),
-        (["train", "-p", "dqn-target", "--eval-seeds", "-1", "--out", "/nonexistent/run"], "--eval-seeds"),
-        (["train", "-p", "dqn-target", "--hidden", "100000,100000", "--out", "/nonexistent/run"], "--hidden"),
+        (["compare", "scenarios/paper.yaml", "-p", "greedy", "--seeds", "100000000", "--out", "{tmp}/sweep"], "--seeds"),
     ],
 )
-def test_other_bad_input_exits_2(args, expect):
-    res = runner.invoke(app, args)
+def test_other_bad_input_exits_2(args, expect, tmp_path):
+    res = runner.invoke(app, [a.replace("{tmp}", str(tmp_path)) for a in args])
     assert res.exit_code == 2
     assert expect in res.output
     assert "Traceback" not in res.output
@@ -155,6 +153,14 @@ def test_validate_prints_the_work_estimate_and_run_honours_the_budget(tmp_path):
     assert res.exit_code == 2
     assert "--max-packets" in res.output and "clusters[0].traffic" in res.output
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("option,value", [("--eval-seeds", "-1"), ("--eval-seeds", "99999999999999999999999"),
+                                          ("--hidden", "100000,100000")])
+def test_train_options_beyond_their_bounds_exit_2(tmp_path, option, value):
+    res = runner.invoke(app, ["train", "-p", "dqn-target", "--steps", "10", option, value, "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and option in res.output and "Traceback" not in res.output, res.output
+    assert not (tmp_path / "run" / "latest.json").exists()
 
 
 def test_a_replay_memory_beyond_its_byte_budget_exits_2(tmp_path):

@@ -227,3 +227,14 @@ def test_a_large_layouts_link_coverage_is_kept_as_pairs_and_gives_the_same_chann
     assert len(cell) == int(dense.coverage.sum()) < m * m * k / 10
     summed = np.bincount(cell, weights=fill[relay], minlength=m * m)
     assert np.allclose(summed, dense.coverage @ fill, rtol=1e-6, atol=1e-7)
+    # and the encoder's channels from either: the same to float32 rounding
+    from service.testing import sample_observations
+
+    obs = sample_observations(count=4, horizon_s=3000)[-1]  # buffers filled by then
+    lay = map_encoding.layout_of(obs)
+    visits = np.zeros((lay.m, lay.m), dtype=np.float32)
+    monkeypatch.setattr(map_encoding, "DENSE_COVERAGE_LIMIT", 10**12)
+    a = map_encoding._grid_channels(obs, map_encoding._Static(lay), visits)
+    monkeypatch.setattr(map_encoding, "DENSE_COVERAGE_LIMIT", 0)
+    b = map_encoding._grid_channels(obs, map_encoding._Static(lay), visits)
+    assert a[4].any() and np.allclose(a, b, rtol=1e-6, atol=1e-7)

@@ -52,6 +52,9 @@ def serve(listing, answer) -> ThreadingHTTPServer:
     (GOOD_LIST, {"move": "hover"}, "not one of the scenario's moves"),  # paper.yaml has no hover
     ([1, 2], {"move": "north"}, "not a list of planners"),
     ({"planners": [5]}, {"move": "north"}, "not a list of planners"),
+    # an episodic planner is asked through a session: an answer that opens none
+    ({"planners": [{"name": "greedy", "available": True, "episodic": True}]}, {"move": "north"}, "not a session"),
+    ({"planners": [{"name": "greedy", "available": True, "episodic": True}]}, [1], "not a session"),
 ])
 def test_an_answer_that_is_no_decision_exits_2_naming_it(tmp_path, listing, answer, expect):
     server = serve(listing, answer)

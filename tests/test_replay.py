@@ -306,6 +306,7 @@ def _edited_copy(run_dir: Path, dest: Path, metrics=None, trace_row=None) -> Pat
 @pytest.mark.parametrize("metrics,trace_row", [
     ({"end_time_s": float("nan")}, None), ({"end_time_s": "abc"}, None), ({"relays": 5}, None),
     ({"relays": ["x"]}, None), (None, {5: "inf"}), (None, {0: "nan"}),
+    (None, {3: "x" * 200_000}),  # over csv's field size limit: csv.Error
 ])
 def test_a_run_folder_edited_by_hand_gets_an_error_not_a_traceback(day, tmp_path, metrics, trace_row):
     """Found by a review: each of these ended in a traceback (ValueError, TypeError, AttributeError,

@@ -93,12 +93,14 @@ def test_observations_that_differ_only_in_safe_spots_count_as_distinct_layouts(c
 
 
 def test_encoder_tables_are_bounded_over_a_batchs_distinct_layouts(client, base):
-    # 181^2 x 1 = 32,761 cells, just under the per-observation limit of 32,768: two of them are over
-    # the request's; before, 256 such observations with as many safe spots built 256 tables in 1.4 s
+    # 181^2 x 1 = 32,761 cells, just under the per-observation limit of 32,768: the ninth is over the
+    # request's 262,144; before, 256 such observations with as many safe spots built 256 tables in 1.4 s
     empty = {**layout(base, 0, 181, 0.0), "position": [0, 0]}
     issue = only_issue(client.post("/v1/next-moves", json={"planner": "dqn-map", "observations": [
-        _with_spot(empty, i) for i in range(2)]}))
-    assert issue["loc"] == ["body", "observations", 1] and "encoder layouts" in issue["msg"]
+        _with_spot(empty, i) for i in range(9)]}))
+    assert issue["loc"] == ["body", "observations", 8] and "9 distinct encoder layouts" in issue["msg"]
+    eight = [_with_spot(empty, i) for i in range(8)]
+    assert client.post("/v1/next-moves", json={"planner": "dqn-map", "observations": eight}).status_code == 200
     positions = [{**_with_spot(empty, 0), "position": [j, 0]} for j in range(1, 4)]  # one layout, three cells
     assert client.post("/v1/next-moves", json={"planner": "dqn-map", "observations": positions}).status_code == 200
 
@@ -155,4 +157,35 @@ def test_physical_quantities_beyond_any_scenario_are_refused_naming_the_field(cl
         obs["energy_j"] = value
     for planner in ("dqn-target", "random"):
         issue = only_issue(client.post("/v1/next-move", json={"planner": planner, "observation": obs}))
+        assert issue["loc"] == ["body", "observation", field] and issue["type"] == "less_than_equal", issue
+
+
+def test_a_batch_needing_a_round_per_integer_field_is_accepted(base):
+    """Each observation writes another integer field as a float; a batch reports its first wrong
+    observation only, so the retry takes a round per field (four rounds refused six)."""
+    from service.parsing import parse
+    from service.schemas import NextMovesRequest
+
+    def floated(obs: dict, field: str) -> dict:
+        obs = json.loads(json.dumps(obs))
+        if field == "grid_size":
+            obs["grid_size"] = float(obs["grid_size"])
+        elif field == "position":
+            obs["position"] = [float(v) for v in obs["position"]]
+        elif field == "safe_spots":
+            obs["safe_spots"] = [[float(v) for v in spot] for spot in obs["safe_spots"]]
+        else:
+            obs["relays"][field] = [float(v) for v in obs["relays"][field]]
+        return obs
+
+    fields = ["grid_size", "position", "id", "x", "y", "safe_spots"]
+    batch = [floated(base, f) for f in fields]
+    request = parse(NextMovesRequest, json.dumps({"planner": "greedy", "observations": batch}))
+    want = parse(NextMovesRequest, json.dumps({"planner": "greedy", "observations": [base] * len(fields)}))
+    assert request == want
+
+
+def test_a_slot_or_cell_beyond_any_scenario_is_refused_naming_the_field(client, base):
+    for field, value in (("slot_s", 1e308), ("cell_m", 1e308)):
+        issue = only_issue(client.post("/v1/next-move", json={"planner": "dqn-target", "observation": {**base, field: value}}))
         assert issue["loc"] == ["body", "observation", field] and issue["type"] == "less_than_equal", issue

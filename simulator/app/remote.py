@@ -174,7 +174,10 @@ class RemotePlanner:
     def _open_session(self) -> None:
         seed = b"null" if self.seed is None else str(int(self.seed)).encode()
         info = self._send("/v1/sessions", b'{"planner":' + self._name_json + b',"seed":' + seed + b"}")
-        self.session_id, self.step = info["session"], 0
+        session = info.get("session") if isinstance(info, dict) else None
+        if not isinstance(session, str) or not session:
+            raise RemotePlannerError(f"the planner service at {self.url} answered {_short(info)}, not a session")
+        self.session_id, self.step = session, 0
 
     def _close_session(self) -> None:
         if self.session_id is not None:
