@@ -191,3 +191,13 @@ def test_a_run_into_a_folder_of_another_run_leaves_none_of_its_files(tmp_path):
     assert res.exit_code == 0, res.output
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "notes.txt", "scenario.json", "trace.csv"]
     assert json.loads((out / "metrics.json").read_text())["scenario"] == "paper"
+
+
+def test_a_sweep_whose_seeds_would_pass_the_largest_seed_names_the_file_and_seeds(tmp_path):
+    path = tmp_path / "max-seed.yaml"
+    text = (ROOT / "scenarios" / "paper.yaml").read_text()
+    path.write_text(text.replace("\nseed: 1\n", f"\nseed: {2**63 - 1}\n"))
+    res = runner.invoke(app, ["compare", str(path), "-p", "greedy", "--seeds", "2", "--out", str(tmp_path / "sweep")])
+    assert res.exit_code == 2 and "max-seed.yaml" in res.output and "--seeds 2" in res.output, res.output
+    assert runner.invoke(app, ["compare", str(path), "-p", "greedy", "--seeds", "1", "--out", str(tmp_path / "one"),
+                               "-q"]).exit_code == 0

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from simulator.scenario import Scenario
+from simulator.scenario_limits import MAX_SEED
 
 PLANNER_NAME = re.compile(r"^[A-Za-z0-9_.-]+(:[A-Za-z_][A-Za-z0-9_]*)?(@[A-Za-z0-9_./-]+)?$")
 
@@ -143,6 +144,8 @@ def build_plan(scenarios: list[tuple[Path, Scenario]], planners: list[str], n_se
                 "scenario name, so give each scenario file its own name"
             )
         names[s.name] = path
+        if s.seed + n_seeds - 1 > MAX_SEED:
+            raise PlanError(f"{path}: its seed {s.seed} + --seeds {n_seeds} - 1 is over the largest seed, {MAX_SEED}")
     models = {p: _model_sha(p) for p in planners}
     specs = []
     for si, (path, s) in enumerate(scenarios):
