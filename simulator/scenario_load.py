@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 from pydantic import ValidationError
 
 from simulator.scenario_model import Scenario, ScenarioError
-from simulator.scenario_yaml import _short, check_size, parse_yaml, read_text
+from simulator.scenario_yaml import check_size, cut, parse_yaml, read_text, short_repr
 
 if TYPE_CHECKING:
     from simulator.budget import Limits
@@ -19,12 +19,6 @@ MAX_LISTED = 20  # problems listed in one error message; the rest are counted
 _LEADING_FIELD = re.compile(r"^([A-Za-z_][\w\[\]\.]*): (.*)$", re.S)
 _UNION_FIELDS = {"traffic", "platform"}  # discriminated unions: pydantic puts the tag in the path
 _DEFAULT = object()
-
-
-def _cut(text: str, width: int = 200) -> str:
-    """A field path or message cut to ``width`` characters: a 200k-character key or tag the file
-    wrote must not flood the error."""
-    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def field_path(loc: tuple) -> str:
@@ -42,13 +36,13 @@ def format_validation_error(source: str, err: ValidationError) -> str:
     for e in errors[:MAX_LISTED]:
         path = field_path(tuple(e["loc"]))
         got = e.get("input")
-        shown = "" if isinstance(got, (dict, list)) or got is None else f" (got {_short(got)})"
+        shown = "" if isinstance(got, (dict, list)) or got is None else f" (got {short_repr(got)})"
         msg = e["msg"].removeprefix("Value error, ")
         inner = _LEADING_FIELD.match(msg)
         if inner:  # a model-level check names the field itself: fold it into the path
             path = ".".join(p for p in (path, inner.group(1)) if p)
             msg = inner.group(2)
-        lines.append(f"  {_cut(path) or '<top level>'}: {_cut(msg)}{shown}")
+        lines.append(f"  {cut(path) or '<top level>'}: {cut(msg)}{shown}")
     if len(errors) > MAX_LISTED:
         lines.append(f"  ... and {len(errors) - MAX_LISTED} more")
     return f"{source}: invalid scenario, {len(errors)} problem(s):\n" + "\n".join(lines)

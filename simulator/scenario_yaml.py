@@ -51,7 +51,7 @@ class _Loader(yaml.SafeLoader):
                     continue  # unhashable: SafeConstructor reports it
                 if first is not None:
                     raise yaml.constructor.ConstructorError(
-                        None, None, f"duplicate key {_short(key)} (first on line {first + 1})", key_node.start_mark
+                        None, None, f"duplicate key {short_repr(key)} (first on line {first + 1})", key_node.start_mark
                     )
                 seen[key] = key_node.start_mark.line
         return super().construct_mapping(node, deep)
@@ -71,13 +71,18 @@ _Loader.add_implicit_resolver(
 )
 
 
-def _short(value, width: int = 60) -> str:
+def cut(text: str, width: int = 200) -> str:
+    """``text`` cut to ``width`` characters: what a file or a service wrote must not flood a message."""
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def short_repr(value, width: int = 60) -> str:
     """repr() cut to ``width`` characters (a huge int or string must not flood the message)."""
     try:
         text = repr(value)
     except ValueError:  # an int beyond Python's str-conversion digit limit
         return "<a very large integer>"
-    return text if len(text) <= width else text[: width - 3] + "..."
+    return cut(text, width)
 
 
 def _kind(mode: int) -> str | None:

@@ -18,8 +18,8 @@ import httpx
 import orjson
 
 from simulator.moves import Move
-from simulator.scenario_yaml import _short
 from simulator.observation import Decision, Observation
+from simulator.scenario_yaml import short_repr
 
 API_KEY_ENV = "COLLECTOR_SIM_API_KEY"
 
@@ -111,7 +111,7 @@ class RemotePlanner:
         try:
             return Decision(move=body["move"], target=body.get("target"), target_kind=body.get("target_kind"))
         except (KeyError, TypeError, AttributeError, ValueError) as e:  # pydantic's ValidationError is a ValueError
-            raise RemotePlannerError(f"the planner service at {self.url} answered {_short(body)}, not a decision "
+            raise RemotePlannerError(f"the planner service at {self.url} answered {short_repr(body)}, not a decision "
                                      f"({type(e).__name__})") from None
 
     def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
@@ -126,7 +126,7 @@ class RemotePlanner:
             body = self._post("/v1/next-moves", b'"observations":[' + items + b"]")
             decisions = body.get("decisions") if isinstance(body, dict) else None
             if not isinstance(decisions, list) or len(decisions) != len(part):
-                raise RemotePlannerError(f"the planner service at {self.url} answered {_short(body)}, not "
+                raise RemotePlannerError(f"the planner service at {self.url} answered {short_repr(body)}, not "
                                          f"{len(part)} decisions")
             out += [self._decision(d) for d in decisions]
         return out
@@ -153,10 +153,10 @@ class RemotePlanner:
         try:
             by_name = {p["name"]: p for p in info.get("planners", [])}
         except (AttributeError, TypeError, KeyError):
-            raise RemotePlannerError(f"{self.url}/v1/planners answered {_short(info)}, not a list of planners") from None
+            raise RemotePlannerError(f"{self.url}/v1/planners answered {short_repr(info)}, not a list of planners") from None
         entry = by_name.get(self.planner)
         if entry is not None and not isinstance(entry, dict):
-            raise RemotePlannerError(f"{self.url}/v1/planners describes {self.planner!r} as {_short(entry)}")
+            raise RemotePlannerError(f"{self.url}/v1/planners describes {self.planner!r} as {short_repr(entry)}")
         if entry is None:
             raise RemotePlannerError(
                 f"the planner service at {self.url} has no planner {self.planner!r}; it has: {', '.join(sorted(by_name))}"
@@ -176,7 +176,7 @@ class RemotePlanner:
         info = self._send("/v1/sessions", b'{"planner":' + self._name_json + b',"seed":' + seed + b"}")
         session = info.get("session") if isinstance(info, dict) else None
         if not isinstance(session, str) or not session:
-            raise RemotePlannerError(f"the planner service at {self.url} answered {_short(info)}, not a session")
+            raise RemotePlannerError(f"the planner service at {self.url} answered {short_repr(info)}, not a session")
         self.session_id, self.step = session, 0
 
     def _close_session(self) -> None:
