@@ -27,7 +27,10 @@ ANY = None  # a list index in a field's place: every element
 
 
 def _places(exc: ValidationError) -> set[tuple]:
-    """The places (list indices as ``ANY``) of the integer fields given an integral float."""
+    """The places (list indices as ``ANY``) of the integer fields given an integral float; none
+    when the body has more than ``MAX_ERRORS`` problems."""
+    if exc.error_count() > MAX_ERRORS:
+        return set()
     return {tuple(ANY if isinstance(part, int) else part for part in e["loc"])
             for e in exc.errors(include_url=False, include_context=False)
             if e["type"] == "int_type" and isinstance(e.get("input"), float) and e["input"].is_integer()}
@@ -63,7 +66,7 @@ def parse(model: type[BaseModel], body: bytes):
         return model.model_validate_json(body)
     except ValidationError as e:
         first = e
-    places = _places(first) if first.error_count() <= MAX_ERRORS else set()
+    places = _places(first)
     if not places:
         raise first
     try:
@@ -78,7 +81,7 @@ def parse(model: type[BaseModel], body: bytes):
             return model.model_validate_json(json.dumps(data))
         except ValidationError as e:
             latest = e
-            places = _places(e) if e.error_count() <= MAX_ERRORS else set()
+            places = _places(e)
             if not places:
                 raise
     raise latest

@@ -82,7 +82,7 @@ def train(
     double: bool = typer.Option(_CFG.double, "--double/--no-double"),
     n_step: int = typer.Option(_CFG.n_step, "--n-step", min=1),
     batch: int = typer.Option(_CFG.batch, "--batch", min=1, max=MAX_BATCH, help="minibatch G"),
-    memory: int = typer.Option(_CFG.memory, "--memory", min=1, help="replay memory H (at most REPLAY_BUDGET_BYTES of transitions)"),
+    memory: int = typer.Option(_CFG.memory, "--memory", min=1, help="replay memory H (its arrays at most 8 GiB)"),
     target_every: int = typer.Option(_CFG.target_every, "--target-every", min=1, help="U: copy theta to theta' every U updates"),
     train_every: int = typer.Option(_CFG.train_every, "--train-every", min=1, help="env steps per gradient update"),
     lr: float = typer.Option(_CFG.lr, "--lr", min=0.0),
