@@ -5,7 +5,8 @@ The tour is solved on the Manhattan distances between relay cells: exactly by fa
 best improvement, with double-bridge kicks from a fixed-seed generator) bounded by a count of
 kicks and of distance-matrix cells evaluated, never by wall time, so the tour is the same on any
 machine under any load. It is cached per relay set, so it is re-solved exactly when relays appear
-or vanish. The next stop follows the tour from the relay visited most recently, read from the
+or vanish; above ``GROW_FROM`` (64) relays it is grown relay by relay instead
+(``planners.tsp_growth``), so that relays appearing one after another do not each cost a search. The next stop follows the tour from the relay visited most recently, read from the
 observation's ``last_visited_s``, so the planner is stateless.
 While the relay in range still has data the node stays to empty it. It goes to the nearest safe
 spot when the next leg plus the way back to a safe spot would not fit the energy left.
@@ -21,6 +22,7 @@ import numpy as np
 from planners.base import Planner
 from planners.greedy import dwell_or_none, go_recharge
 from planners.navigation import VECTOR_MIN_RELAYS, affordable, head_for_relay, layout, trip_slots
+from planners.tsp_growth import GROW_FROM, GrownTours
 from simulator.observation import Decision, Observation
 
 EXACT_MAX = 20  # fast-tsp solves up to this many relays exactly
@@ -177,6 +179,21 @@ def solve_tour(cells: list[tuple[int, int]], duration_s: float = SOLVE_SECONDS) 
 
     Deterministic: the same cells give the same tour on any machine and under any load.
     """
+    return canonical_tour(_solve(cells, duration_s))
+
+
+def canonical_tour(tour: list[int]) -> list[int]:
+    """The same closed tour, started at index 0 and turned so that its second index is the lower."""
+    if not tour:
+        return tour
+    start = tour.index(0)
+    tour = tour[start:] + tour[:start]
+    if len(tour) > 2 and tour[1] > tour[-1]:
+        tour = [tour[0]] + tour[1:][::-1]
+    return tour
+
+
+def _solve(cells: list[tuple[int, int]], duration_s: float = SOLVE_SECONDS) -> list[int]:
     n = len(cells)
     if n <= 3:
         return list(range(n))
@@ -188,10 +205,6 @@ def solve_tour(cells: list[tuple[int, int]], duration_s: float = SOLVE_SECONDS) 
         tour = fast_tsp.find_tour(dists.tolist(), duration_seconds=duration_s, max_threads=1, stop_when_converged=True)
     else:
         tour = _LocalSearch(dists).solve(nearest_neighbour_tour(dists))
-    start = tour.index(0)
-    tour = tour[start:] + tour[:start]
-    if tour[1] > tour[-1]:
-        tour = [tour[0]] + tour[1:][::-1]
     return tour
 
 
@@ -211,6 +224,7 @@ class TSPPlanner(Planner):
         # relay set -> (relay id -> tour position, the tour positions in column order)
         self._tours: OrderedDict[tuple, tuple[dict[int, int], np.ndarray]] = OrderedDict()
         self._cache_size = cache_size
+        self._grown = GrownTours(solve_tour)  # tours above GROW_FROM relays, with their prefixes
         self._last: tuple = (None, None, None, None)  # the id, x and y lists last seen, and their entry
 
     def _tour_entry(self, obs: Observation) -> tuple[dict[int, int], np.ndarray]:
@@ -221,7 +235,10 @@ class TSPPlanner(Planner):
         key = tuple(zip(rel.id, rel.x, rel.y))
         entry = self._tours.get(key)
         if entry is None:
-            tour = solve_tour(list(zip(rel.x, rel.y)))
+            if len(rel.id) > GROW_FROM:
+                tour = canonical_tour(self._grown.tour(rel.id, rel.x, rel.y))
+            else:
+                tour = solve_tour(list(zip(rel.x, rel.y)))
             table = {rel.id[i]: pos for pos, i in enumerate(tour)}
             entry = self._tours[key] = (table, np.array([table[r] for r in rel.id], dtype=np.int64))
             if len(self._tours) > self._cache_size:
