@@ -175,3 +175,27 @@ def test_resume_reruns_the_episodes_of_a_planner_whose_model_changed(tmp_path):
     todo, done = pending_specs(plan(), store)
     assert sorted((s.planner, s.seed) for s in todo) == sorted((planners[1], s.seed) for s in plan().specs[:2])
     assert all(rec["planner"] == "greedy" for rec in done.values())
+
+
+def test_a_resume_after_the_scenario_seed_moved_reports_like_a_fresh_sweep(tmp_path):
+    """The report's replay links and trajectories are those of the plan's first seed only: a
+    record reused from an earlier plan, where it was the first seed, carries its own pictures."""
+    from tests.support import invoke
+
+    def sweep(out: Path, seed: int, *extra) -> None:
+        r = invoke("compare", short_copy(tmp_path, "diurnal", 1800, seed=seed), "--planners", "greedy,random",
+                   "--seeds", 2, "--out", out, "--workers", 1, "-q", *extra)
+        assert r.exit_code == 0, r.output
+
+    sweep(tmp_path / "resumed", 5)
+    sweep(tmp_path / "resumed", 4, "--resume")
+    sweep(tmp_path / "fresh", 4)
+    report = {name: (tmp_path / name / "report.md").read_text() for name in ("resumed", "fresh")}
+    assert "diurnal__greedy__5.replay.html" not in report["resumed"]
+    assert report["resumed"] == report["fresh"]
+    for name in ("summary.csv", "summary.json"):
+        assert (tmp_path / "resumed" / name).read_bytes() == (tmp_path / "fresh" / name).read_bytes()
+    rows = read_csv(tmp_path / "fresh" / "summary.csv")
+    summary = json.loads((tmp_path / "fresh" / "summary.json").read_text())["summary"]
+    assert {r["n"] for r in rows} and all(
+        int(r["n"]) == next(s for s in summary if s["planner"] == r["planner"])["metrics"][r["metric"]]["n"] for r in rows)

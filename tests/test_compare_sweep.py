@@ -21,7 +21,7 @@ from simulator.app.compare.stats import DIRECTION
 from simulator.app.compare.sweep import run_sweep
 from simulator.metrics import HEADLINE
 from simulator.scenario import load_scenario
-from tests.support import ROOT, run_cli, short_copy
+from tests.support import run_cli, short_copy
 
 def plan_for(paths, planners, n):
     return build_plan([(p, load_scenario(p)) for p in paths], planners, n)
@@ -306,3 +306,14 @@ def test_resume_reruns_episodes_of_an_edited_scenario(tmp_path):
 def test_planner_list_syntax():
     assert parse_planner_list(" greedy, tsp ,dqn") == ["greedy", "tsp", "dqn"]
     assert parse_planner_list("pkg.mod:MyPlanner") == ["pkg.mod:MyPlanner"]
+
+
+def test_a_plugin_planner_that_fails_to_import_fails_its_episodes_only(tmp_path, monkeypatch):
+    (tmp_path / "broken_plugin.py").write_text("class Planner(:\n    pass\n")  # a SyntaxError on import
+    monkeypatch.syspath_prepend(str(tmp_path))
+    scenario = short_copy(tmp_path, "static", 1800)
+    plan = plan_for([scenario], ["greedy", "broken_plugin:Planner"], 1)
+    result = run_sweep(plan, tmp_path / "out", workers=1)
+    status = {r["planner"]: r for r in result.records}
+    assert status["greedy"]["status"] == "ok"
+    assert status["broken_plugin:Planner"]["status"] == "failed" and "SyntaxError" in status["broken_plugin:Planner"]["error"]

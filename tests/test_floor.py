@@ -90,3 +90,48 @@ def test_pooled_weighs_worlds_by_relative_difference_not_by_their_bits_per_joule
     assert v.relative and v.passed
     assert v.bits_diff == pytest.approx((3 * 0.1 - 0.01) / 4)
     assert "+7.3% bits/J" in v.line()  # 0.0725 rounds up
+
+
+def test_a_single_pair_and_failed_episodes_are_reported_not_raised():
+    doc, recs = sweep({"greedy": [(10.0, 0.99, False)], "m": [(12.0, 0.99, False)]})
+    (v,) = verdicts(doc, recs, ["m"], ["greedy"])
+    assert not v.passed and v.bits_ci_low is None
+    assert "+2.00 bits/J (CI low n/a)" in v.line()
+    doc, recs = sweep({**STATIC, "m": [(30.0, 0.99, False)] * 4})
+    doc["summary"] = [dict(row, n_failed=1) if row["planner"] == "m" else row for row in doc["summary"]]
+    (v,) = verdicts(doc, recs, ["m"], ["greedy", "tsp"])
+    assert not v.passed and v.failed_episodes == 1 and v.line().endswith("1 failed episodes")
+
+
+def test_pooled_refuses_a_planner_missing_from_the_sweep():
+    from simulator.app.floor import pooled_verdicts
+
+    doc, recs = sweep(STATIC)
+    with pytest.raises(ValueError, match="nosuch"):
+        pooled_verdicts(doc, recs, ["greedy", "nosuch"], ["tsp"])
+
+
+def test_only_the_planned_episodes_count_and_every_one_must_be_there(tmp_path):
+    from simulator.app.floor import planned_records
+
+    doc = {"sweep": {"planners": ["greedy"], "scenarios": [{"name": "s", "scenario_sha": "new", "seeds": [1, 2]}]}}
+    rec = lambda seed, sha: {"scenario": "s", "planner": "greedy", "seed": seed, "scenario_sha": sha}  # noqa: E731
+    kept = planned_records(doc, [rec(1, "new"), rec(2, "new"), rec(3, "new"), rec(2, "old"), rec(1, "old")], tmp_path)
+    assert kept == [rec(1, "new"), rec(2, "new")]
+    with pytest.raises(ValueError, match="1 planned episodes have no record.*seed 2"):
+        planned_records(doc, [rec(1, "new"), rec(2, "old")], tmp_path)
+
+
+def test_floor_after_a_resume_with_fewer_seeds_equals_a_fresh_sweep(tmp_path):
+    scenario = short_copy(tmp_path, "diurnal", 3600)
+    verdict = {}
+    for name, runs in (("resumed", (["--seeds", 4], ["--seeds", 2, "--resume"])), ("fresh", (["--seeds", 2],))):
+        out = tmp_path / name
+        for extra in runs:
+            r = invoke("compare", scenario, "--planners", "greedy,random", "--out", out, "--workers", 1, "-q", *extra)
+            assert r.exit_code == 0, r.output
+        r = invoke("floor", out, "--candidates", "random", "--static", "greedy", "--json", tmp_path / f"{name}.json")
+        assert r.exit_code == 1 and "CI low" in r.stdout, r.output
+        verdict[name] = json.loads((tmp_path / f"{name}.json").read_text())
+    assert len(list((tmp_path / "resumed" / "episodes").glob("*__4.json"))) == 2  # the stale seed is still there
+    assert verdict["resumed"] == verdict["fresh"]

@@ -5,7 +5,9 @@ A candidate passes a scenario when
 - its mean bits/J is above the best static planner's (the static planner with the best mean bits/J
   on that scenario) with the 95% bootstrap CI of the paired per-seed difference above zero;
 - its mean collection ratio is at most ``--gap`` points below the best static planner's mean;
-- it never depletes.
+- it never depletes, and none of its episodes failed (raised instead of finishing).
+Only the episodes of the plan in summary.json count (its scenarios at their recorded content, its
+seeds, its planners): a folder a resumed sweep shares may hold others.
 With ``--pooled`` the sweep's scenarios are one family (e.g. 50 generated test worlds): the
 best static planner is the one with the best mean bits/J relative to the family's per-world best,
 the pairs are (world, seed), and a pair's difference is relative (candidate / static - 1), so a
@@ -38,18 +40,21 @@ class Verdict:
     bits_ci_low: float | None
     collection_gap_points: float
     depletions: int
+    failed_episodes: int  # the candidate's episodes that raised instead of finishing
     passed: bool
     relative: bool = False  # bits_diff is candidate / static - 1 (pooled), not bits/J
 
     def line(self) -> str:
-        if self.bits_diff is None:
-            diff = "n/a"
-        elif self.relative:
-            diff = f"{100 * self.bits_diff:+.1f}% bits/J (CI low {100 * self.bits_ci_low:+.1f}%)"
-        else:
-            diff = f"{self.bits_diff:+.2f} bits/J (CI low {self.bits_ci_low:+.2f})"
+        def shown(v: float | None) -> str:
+            if v is None:
+                return "n/a"
+            return f"{100 * v:+.1f}%" if self.relative else f"{v:+.2f}"
+
+        diff = "n/a" if self.bits_diff is None else f"{shown(self.bits_diff)} bits/J (CI low {shown(self.bits_ci_low)})"
+        failed = f", {self.failed_episodes} failed episodes" if self.failed_episodes else ""
         return (f"{'PASS' if self.passed else 'fail'} {self.candidate} on {self.scenario}: vs {self.best_static} "
-                f"{diff}, collection {self.collection_gap_points:+.2f} points below, {self.depletions} depletions")
+                f"{diff}, collection {self.collection_gap_points:+.2f} points below, {self.depletions} depletions"
+                f"{failed}")
 
 
 def load_sweep(out: Path) -> tuple[dict, list[dict]]:
@@ -61,7 +66,27 @@ def load_sweep(out: Path) -> tuple[dict, list[dict]]:
     from simulator.app.compare.store import EpisodeStore
 
     records = [json.loads(p.read_text(encoding="utf-8")) for p in sorted(EpisodeStore(out).finished())]
-    return document, records
+    return document, planned_records(document, records, out)
+
+
+def planned_records(document: dict, records: list[dict], out: Path) -> list[dict]:
+    """The records of the sweep summary.json describes: an episode folder a resumed sweep shares
+    keeps the episodes of its earlier plans (other seeds, an edited scenario), which must not
+    count. Every planned episode must be there."""
+    sweep = document["sweep"]
+    plan = {(sc["name"], p, seed): sc["scenario_sha"] for sc in sweep["scenarios"] for p in sweep["planners"]
+            for seed in sc["seeds"]}
+    kept = {}
+    for r in records:
+        key = (r["scenario"], r["planner"], r["seed"])
+        if plan.get(key) == r.get("scenario_sha"):
+            kept[key] = r
+    missing = [k for k in plan if k not in kept]
+    if missing:
+        sc, planner, seed = missing[0]
+        raise ValueError(f"{out}: {len(missing)} planned episodes have no record (the first: {planner} on {sc}, "
+                         f"seed {seed}); finish the sweep with `collector-sim compare ... --resume`")
+    return [kept[k] for k in plan]
 
 
 def _passes(diff: dict, gap: float, gap_points: float, depletions: int, n_failed: int) -> bool:
@@ -80,10 +105,7 @@ def verdicts(document: dict, records: list[dict], candidates: list[str], static:
 
     rows = {(s["scenario"], s["planner"]): s for s in document["summary"]}
     scenarios = [s["name"] for s in document["sweep"]["scenarios"]]
-    present = {p for _, p in rows}
-    missing = sorted(set(candidates + static) - present)
-    if missing:
-        raise ValueError(f"planners {', '.join(missing)} are not in this sweep (it has {', '.join(sorted(present))})")
+    present = _check_planners(document, candidates + static)
     out = []
     for sc in scenarios:
         by_planner = {p: [r for r in records if r["scenario"] == sc and r["planner"] == p] for p in present}
@@ -99,8 +121,16 @@ def verdicts(document: dict, records: list[dict], candidates: list[str], static:
             n_failed = rows[(sc, cand)]["n_failed"]
             depletions = int(sum(depleted.values()))
             passed = _passes(diff, gap, gap_points, depletions, n_failed)
-            out.append(Verdict(cand, sc, best, diff["mean_diff"], diff["ci_low"], gap, depletions, passed))
+            out.append(Verdict(cand, sc, best, diff["mean_diff"], diff["ci_low"], gap, depletions, n_failed, passed))
     return out
+
+
+def _check_planners(document: dict, wanted: list[str]) -> set[str]:
+    present = {s["planner"] for s in document["summary"]}
+    missing = sorted(set(wanted) - present)
+    if missing:
+        raise ValueError(f"planners {', '.join(missing)} are not in this sweep (it has {', '.join(sorted(present))})")
+    return present
 
 
 def _relative(candidate: dict, static: dict) -> tuple[dict, dict]:
@@ -115,6 +145,7 @@ def pooled_verdicts(document: dict, records: list[dict], candidates: list[str], 
     from simulator.app.compare.stats import DIRECTION, ok_values, paired_difference
 
     scenarios = [s["name"] for s in document["sweep"]["scenarios"]]
+    _check_planners(document, candidates + static)
 
     def values(planner: str, metric: str) -> dict:
         return {(sc, seed): v for sc in scenarios
@@ -141,7 +172,7 @@ def pooled_verdicts(document: dict, records: list[dict], candidates: list[str], 
         n_failed = sum(1 for r in records if r["planner"] == cand and r["status"] != "ok")
         passed = _passes(diff, gap, gap_points, depletions, n_failed)
         out.append(Verdict(cand, f"{len(scenarios)} scenarios pooled", best, diff["mean_diff"],
-                           diff["ci_low"], gap, depletions, passed, relative=True))
+                           diff["ci_low"], gap, depletions, n_failed, passed, relative=True))
     return out
 
 

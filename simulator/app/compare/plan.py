@@ -116,7 +116,7 @@ def _model_sha(planner: str) -> str:
 
     try:
         return model_fingerprint(planner)
-    except (LookupError, TypeError, OSError):
+    except Exception:  # a module:Class plugin may raise anything on import (SyntaxError, its own errors)
         return ""
 
 

@@ -25,5 +25,5 @@ def publish(out: Path, plan: SweepPlan, records: list[dict], reference: str) -> 
     paired = stats.paired(records, scenarios, plan.planners, reference)
     document = summary_document(plan.describe(), reference, summary, paired)
     written = write_tables(out, records, document)
-    report = write_report(out, records, document, load_trajectories(out, records))
+    report = write_report(out, records, document, load_trajectories(out, records, document))
     return Published(written + report.paths, report.problems)

@@ -219,7 +219,8 @@ def _scenario(sc: str, records: list[dict], document: dict, trajectories: dict, 
         b.append(Block("images", images=shown))
     if missing:
         b.append(Block("p", f"No trajectory for {', '.join(missing)}: the episode on seed {seed0} failed."))
-    links = " · ".join(f"[{r['planner']}](episodes/{r['replay']})" for r in records if r["scenario"] == sc and r.get("replay"))
+    links = " · ".join(f"[{r['planner']}](episodes/{r['replay']})" for r in records
+                       if r["scenario"] == sc and r["seed"] == seed0 and r.get("replay"))
     if links:  # records come in the plan's order: planners as in the tables
         b.append(Block("p", f"Replays of seed {seed0} (open in a browser): {links}"))
     b.append(Block("h3", "Buffered data over time"))
@@ -388,11 +389,14 @@ def write_report(out: Path, records: list[dict], document: dict, trajectories: d
     return Written([out / "report.md", out / "report.html"], problems)
 
 
-def load_trajectories(out: Path, records: list[dict]) -> dict[tuple[str, str], bytes]:
+def load_trajectories(out: Path, records: list[dict], document: dict) -> dict[tuple[str, str], bytes]:
+    """Each scenario's first-seed trajectory per planner (a resumed sweep's records may carry the
+    pictures of an earlier plan's first seed)."""
+    seed0 = {s["name"]: s["seeds"][0] for s in document["sweep"]["scenarios"]}
     found = {}
     for r in records:
         name = r.get("trajectory")
-        if r["status"] == "ok" and name and (r["scenario"], r["planner"]) not in found:
+        if r["status"] == "ok" and name and r["seed"] == seed0.get(r["scenario"]):
             p = Path(out) / "episodes" / name
             if p.is_file():
                 found[(r["scenario"], r["planner"])] = p.read_bytes()

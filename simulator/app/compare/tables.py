@@ -13,7 +13,8 @@ from simulator.app.compare.stats import BOOTSTRAP_SEED, CONFIDENCE, N_RESAMPLES
 from simulator.metrics import HEADLINE
 
 BASE_COLUMNS = ("scenario", "planner", "seed", "status", "error")
-SUMMARY_COLUMNS = ("scenario", "planner", "metric", "n_ok", "n_failed", "mean", "median", "iqm", "ci_low", "ci_high")
+# n: the values behind a metric's mean and CI (fewer than n_ok where an episode has none, e.g. latency)
+SUMMARY_COLUMNS = ("scenario", "planner", "metric", "n_ok", "n_failed", "n", "mean", "median", "iqm", "ci_low", "ci_high")
 
 
 def metric_columns(records: list[dict]) -> list[str]:
@@ -49,7 +50,7 @@ def summary_csv(summary: list[dict]) -> str:
     for s in summary:
         for metric, d in s["metrics"].items():
             rows.append([s["scenario"], s["planner"], metric, s["n_ok"], s["n_failed"],
-                         *(_cell(d[k]) for k in ("mean", "median", "iqm", "ci_low", "ci_high"))])
+                         *(_cell(d[k]) for k in ("n", "mean", "median", "iqm", "ci_low", "ci_high"))])
     return _csv(rows, SUMMARY_COLUMNS)
 
 
