@@ -14,7 +14,7 @@ def move_energy_j(s: Scenario) -> float:
 
 
 def hover_energy_j(s: Scenario) -> float:
-    """Energy of one slot spent in place (a hover, or a refused off-grid move's wait)."""
+    """Energy of one hover slot (a refused off-grid move costs the move's energy: docs/model.md)."""
     p = s.mobile.platform
     if isinstance(p, UAV):
         return p.power_w(0.0) * s.slot_s

@@ -176,7 +176,10 @@ class Simulation(Observing):
         reuse = (decides and type(planner).__dict__.get("keeps_observations") is False
                  and "decide" not in getattr(planner, "__dict__", ()))
         obs = None
-        while now + slot_s <= last_start:
+        # Whether a slot fits is tested on origin + k * slot_s (one rounding), not on the running
+        # sum (k roundings): 70,000 slots of 0.1 s drifted past the tolerance and lost the last one.
+        origin, k = now, 1
+        while origin + k * slot_s <= last_start:
             obs = self._observe_into(obs, now) if reuse else self.observe(now)
             if planner is None:
                 self.pending = obs
@@ -184,7 +187,9 @@ class Simulation(Observing):
                 self._ready.succeed(obs)
                 move = yield self._decision
                 self.pending = None
-                now = env.now
+                if env.now != now:
+                    now = origin = env.now
+                    k = 1
             elif decides:
                 decision = planner.decide(obs).__dict__  # (one field read, not two: see planners.navigation)
                 move, self._target = decision["move"], decision["target"]
@@ -200,9 +205,12 @@ class Simulation(Observing):
                 on_slot(self)
             if self.done:
                 break
+            k += 1
             if self.energy_j < self._recharge_level and self.position in safe:
                 yield from self._recharge()
-                now = env.now
+                if env.now != now:
+                    now = origin = env.now
+                    k = 1
         self.done = True
         # Not enough time left for another slot: the episode still covers the whole window.
         self.end_time_s = env.now if self.depleted else self.stop_s
@@ -214,7 +222,8 @@ class Simulation(Observing):
         nx, ny = position[0] + dx, position[1] + dy
         refused = not (0 <= nx < self.grid and 0 <= ny < self.grid)
         self.slots += 1
-        if hover and position in self.safe:
+        parked = hover and position in self.safe
+        if parked:
             # Parked on the pad, the charger powers the node: energy is used, the battery untouched.
             cost = self.park_j
         else:
@@ -237,7 +246,7 @@ class Simulation(Observing):
             self._refresh_active(now)
         if self.position in self._in_range_sets:
             near = self._mark_visits(now)
-            bits, served, rx_j = self._collect(now, near) if near else (0, -1, 0.0)
+            bits, served, rx_j = self._collect(now, near, parked) if near else (0, -1, 0.0)
         else:  # out of every relay's range (most slots): _mark_visits's empty case
             self._in_range_now = _EMPTY
             bits, served, rx_j = 0, -1, 0.0
@@ -265,7 +274,9 @@ class Simulation(Observing):
             tx, ty = (-1, -1) if self._target is None else self._target
             self.trace.append((now, x, y, action, refused, self.energy_j, bits, served, reward, tx, ty), self._buffered)
 
-    def _collect(self, now: float, near: frozenset[int]) -> tuple[int, int, float]:
+    def _collect(self, now: float, near: frozenset[int], parked: bool) -> tuple[int, int, float]:
+        """Collect from the fullest relay in range; reception is paid by the battery, or by the
+        charger while parked (a pad in a relay's range)."""
         buffered = self.bank.buffered
         if len(near) == 1:
             (k,) = near
@@ -274,13 +285,14 @@ class Simulation(Observing):
         if buffered[k] == 0:
             return 0, -1, 0.0
         budget = self.budget_bits
-        if self.rx_j_per_bit > 0:
+        if self.rx_j_per_bit > 0 and not parked:
             budget = min(budget, int(self.energy_j / self.rx_j_per_bit))
         bits = self.bank.collect(k, budget, now)
         if bits == 0:
             return 0, -1, 0.0
         rx_j = bits * self.rx_j_per_bit
-        self.energy_j = max(0.0, self.energy_j - rx_j)
+        if not parked:
+            self.energy_j = max(0.0, self.energy_j - rx_j)
         self.energy_used_j += rx_j
         self.mobile_rx_j += rx_j
         self.relay_tx_j += tx_energy_j(self.scenario.radio, bits, self._relay_distance2_m2(k))
@@ -332,6 +344,7 @@ class Simulation(Observing):
             self._charging = True
         self.recharge_time_s += duration
         if self.record:
+            self.bank.sync(self.env.now)  # the row shows the buffers at its own time (exact, idempotent)
             x, y = self.position
             self.trace.append((float(self.env.now), x, y, "recharge", False, self.energy_j, 0, -1, 0.0, -1, -1), self._buffered)
 

@@ -93,6 +93,10 @@ class PiecewiseTraffic(Strict):
             raise ValueError("points: times must be strictly increasing")
         if times[0] != 0:
             raise ValueError("points: the first point must be at time 0")
+        if self.period_s is not None and times[-1] >= self.period_s:
+            i = next(i for i, t in enumerate(times) if t >= self.period_s)
+            raise ValueError(f"points[{i}]: time {times[i]:g} s is not before period_s ({self.period_s:g} s); "
+                             "the table repeats every period_s, so that point would never be used")
         for i, (_, r) in enumerate(self.points):
             if r > L.MAX_RATE:
                 raise ValueError(f"points[{i}]: rate {r:g} is over the limit of {L.MAX_RATE:g} packets/s per node")
@@ -263,6 +267,7 @@ class Scenario(Strict):
             raise ValueError("moves: must include north, east, south and west")
         if len(set(self.moves)) != len(self.moves):
             raise ValueError("moves: duplicates")
+        self._check_recharge_level()
         if not any(c.active_from_s == 0 for c in self.clusters):
             raise ValueError("clusters: at least one cluster must be active from time 0")
         if self.relay_count > L.MAX_RELAYS:
@@ -272,6 +277,21 @@ class Scenario(Strict):
         if drawn > free:
             raise ValueError(f"clusters: {drawn} random relays do not fit in the {free} free cells of the {m}x{m} grid")
         return self
+
+    def _check_recharge_level(self) -> None:
+        """Without hover every slot is a move, so a node on its safe spot above the recharge level
+        must be able to go out and come back, or it is stranded there (and counted as depleted)."""
+        from simulator.energy import move_energy_j
+
+        mob = self.mobile
+        if Move.hover in self.moves or mob.recharge_below >= 1:
+            return
+        level, two_moves = mob.recharge_below * mob.battery_j, 2 * move_energy_j(self)
+        if level < two_moves:
+            raise ValueError(
+                f"mobile.recharge_below: {mob.recharge_below:g} of battery_j ({level:g} J) is less than two moves "
+                f"({two_moves:g} J) and there is no hover: a node on its safe spot above that level could neither "
+                "stay nor go out and back; raise recharge_below or allow hover")
 
     @property
     def relay_count(self) -> int:

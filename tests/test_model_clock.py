@@ -193,3 +193,35 @@ def test_reward_follows_the_threshold_table(tiny):
         assert sim.trace.reward[i] == pytest.approx(expected), i
     assert len(seen_kinds) >= 2
     assert sim.total_reward == pytest.approx(sum(sim.trace.reward))
+
+
+def test_parked_on_a_pad_in_a_relays_range_the_charger_pays_reception_too(tiny, scripted):
+    from simulator.model import Simulation
+
+    s = tiny(clusters=[{"relay": [1, 0], "nodes": 5, "radius_m": 50.0, "traffic": {"profile": "constant", "rate": 1.0}}],
+             link={"range_cells": 1.0}, mobile={"rx_j_per_bit": 1e-4})
+    sim = Simulation(s, scripted(["hover"])).run()
+    m = episode_metrics(sim)
+    assert m["data_collected_bits"] > 0 and m["mobile_rx_energy_j"] > 0
+    assert sim.energy_j == s.mobile.battery_j and m["recharges"] == 0 and m["recharge_time_s"] == 0
+    assert "recharge" not in set(sim.trace.action) and m["slots"] == 60  # every slot on the 10 s grid
+    assert m["energy_used_j"] == pytest.approx(60 * s.mobile.platform.park_w * s.slot_s + m["mobile_rx_energy_j"])
+
+
+def test_a_recharge_row_shows_the_buffers_at_its_own_time(clock, tiny, scripted):
+    s = tiny(mobile={"recharge_power_w": 10.0})  # two UAV moves (2.5 kJ) take about 250 s to refill
+    plan = plan_with_arrivals(s, {0: [5.0, 100.0]})
+    sim = clock.sim(s, scripted(["east", "west", "hover"]), plan=plan)
+    clock.advance(s.horizon_s)
+    rows = [i for i, a in enumerate(sim.trace.action) if a == "recharge"]
+    assert rows and sim.trace.time_s[rows[0]] > 200.0
+    assert int(sim.trace.buffered[rows[0]].sum()) == 2 * PKT  # the packet of t = 100 s, mid-recharge, is in
+
+
+def test_many_short_slots_do_not_drift_past_the_horizon(tiny, scripted):
+    from simulator.model import Simulation
+
+    s = tiny(horizon_s=5100.0, grid={"cell_m": 1.0})  # 0.1 s slots: a running sum loses the last of 51,000
+    assert s.slot_s == 0.1
+    m = episode_metrics(Simulation(s, scripted(["hover"]), record=False).run())
+    assert m["slots"] == 51_000 and m["end_time_s"] == 5100.0

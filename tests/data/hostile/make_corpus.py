@@ -111,6 +111,10 @@ CASES: dict[str, tuple[str, str]] = {
     "period_huge": ("period_s", edit("clusters.0.traffic", {"profile": "diurnal", "mean_rate": 0.01, "period_s": 1e20})),
     "seed_negative": ("seed", edit("seed", -1)),
     "seed_2_70": ("seed", edit("seed", 2**70)),
+    "stranded_on_the_pad": ("mobile.recharge_below: 0.001 of battery_j (360 J) is less than two moves",
+                            edit("mobile.recharge_below", 0.001)),
+    "table_point_after_period": ("points[1]: time 5000 s is not before period_s (1000 s)", edit(
+        "clusters.0.traffic", {"profile": "piecewise", "points": [[0, 0.01], [5000, 1.0]], "period_s": 1000})),
     "table_5001_points": ("points", edit("clusters.0.traffic", {"profile": "piecewise", "points": [[float(i), 0.01] for i in range(5_001)]})),
     "safe_spots_1001": ("safe_spots", edit("safe_spots", [[i % 10, i // 10] for i in range(1001)])),
     "clusters_2000": ("clusters", edit("clusters", [{"nodes": 0, "radius_m": 1, "traffic": {"profile": "constant", "rate": 0}}] * 2000)),

@@ -1,0 +1,25 @@
+# expect: points[1]: time 5000 s is not before period_s (1000 s)
+name: hostile
+seed: 1
+horizon_s: 600
+grid: {size: 10, cell_m: 100}
+clusters:
+- relay: [3, 3]
+  nodes: 5
+  radius_m: 100
+  traffic:
+    profile: piecewise
+    points:
+    - [0, 0.01]
+    - [5000, 1.0]
+    period_s: 1000
+relays: {buffer_bits: 100000}
+link: {rate_bps: 250000, range_cells: 1}
+mobile:
+  platform: {type: uav, speed_mps: 10}
+  battery_j: 360000
+  start: [0, 0]
+  recharge_power_w: 400
+safe_spots:
+- [0, 0]
+reward: {data_threshold_bits: 50000, energy_threshold_j: 1300}
