@@ -7,10 +7,7 @@ from simulator.scenario import UAV, Radio, Scenario
 
 def move_energy_j(s: Scenario) -> float:
     """Energy of one north/east/south/west slot (crossing one cell)."""
-    p = s.mobile.platform
-    if isinstance(p, UAV):
-        return p.power_w(p.speed_mps) * s.slot_s
-    return p.move_j_per_m * s.grid.cell_m + p.idle_w * s.slot_s
+    return s.mobile.platform.move_energy_j(s.grid.cell_m, s.slot_s)
 
 
 def hover_energy_j(s: Scenario) -> float:

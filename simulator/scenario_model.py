@@ -170,6 +170,10 @@ class UAV(Strict):
         parasite = 0.5 * self.d0 * self.rho_kg_m3 * self.solidity * self.rotor_area_m2 * v**3
         return blade + induced + parasite
 
+    def move_energy_j(self, cell_m: float, slot_s: float) -> float:
+        """One slot crossing one cell."""
+        return self.power_w(self.speed_mps) * slot_s
+
 
 class UGV(Strict):
     """Ground robot: traction energy per metre plus constant electronics power.
@@ -184,6 +188,10 @@ class UGV(Strict):
     altitude_m: Altitude = 0.0
     move_j_per_m: Num(0, L.MAX_J_PER_M) = 8.0
     idle_w: Power = 5.0
+
+    def move_energy_j(self, cell_m: float, slot_s: float) -> float:
+        """One slot crossing one cell."""
+        return self.move_j_per_m * cell_m + self.idle_w * slot_s
 
 
 Platform = Annotated[Union[UAV, UGV], Field(discriminator="type")]
@@ -281,12 +289,10 @@ class Scenario(Strict):
     def _check_recharge_level(self) -> None:
         """Without hover every slot is a move, so a node on its safe spot above the recharge level
         must be able to go out and come back, or it is stranded there (and counted as depleted)."""
-        from simulator.energy import move_energy_j
-
         mob = self.mobile
         if Move.hover in self.moves or mob.recharge_below >= 1:
             return
-        level, two_moves = mob.recharge_below * mob.battery_j, 2 * move_energy_j(self)
+        level, two_moves = mob.recharge_below * mob.battery_j, 2 * mob.platform.move_energy_j(self.grid.cell_m, self.slot_s)
         if level < two_moves:
             raise ValueError(
                 f"mobile.recharge_below: {mob.recharge_below:g} of battery_j ({level:g} J) is less than two moves "

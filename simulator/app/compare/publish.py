@@ -7,7 +7,7 @@ from pathlib import Path
 
 from simulator.app.compare import stats
 from simulator.app.compare.plan import SweepPlan
-from simulator.app.compare.report import load_trajectories, write_report
+from simulator.app.compare.report import write_report
 from simulator.app.compare.tables import summary_document, write_tables
 
 
@@ -27,3 +27,16 @@ def publish(out: Path, plan: SweepPlan, records: list[dict], reference: str) -> 
     written = write_tables(out, records, document)
     report = write_report(out, records, document, load_trajectories(out, records, document))
     return Published(written + report.paths, report.problems)
+
+
+def load_trajectories(out: Path, records: list[dict], document: dict) -> dict[tuple[str, str], bytes]:
+    seed0 = {s["name"]: s["seeds"][0] for s in document["sweep"]["scenarios"]}  # not an earlier plan's first seed
+    found = {}
+    for r in records:
+        name = r.get("trajectory")
+        if r["status"] == "ok" and name and r["seed"] == seed0.get(r["scenario"]):
+            p = Path(out) / "episodes" / name
+            if p.is_file():
+                found[(r["scenario"], r["planner"])] = p.read_bytes()
+    return found
+

@@ -388,17 +388,3 @@ def write_report(out: Path, records: list[dict], document: dict, trajectories: d
     files.write_text(out / "report.html", to_html(blocks))  # same blocks: same problems, counted once
     return Written([out / "report.md", out / "report.html"], problems)
 
-
-def load_trajectories(out: Path, records: list[dict], document: dict) -> dict[tuple[str, str], bytes]:
-    """Each scenario's first-seed trajectory per planner (a resumed sweep's records may carry the
-    pictures of an earlier plan's first seed)."""
-    seed0 = {s["name"]: s["seeds"][0] for s in document["sweep"]["scenarios"]}
-    found = {}
-    for r in records:
-        name = r.get("trajectory")
-        if r["status"] == "ok" and name and r["seed"] == seed0.get(r["scenario"]):
-            p = Path(out) / "episodes" / name
-            if p.is_file():
-                found[(r["scenario"], r["planner"])] = p.read_bytes()
-    return found
-
