@@ -13,7 +13,7 @@ import torch
 
 from planners.dqn.checkpoint import model_meta, write_model
 from planners.dqn.map_encoding import (
-    CHANNELS, GLOBAL, HISTORY_DECAY, LOCAL, MAP_DIM, N_SCALARS, VisitHistory, encode_map, split_map,
+    CHANNELS, FORGOTTEN, GLOBAL, HISTORY_DECAY, LOCAL, MAP_DIM, N_SCALARS, VisitHistory, encode_map, split_map,
 )
 from planners.dqn.map_env import MapMovesEnv
 from planners.dqn.map_network import MapQNetwork
@@ -238,3 +238,41 @@ def test_a_large_layouts_link_coverage_is_kept_as_pairs_and_gives_the_same_chann
     monkeypatch.setattr(map_encoding, "DENSE_COVERAGE_LIMIT", 0)
     b = map_encoding._grid_channels(obs, map_encoding._Static(lay), visits)
     assert a[4].any() and np.allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("m, range_cells", [(200, 0.0), (230, 1.5), (260, 3.0)])
+def test_a_large_grid_encodes_from_its_nonzero_cells_as_the_dense_map_does(m, range_cells):
+    from planners.dqn import map_encoding as me
+    from planners.dqn.encoding_geometry import layout_of
+
+    rng = np.random.default_rng(m)
+    flat = rng.choice(m * m, size=40, replace=False)
+    cells = [(int(c % m), int(c // m)) for c in flat]
+    relays = [(x, y, float(rng.uniform(0.0, 1.0))) for x, y in cells[:30]]  # some near the border
+    history, near_relay = VisitHistory(), 0
+    for position in [cells[35], (0, 0), (m - 1, 3), cells[36], (m // 2, m - 2), (cells[0][0] + 2, cells[0][1])]:
+        obs = hand_made(position=position, relays=relays, spots=cells[30:33], m=m, range_cells=range_cells)
+        visits = history.visit(obs)
+        st = me._static(layout_of(obs))
+        assert m >= me.SPARSE_FROM and st.pairs is not None
+        grid = me._grid_channels(obs, st, visits)
+        local, pooled = me._sparse_maps(obs, st, history)
+        np.testing.assert_allclose(local, me._local(grid, *position), atol=1e-6)
+        np.testing.assert_allclose(pooled, me._global(grid, st, *position), rtol=1e-5, atol=1e-6)
+        assert pooled[C["fill"]].sum() > 0 and local[C["inside"]].sum() > 0
+        near_relay += int(local[C["fill"]].any())
+    assert near_relay and history.grid.astype(bool).sum() == 6  # a relay in a local map; a trail of visits
+
+
+def test_the_visit_history_lists_its_cells_above_forgotten_and_forgets_decayed_ones():
+    history, m = VisitHistory(), 9
+    path = [(x, y) for x in range(m) for y in (range(m) if x % 2 == 0 else range(m - 1, -1, -1))]
+    for step in range(1200):  # over a thousand decisions: the first cells decay to exactly 0
+        history.visit(hand_made(position=path[step % len(path)] if step < 40 else (4, 4), m=m))
+        if step in (0, 39, 500, 1199):
+            cells, values = history.nonzero()
+            flat = history.grid.reshape(-1)
+            assert sorted(cells.tolist()) == np.flatnonzero(flat >= FORGOTTEN).tolist()
+            assert np.array_equal(values, flat[cells])
+    assert history.nonzero()[0].tolist() == [4 * m + 4] and len(history._seen) == 1
+    assert np.count_nonzero(history.grid) == 41  # the dense grid still holds subnormal traces of the 40

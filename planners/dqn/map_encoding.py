@@ -57,6 +57,7 @@ N_CHANNELS = len(CHANNELS)
 LOCAL = 11  # local map side, odd: the node is at (LOCAL // 2, LOCAL // 2)
 GLOBAL = 12  # pooled global map side
 HISTORY_DECAY = 0.9
+FORGOTTEN = 1e-30  # large grids' sparse views leave out visit values below this (see VisitHistory.nonzero)
 INFLOW_SLOTS = 100
 N_SCALARS = N_GLOBAL + N_MOVES + 4
 LOCAL_SIZE = N_CHANNELS * LOCAL * LOCAL
@@ -72,17 +73,41 @@ class VisitHistory:
 
     def __init__(self) -> None:
         self.grid: np.ndarray | None = None
+        self._seen: dict[int, None] = {}  # flat cells visited, least recently first
 
     def visit(self, obs: Observation) -> np.ndarray:
         m = obs.grid_size
         if self.grid is None or self.grid.shape[0] != m:
             self.grid = np.zeros((m, m), dtype=np.float32)
+            self._seen = {}
         else:
             self.grid *= np.float32(HISTORY_DECAY)
         x, y = obs.position
         self.grid[x, y] = 1.0
+        self._seen.pop(x * m + y, None)
+        self._seen[x * m + y] = None
         return self.grid
 
+    def nonzero(self) -> tuple[np.ndarray, np.ndarray]:
+        """The flat cells of the grid of at least FORGOTTEN and their values (least recently
+        visited first), without a scan of the grid. A cell falls below it about 650 decisions
+        after its last visit, and is forgotten then (float32 never decays it to 0: the smallest
+        subnormal times 0.9 rounds back to itself)."""
+        cells = np.fromiter(self._seen, dtype=np.int64, count=len(self._seen))
+        values = self.grid.reshape(-1)[cells]
+        kept = values >= FORGOTTEN
+        gone = int(np.argmax(kept)) if kept.any() else len(cells)  # the oldest come first, and decay first
+        for cell in cells[:gone].tolist():
+            del self._seen[cell]
+        return cells[gone:], values[gone:]
+
+
+# Grids from this side on are encoded from each channel's nonzero cells (``_sparse_maps``), which
+# costs about 0.2 ms a decision whatever the grid; the dense path pools all 6 x m x m cells (1.5 ms
+# on a 500 grid single-threaded, several times that in CPU time with BLAS threads; 0.12 ms at 100,
+# where it is the cheaper: bench/map_encoding.py). Below it nothing changed: the dense numbers, on
+# which the shipped model was trained (generated worlds have 8-60 cells a side).
+SPARSE_FROM = 200
 
 # Above this many (cell, relay) entries the link coverage is kept as the pairs of the range disks:
 # a dense float32 (cells, K) matrix of a 500 x 500 grid with 1,000 relays took 1 GB (a review found
@@ -102,7 +127,7 @@ class _Static:
         rx, ry = np.asarray(lay.relay_x, dtype=np.int64), np.asarray(lay.relay_y, dtype=np.int64)
         self.relay_cell = rx * m + ry
         r2 = lay.radius * lay.radius + 1e-9
-        if m * m * len(rx) <= DENSE_COVERAGE_LIMIT:
+        if m * m * len(rx) <= DENSE_COVERAGE_LIMIT and m < SPARSE_FROM:
             cx, cy = np.divmod(np.arange(m * m), m)
             covered = (cx[:, None] - rx) ** 2 + (cy[:, None] - ry) ** 2 <= r2  # (cells, K)
             self.coverage, self.pairs = covered.astype(np.float32), None
@@ -115,6 +140,10 @@ class _Static:
             inside = (px >= 0) & (px < m) & (py >= 0) & (py < m)
             relay = np.broadcast_to(np.arange(len(rx))[:, None], px.shape)[inside]
             self.coverage, self.pairs = None, ((px * m + py)[inside], relay)
+            # the covered cells once each, and for each pair the index of its cell among them
+            self.covered, self.pair_cell = np.unique(self.pairs[0], return_inverse=True)
+        spots = np.flatnonzero(self.base[1])
+        self.safe_cells = (spots, self.base[1].reshape(-1)[spots])
         self.pool = _pool_matrix(2 * m - 1, GLOBAL)  # (GLOBAL, 2m - 1)
         self.mean_scale = (GLOBAL / (2 * m - 1)) ** 2
 
@@ -139,25 +168,31 @@ def _static(lay: Layout) -> _Static:
     return found
 
 
+def _relay_values(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+    """Each relay's fill and its inflow share (channels ``fill`` and ``inflow``), float32."""
+    rel = obs.relays
+    buffered = np.asarray(rel.buffered_bits, dtype=np.float64)
+    capacity = np.asarray(rel.capacity_bits, dtype=np.float64)
+    last = np.array([np.nan if t is None else t for t in rel.last_collected_s], dtype=np.float64)
+    since = np.where(np.isnan(last), obs.time_s, obs.time_s - last)
+    fills_per_h, _ = inflow(np, buffered, capacity, since, obs.slot_s)
+    share = np.minimum(1.0, fills_per_h * obs.slot_s / 3600.0 * INFLOW_SLOTS)
+    return (buffered / capacity).astype(np.float32), share.astype(np.float32)
+
+
 def _grid_channels(obs: Observation, st: _Static, visits: np.ndarray) -> np.ndarray:
     rel = obs.relays
     grid = st.base.copy()
     if len(rel):
-        buffered = np.asarray(rel.buffered_bits, dtype=np.float64)
-        capacity = np.asarray(rel.capacity_bits, dtype=np.float64)
-        last = np.array([np.nan if t is None else t for t in rel.last_collected_s], dtype=np.float64)
-        since = np.where(np.isnan(last), obs.time_s, obs.time_s - last)
-        fill = buffered / capacity
-        fills_per_h, _ = inflow(np, buffered, capacity, since, obs.slot_s)
-        share = np.minimum(1.0, fills_per_h * obs.slot_s / 3600.0 * INFLOW_SLOTS)
+        fill, share = _relay_values(obs)
         flat = grid.reshape(N_CHANNELS, -1)
-        np.add.at(flat[2], st.relay_cell, fill.astype(np.float32))
-        np.add.at(flat[3], st.relay_cell, share.astype(np.float32))
+        np.add.at(flat[2], st.relay_cell, fill)
+        np.add.at(flat[3], st.relay_cell, share)
         if st.pairs is None:
-            flat[4] = np.log1p(st.coverage @ fill.astype(np.float32))
+            flat[4] = np.log1p(st.coverage @ fill)
         else:
             cell, relay = st.pairs
-            summed = np.bincount(cell, weights=fill.astype(np.float32)[relay], minlength=st.m * st.m)
+            summed = np.bincount(cell, weights=fill[relay], minlength=st.m * st.m)
             flat[4] = np.log1p(summed.astype(np.float32))
     grid[5] = visits
     return grid
@@ -180,6 +215,38 @@ def _global(grid: np.ndarray, st: _Static, x: int, y: int) -> np.ndarray:
     pooled[_SUMMED] = np.log1p(pooled[_SUMMED])
     pooled[~_SUMMED] *= np.float32(st.mean_scale)
     return pooled
+
+
+def _entries(obs: Observation, st: _Static, history: VisitHistory) -> list[tuple[np.ndarray, np.ndarray]]:
+    """For channels 1-5 (not ``inside``), the flat cells and float32 values of their nonzero cells:
+    what ``_grid_channels`` writes, without the m x m grid."""
+    none = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float32))
+    out = [st.safe_cells, none, none, none]
+    if len(obs.relays):
+        fill, share = _relay_values(obs)
+        summed = np.bincount(st.pair_cell, weights=fill[st.pairs[1]], minlength=len(st.covered))
+        out[1:] = [(st.relay_cell, fill), (st.relay_cell, share), (st.covered, np.log1p(summed.astype(np.float32)))]
+    out.append(history.nonzero())
+    return out
+
+
+def _sparse_maps(obs: Observation, st: _Static, history: VisitHistory) -> tuple[np.ndarray, np.ndarray]:
+    """The local and the pooled global map of a large grid, from the channels' nonzero cells."""
+    m, h, (x, y) = st.m, LOCAL // 2, obs.position
+    local = np.zeros((N_CHANNELS, LOCAL, LOCAL), dtype=np.float32)
+    x0, x1, y0, y1 = max(0, x - h), min(m, x + h + 1), max(0, y - h), min(m, y + h + 1)
+    local[0, x0 - x + h : x1 - x + h, y0 - y + h : y1 - y + h] = 1.0
+    px, py = st.pool[:, m - 1 - x : 2 * m - 1 - x], st.pool[:, m - 1 - y : 2 * m - 1 - y]
+    pooled = np.empty((N_CHANNELS, GLOBAL, GLOBAL), dtype=np.float32)
+    pooled[0] = np.outer(px.sum(axis=1), py.sum(axis=1))
+    for c, (cells, values) in enumerate(_entries(obs, st, history), start=1):
+        cx, cy = np.divmod(cells, m)
+        near = (np.abs(cx - x) <= h) & (np.abs(cy - y) <= h)
+        np.add.at(local[c], (cx[near] - x + h, cy[near] - y + h), values[near])
+        pooled[c] = (px[:, cx] * values) @ py[:, cy].T
+    pooled[_SUMMED] = np.log1p(pooled[_SUMMED])
+    pooled[~_SUMMED] *= np.float32(st.mean_scale)
+    return local, pooled
 
 
 def _scalars(obs: Observation, lay: Layout, mask: np.ndarray) -> list[float]:
@@ -209,11 +276,16 @@ def encode_map(obs: Observation, history: VisitHistory) -> tuple[np.ndarray, np.
     lay = layout_of(obs)
     st = _static(lay)
     x, y = obs.position
-    grid = _grid_channels(obs, st, history.visit(obs))
+    visits = history.visit(obs)
+    if st.m >= SPARSE_FROM:
+        local, pooled = _sparse_maps(obs, st, history)
+    else:
+        grid = _grid_channels(obs, st, visits)
+        local, pooled = _local(grid, x, y), _global(grid, st, x, y)
     mask = move_mask(obs)
     out = np.empty(MAP_DIM, dtype=np.float32)
-    out[:LOCAL_SIZE] = _local(grid, x, y).ravel()
-    out[LOCAL_SIZE : LOCAL_SIZE + GLOBAL_SIZE] = _global(grid, st, x, y).ravel()
+    out[:LOCAL_SIZE] = local.ravel()
+    out[LOCAL_SIZE : LOCAL_SIZE + GLOBAL_SIZE] = pooled.ravel()
     out[LOCAL_SIZE + GLOBAL_SIZE :] = _scalars(obs, lay, mask)
     return out, mask
 
