@@ -28,7 +28,7 @@ def _limits_text(s) -> str:
             + "".join(f", {n} for {p}" for p, n in sorted(s.planner_max_batch.items()))
             + "".join(f"; relays plus safe spots per request at most {n} for {p}"
                       for p, n in sorted(s.planner_max_points.items()))
-            + f"; every number finite. Over a limit: 422.")
+            + "; every number finite. Over a limit: 422.")
 
 
 def document_limits(schema: dict, s, planners: list[str] | None = None) -> dict:
