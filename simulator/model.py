@@ -222,9 +222,9 @@ class Simulation(Observing):
         nx, ny = position[0] + dx, position[1] + dy
         refused = not (0 <= nx < self.grid and 0 <= ny < self.grid)
         self.slots += 1
-        parked = hover and position in self.safe
-        if parked:
-            # Parked on the pad, the charger powers the node: energy is used, the battery untouched.
+        if hover and position in self.safe:
+            # Parked on the pad, the charger powers the node: energy is used, the battery untouched
+            # (but for reception, which _collect takes from the battery).
             cost = self.park_j
         else:
             dest = position if refused or hover else (nx, ny)
@@ -246,7 +246,7 @@ class Simulation(Observing):
             self._refresh_active(now)
         if self.position in self._in_range_sets:
             near = self._mark_visits(now)
-            bits, served, rx_j = self._collect(now, near, parked) if near else (0, -1, 0.0)
+            bits, served, rx_j = self._collect(now, near) if near else (0, -1, 0.0)
         else:  # out of every relay's range (most slots): _mark_visits's empty case
             self._in_range_now = _EMPTY
             bits, served, rx_j = 0, -1, 0.0
@@ -274,9 +274,9 @@ class Simulation(Observing):
             tx, ty = (-1, -1) if self._target is None else self._target
             self.trace.append((now, x, y, action, refused, self.energy_j, bits, served, reward, tx, ty), self._buffered)
 
-    def _collect(self, now: float, near: frozenset[int], parked: bool) -> tuple[int, int, float]:
-        """Collect from the fullest relay in range; reception is paid by the battery, or by the
-        charger while parked (a pad in a relay's range)."""
+    def _collect(self, now: float, near: frozenset[int]) -> tuple[int, int, float]:
+        """Collect from the fullest relay in range; the battery pays the reception, also while
+        parked (the pad then tops it up: docs/model.md, "Parking")."""
         buffered = self.bank.buffered
         if len(near) == 1:
             (k,) = near
@@ -285,14 +285,13 @@ class Simulation(Observing):
         if buffered[k] == 0:
             return 0, -1, 0.0
         budget = self.budget_bits
-        if self.rx_j_per_bit > 0 and not parked:
+        if self.rx_j_per_bit > 0:
             budget = min(budget, int(self.energy_j / self.rx_j_per_bit))
         bits = self.bank.collect(k, budget, now)
         if bits == 0:
             return 0, -1, 0.0
         rx_j = bits * self.rx_j_per_bit
-        if not parked:
-            self.energy_j = max(0.0, self.energy_j - rx_j)
+        self.energy_j = max(0.0, self.energy_j - rx_j)
         self.energy_used_j += rx_j
         self.mobile_rx_j += rx_j
         self.relay_tx_j += tx_energy_j(self.scenario.radio, bits, self._relay_distance2_m2(k))

@@ -126,6 +126,26 @@ def test_wrong_shapes_are_rejected(saved_model, tmp_path):
         DQNPlanner(model=stem)
 
 
+@pytest.mark.parametrize("change, message", [
+    ({"config": None}, "config must be an object"),
+    ({"config": []}, "config must be an object"),
+    ({"obs_dim": "float"}, "obs_dim"),  # 129.0 == 129 passed the check, then the network raised TypeError
+    ({"n_actions": "float"}, "n_actions"),
+    ({"hidden": [-1, 128]}, "positive layer widths"),  # a negative width raised torch's RuntimeError
+])
+def test_malformed_model_metadata_is_a_checkpoint_error(saved_model, tmp_path, change, message):
+    stem = _copy_model(saved_model.out, tmp_path)
+    meta = json.loads(stem.with_suffix(".json").read_text())
+    for key, value in change.items():
+        if key == "hidden":
+            meta["config"]["hidden"] = value
+        else:
+            meta[key] = float(meta[key]) if value == "float" else value
+    stem.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ck.CheckpointError, match=message):
+        DQNPlanner(model=stem)
+
+
 def test_model_of_the_other_kind_is_rejected(saved_model):
     from planners.dqn.planner import DQNTargetPlanner
 

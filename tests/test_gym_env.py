@@ -104,6 +104,20 @@ def move_safe(env):
     return MOVE_ORDER[int(np.flatnonzero(mask)[0])]
 
 
+def test_a_seeded_reset_depends_on_its_seed_only_and_a_short_window_holds_a_slot():
+    def first_obs(env, **options):
+        return env.reset(seed=5, options=options or None)[0]
+
+    fresh = first_obs(CollectorSimEnv(window_s=3600.0))
+    used = CollectorSimEnv(window_s=3600.0)
+    used.reset(options={"world": 3})  # a named world cached: the next seeded reset used to replay it
+    assert np.array_equal(first_obs(used), fresh)
+    env = CollectorSimEnv(window_s=1.0, hover=False)  # shorter than any generated world's slot
+    for seed in range(20):
+        env.reset(seed=seed)  # raised "holds no decision slot" where a slot outlasted the window
+        assert env.sim.stop_s - env.sim.start_s >= env.sim.scenario.slot_s * (1 - 1e-9) and env.obs is not None
+
+
 def test_same_seed_same_episode():
     runs = []
     for _ in range(2):

@@ -195,17 +195,18 @@ def test_reward_follows_the_threshold_table(tiny):
     assert sim.total_reward == pytest.approx(sum(sim.trace.reward))
 
 
-def test_parked_on_a_pad_in_a_relays_range_the_charger_pays_reception_too(tiny, scripted):
+def test_parked_on_a_pad_in_a_relays_range_the_battery_pays_reception_and_the_pad_tops_it_up(tiny, scripted):
     from simulator.model import Simulation
 
     s = tiny(clusters=[{"relay": [1, 0], "nodes": 5, "radius_m": 50.0, "traffic": {"profile": "constant", "rate": 1.0}}],
              link={"range_cells": 1.0}, mobile={"rx_j_per_bit": 1e-4})
     sim = Simulation(s, scripted(["hover"])).run()
     m = episode_metrics(sim)
-    assert m["data_collected_bits"] > 0 and m["mobile_rx_energy_j"] > 0
-    assert sim.energy_j == s.mobile.battery_j and m["recharges"] == 0 and m["recharge_time_s"] == 0
-    assert "recharge" not in set(sim.trace.action) and m["slots"] == 60  # every slot on the 10 s grid
-    assert m["energy_used_j"] == pytest.approx(60 * s.mobile.platform.park_w * s.slot_s + m["mobile_rx_energy_j"])
+    rx = m["mobile_rx_energy_j"]
+    assert m["data_collected_bits"] > 0 and rx > 0 and sim.energy_j == s.mobile.battery_j
+    assert m["recharge_time_s"] == pytest.approx(rx / s.mobile.recharge_power_w, abs=1e-3)  # (metrics: 3 decimals)
+    assert "recharge" in set(sim.trace.action) and m["recharges"] == 1  # one charging session while parked
+    assert m["energy_used_j"] == pytest.approx(m["slots"] * s.mobile.platform.park_w * s.slot_s + rx)
 
 
 def test_a_recharge_row_shows_the_buffers_at_its_own_time(clock, tiny, scripted):

@@ -24,6 +24,12 @@ from tests.support import invoke
     (["-p", "dqn", "--deviate-margin", "0.3"], "--deviate-margin"),  # moves-v1 does not carry lookahead's move
     (["-p", "dqn-target", "--macro-switch", "1.5"], "--macro-switch"),
     (["-p", "dqn", "--macro-switch", "0.5"], "--macro-switch"),
+    (["--batch", "128", "--memory", "100"], "no update would run"),  # it trained nothing and exited 0
+    (["--learning-starts", "1200", "--memory", "1000"], "no update would run"),
+    (["--seed", str(2**64)], "--seed"),  # torch.manual_seed overflowed
+    (["--memory", str(10**20)], "GiB"),  # an int64 product overflowed before the budget check
+    (["--energy-price", "inf"], "--energy-price"),
+    (["--lr", "1e30"], "--lr"),
 ])
 def test_bad_training_options_are_refused(tmp_path, args, message):
     result = invoke("train", "--steps", "10", "--out", tmp_path / "run", *args)

@@ -118,8 +118,27 @@ def check_meta(meta: dict, source: Path) -> None:
             f"{spec['version']!r}; retrain the model"
         )
     for key in ("obs_dim", "n_actions"):
-        if meta.get(key) != spec[key]:
-            raise CheckpointError(f"{source}: {key} {meta.get(key)!r}, this code expects {spec[key]}")
+        check_count(meta, key, spec[key], source)
+    if not isinstance(meta.get("config", {}), dict):
+        raise CheckpointError(f"{source}: config must be an object, got {type(meta.get('config')).__name__}")
+
+
+def check_count(meta: dict, key: str, want: int, source: Path) -> None:
+    """``meta[key]`` is the integer ``want`` (129.0 is not: the network's layers need an int)."""
+    if type(meta.get(key)) is not int or meta[key] != want:
+        raise CheckpointError(f"{source}: {key} {meta.get(key)!r}, this code expects {want}")
+
+
+def network_shape(meta: dict, source: Path, default_hidden: tuple[int, ...]) -> tuple[tuple[int, ...], bool]:
+    """(hidden widths, dueling) from a checked model's config."""
+    cfg = meta.get("config", {})
+    try:
+        hidden = tuple(int(h) for h in cfg.get("hidden", default_hidden))
+    except (TypeError, ValueError):
+        hidden = ()
+    if not hidden or min(hidden) <= 0:
+        raise CheckpointError(f"{source}: config.hidden must be a list of positive layer widths")
+    return hidden, bool(cfg.get("dueling", False))
 
 
 def load_state_dict(module: torch.nn.Module, tensors: dict[str, torch.Tensor], source: Path) -> None:

@@ -176,11 +176,13 @@ class CollectorSimEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if seed is not None and self._world_key is None:  # a seeded reset draws a fresh world from that seed
-            self._world = None
         options = dict(options or {})
+        if seed is not None and "world" not in options:  # a seeded reset draws a fresh world from that seed
+            self._world, self._world_key = None, None
         s, plan = self._pick_world(options)
         window = options.get("window_s", self.window_s)
+        if window:  # at least one slot: a slow robot's slot may outlast a short window
+            window = max(float(window), s.slot_s)
         start, stop = 0.0, None
         if "start_s" in options:
             start = float(options["start_s"])

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from planners.base import Planner
-from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
+from planners.dqn.checkpoint import CheckpointError, load_state_dict, network_shape, read_model
 from planners.dqn.map_encoding import VisitHistory, encode_map
 from planners.dqn.map_network import MapQNetwork
 from planners.navigation import decision
@@ -32,12 +32,8 @@ def load_map_network(path: str | Path) -> tuple[MapQNetwork, dict]:
     meta, tensors, stem = read_model(path)
     if meta["kind"] != KIND:
         raise CheckpointError(f"{stem}.json: a {meta['kind']!r} model, dqn-map needs a {KIND!r} model")
-    cfg = meta.get("config", {})
-    try:
-        hidden = tuple(int(h) for h in cfg.get("hidden", (128,)))
-    except (TypeError, ValueError):
-        raise CheckpointError(f"{stem}.json: config.hidden must be a list of layer widths") from None
-    net = MapQNetwork(meta["n_actions"], hidden, bool(cfg.get("dueling", False)))
+    hidden, dueling = network_shape(meta, stem.with_suffix(".json"), (128,))
+    net = MapQNetwork(meta["n_actions"], hidden, dueling)
     load_state_dict(net, tensors, stem.with_suffix(".safetensors"))
     net.eval()
     return net, meta

@@ -14,7 +14,7 @@ import torch
 
 from planners.base import Planner, SeededPlanner
 from planners.navigation import decision
-from planners.dqn.checkpoint import CheckpointError, load_state_dict, read_model
+from planners.dqn.checkpoint import CheckpointError, load_state_dict, network_shape, read_model
 from planners.dqn.config import check_deviate_margin, check_macro_switch
 from planners.dqn.encodings import move_encoding, target_encoding
 from planners.dqn.macro_planner import MacroPlanner
@@ -34,12 +34,8 @@ def load_network(path: str | Path, kind: str) -> tuple[QNetwork, dict]:
     meta, tensors, stem = read_model(path)
     if meta["kind"] != kind:
         raise CheckpointError(f"{stem}.json: a {meta['kind']!r} model, this planner needs a {kind!r} model")
-    cfg = meta.get("config", {})
-    try:
-        hidden = tuple(int(h) for h in cfg.get("hidden", (256, 256)))
-    except (TypeError, ValueError):
-        raise CheckpointError(f"{stem}.json: config.hidden must be a list of layer widths") from None
-    net = QNetwork(meta["obs_dim"], meta["n_actions"], hidden, bool(cfg.get("dueling", False)))
+    hidden, dueling = network_shape(meta, stem.with_suffix(".json"), (256, 256))
+    net = QNetwork(meta["obs_dim"], meta["n_actions"], hidden, dueling)
     load_state_dict(net, tensors, stem.with_suffix(".safetensors"))
     net.eval()
     return net, meta

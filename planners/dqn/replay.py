@@ -35,7 +35,7 @@ def replay_bytes(capacity: int, obs_dim: int, n_actions: int) -> int:
     """Bytes of ``ReplayMemory``'s arrays per transition: two float32 observations, the next mask
     (bool) and the cached target Q (float32) per action, the action, the two expert labels and the
     target key (int64), the return and the discount (float32)."""
-    return capacity * (8 * obs_dim + 5 * n_actions + 40)
+    return int(capacity) * (8 * int(obs_dim) + 5 * int(n_actions) + 40)  # Python ints: no int64 overflow
 
 
 class ReplayMemory:

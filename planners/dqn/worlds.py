@@ -9,7 +9,7 @@ A world draws every axis a user's scenario may vary (docs/dqn.md, "Training worl
   and more each);
 - grid 8-60 cells a side, K = 2-60 relays (at most one cell in eight), 1-5 safe spots;
 - traffic: constant, diurnal with random phase, bursty or piecewise, with a mean load that fills
-  a buffer in 0.5-30 h (packets sized for about one per node every 100 s); migration, and sometimes a cluster that appears later;
+  a buffer in 0.5-30 h (piecewise: about 1.19 times that load on average, see ``_traffic``) (packets sized for about one per node every 100 s); migration, and sometimes a cluster that appears later;
 - battery 50-600 cruising moves, a full recharge in 20-300 slots.
 A world is a validated Scenario, so the model sees nothing the simulator would not accept.
 
@@ -46,7 +46,10 @@ def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
 
 
 def _traffic(rng: np.random.Generator, mean_rate: float) -> dict:
-    """A rate profile with mean ``mean_rate`` packets/s per node."""
+    """A rate profile of about ``mean_rate`` packets/s per node: exactly for constant, diurnal and
+    bursty; a piecewise table's later points are uniform in 0-2.5 x ``mean_rate``, so its mean is
+    about 1.19 x on average (0.14-2.4 x per world; a review measured it, and the generator is kept
+    as the shipped models and the validation and test families were drawn from it)."""
     kind = rng.choice(["constant", "diurnal", "diurnal", "bursty", "piecewise"])
     if kind == "constant":
         return {"profile": "constant", "rate": mean_rate}

@@ -20,7 +20,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from planners.dqn.checkpoint import CheckpointError, load_state_dict, model_files, read_json, read_tensors, save_tensors
+from planners.dqn.checkpoint import (
+    CheckpointError, check_count, load_state_dict, model_files, read_json, read_tensors, save_tensors,
+)
 from planners.dqn.encoding import N_TARGET_ACTIONS, TARGETS_VERSION
 from planners.dqn.encodings import TARGET_ENCODINGS
 from simulator import atomic
@@ -84,8 +86,7 @@ def _meta(info: Path) -> dict:
         raise CheckpointError(f"{info}: encoding_version {meta.get('encoding_version')!r} is not one this code "
                               f"knows ({', '.join(sorted(TARGET_ENCODINGS))}); retrain the model")
     for key, want in (("obs_dim", encoding.dim), ("n_actions", N_TARGET_ACTIONS)):
-        if meta.get(key) != want:
-            raise CheckpointError(f"{info}: {key} {meta.get(key)!r}, this code expects {want}")
+        check_count(meta, key, want, info)
     if meta.get("activation") not in ACTIVATIONS:
         raise CheckpointError(f"{info}: activation {meta.get('activation')!r} is not one of {sorted(ACTIVATIONS)}")
     try:

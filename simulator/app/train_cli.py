@@ -24,6 +24,7 @@ PLANNER_OF = {kind: name for name, kind in KIND_OF.items()}
 MAX_LAYERS, MAX_WIDTH = 8, 4096  # a network of at most 8 x 4096^2 weights (0.5 GB)
 MAX_EVAL_SEEDS = 1000
 MAX_ENVS, MAX_BATCH = 64, 65_536
+MAX_PRICE, MAX_LR = 1000.0, 10.0  # finite: an infinite price or step made the loss inf and the run useless
 
 
 def _hidden(text: str) -> tuple[int, ...]:
@@ -63,7 +64,7 @@ def train(
     scenarios: List[Path] = typer.Argument(None, help="scenario files: evaluation worlds (and training worlds without --random-worlds)"),
     steps: Optional[int] = typer.Option(None, "--steps", "-n", min=1, show_default=f"{_RUN.steps}; with --resume: the run's own",
                                         help="env steps in total (over all envs)"),
-    seed: int = typer.Option(_RUN.seed, "--seed", "-s", min=0, help="seed of the whole run"),
+    seed: int = typer.Option(_RUN.seed, "--seed", "-s", min=0, max=MAX_SEED, help="seed of the whole run"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="run folder"),
     resume: Optional[Path] = typer.Option(None, "--resume", help="continue the run in this folder from its last checkpoint"),
     planner: str = typer.Option(PLANNER_OF[_RUN.kind], "--planner", "-p", help="dqn (four moves), dqn-map (four moves, map observation) or dqn-target"),
@@ -74,8 +75,8 @@ def train(
     price_share: float = typer.Option(_RUN.price_share, "--price-share", min=0.0, max=10.0, help="relative reward: energy priced at this share of lookahead's foreseen bits/J"),
     encoding: str = typer.Option(_RUN.encoding, "--encoding", help="dqn-target: targets-v2, plans-v1 or plans-v2 (default: targets-v2); dqn: moves-v1 or moves-plans-v1 (default: moves-v1)"),
     hover: str = typer.Option(HOVER_NAMES[_RUN.hover], "--hover", help="random worlds: hover always, never or random (drawn per world)"),
-    energy_price: float = typer.Option(_RUN.energy_price, "--energy-price", min=0.0, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
-    drop_penalty: float = typer.Option(_RUN.drop_penalty, "--drop-penalty", min=0.0, help="efficiency reward: penalty per buffer-full of dropped data"),
+    energy_price: float = typer.Option(_RUN.energy_price, "--energy-price", min=0.0, max=MAX_PRICE, help="efficiency reward: price of one move-slot of energy, in buffer-fulls"),
+    drop_penalty: float = typer.Option(_RUN.drop_penalty, "--drop-penalty", min=0.0, max=MAX_PRICE, help="efficiency reward: penalty per buffer-full of dropped data"),
     envs: int = typer.Option(_CFG.envs, "--envs", min=1, max=MAX_ENVS, help="envs stepped together"),
     hidden: str = typer.Option(_widths(_CFG.hidden), "--hidden", help="hidden layer widths"),
     dueling: bool = typer.Option(_CFG.dueling, "--dueling/--no-dueling"),
@@ -85,7 +86,7 @@ def train(
     memory: int = typer.Option(_CFG.memory, "--memory", min=1, help="replay memory H (its arrays at most 8 GiB)"),
     target_every: int = typer.Option(_CFG.target_every, "--target-every", min=1, help="U: copy theta to theta' every U updates"),
     train_every: int = typer.Option(_CFG.train_every, "--train-every", min=1, help="env steps per gradient update"),
-    lr: float = typer.Option(_CFG.lr, "--lr", min=0.0),
+    lr: float = typer.Option(_CFG.lr, "--lr", min=0.0, max=MAX_LR),
     gamma: float = typer.Option(_CFG.gamma, "--gamma", min=0.0, max=1.0, help="per-step discount (four-move DQN)"),
     slot_gamma: float = typer.Option(_RUN.slot_gamma, "--slot-gamma", min=0.0, max=1.0, help="per-slot discount (target DQN)"),
     eps_start: float = typer.Option(_CFG.eps_start, "--eps-start", min=0.0, max=1.0, help="epsilon at the start"),
@@ -172,6 +173,9 @@ def train(
                             learning_starts=learning_starts, n_step=n_step, eps_start=eps_start, eps_decay=eps_decay,
                             eps_expt=eps_expt, expert_margin=expert_margin, margin=margin, envs=envs,
                             bootstrap=bootstrap, behaviour=behaviour, deviate_margin=deviate_margin)
+            if memory < max(batch, learning_starts):
+                fail(f"--memory: {memory} transitions never reach --batch {batch} or --learning-starts "
+                     f"{learning_starts}, so no update would run; give at least {max(batch, learning_starts)}")
             uses = ("--expert-margin" if expert_margin > 0 else "--bootstrap expert" if bootstrap == "expert"
                     else "--behaviour expert" if behaviour == "expert" else "--deviate-margin" if deviate_margin is not None else None)
             if uses and kind == "map-moves":
