@@ -169,6 +169,20 @@ def test_bad_checkpoint_folder_on_resume(saved_model, tmp_path):
         Trainer.resume(broken)
 
 
+@pytest.mark.parametrize("section, key, value", [("config", "hidden", [-3]), ("run", "window_s", -5.0)])
+def test_a_hand_broken_checkpoint_setting_is_a_checkpoint_error_on_resume(saved_model, tmp_path, section, key, value):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(saved_model.out, run)
+    meta_file = ck.latest_checkpoint(run) / "checkpoint.json"
+    meta = json.loads(meta_file.read_text())
+    meta[section][key] = value
+    meta_file.write_text(json.dumps(meta))
+    with pytest.raises(ck.CheckpointError, match="bad run settings"):  # a traceback from torch or the env
+        Trainer.resume(run)
+
+
 def test_cli_reports_bad_model_and_bad_resume_without_traceback(saved_model, tmp_path):
     stem = _copy_model(saved_model.out, tmp_path)
     stem.with_suffix(".json").write_text("{not json")

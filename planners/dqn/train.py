@@ -302,7 +302,10 @@ class Trainer:
             raise ck.CheckpointError(f"{folder / 'checkpoint.json'}: bad run settings ({e})") from None
         if steps is not None:
             spec.steps = steps
-        t = cls(spec, cfg, out, meta.get("command", []), on_progress)
+        try:  # settings a hand edit broke (a negative window or width) fail here, not later
+            t = cls(spec, cfg, out, meta.get("command", []), on_progress)
+        except (TypeError, ValueError, RuntimeError) as e:
+            raise ck.CheckpointError(f"{folder / 'checkpoint.json'}: bad run settings ({e})") from None
         ck.restore_run(t, folder, meta)
         t._write_log(plot=False)
         return t
