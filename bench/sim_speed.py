@@ -11,7 +11,8 @@ last line, one JSON object:
   slot_cost_per_repeat      each repeat's cost: its bare rate over its slot rate, timed back to back
   slot_cost_ci95            95% interval of the geometric mean (a t interval on the logarithms)
   slot_cost_best_of_each    the best bare rate over the best slot rate (the figure before 2026-12-23)
-  large_day_wall_s          wall seconds for large.yaml's simulated day, set-up included (floor: <= 10)
+  large_day_wall_s          wall seconds for large.yaml's simulated day, set-up included, the slower of
+                            greedy's and tsp's (floor: <= 10)
 
 The slot and bare rates are timed in process CPU time (``time.process_time``), so that other
 work on a shared machine, which stretches both unevenly in wall time, does not move their

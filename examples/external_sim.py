@@ -8,7 +8,7 @@ live in ns-3, OMNeT++, a game engine or a robot. Start the service, then run thi
 
 The world is deliberately simple (constant-rate relays, one-slot moves, a fixed energy per move,
 instant recharge on a safe spot) - it stands for *your* simulator. Each slot it builds the
-observation (the service's ``Observation`` schema, see /docs), POSTs it to ``/v1/next-move``,
+observation (the service's ``Observation`` schema, see /openapi.json), POSTs it to ``/v1/next-move``,
 applies the move, and at the end prints what it collected. With ``--batch N`` it runs N
 independent copies of the world and asks for all their moves in one ``/v1/next-moves`` request.
 """

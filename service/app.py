@@ -226,8 +226,9 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
                        on_reject=service.metrics.reject, metrics=service.metrics,
                        fair_share=settings.fair_share)
     if settings.cors_origins:
-        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
-                           allow_headers=["Content-Type", "X-API-Key", "Authorization"])
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST", "DELETE"],
+                           allow_headers=["Content-Type", "X-API-Key", "Authorization", "X-Session-Secret"],
+                           expose_headers=["Retry-After"])  # sessions: the secret header and DELETE
     return app
 
 

@@ -25,7 +25,7 @@ def serve(
     planners: Optional[str] = typer.Option(None, "--planners", help="comma-separated planners to serve (default: all)"),
     log_level: str = typer.Option("info", "--log-level"),
 ) -> None:
-    """Serve the planners over HTTP (docs at /docs)."""
+    """Serve the planners over HTTP (schema at /openapi.json; /docs with COLLECTOR_SIM_DOCS=true)."""
     import json
 
     from service.server import run

@@ -21,10 +21,11 @@ only uvicorn's own limits: expose the service through ``python -m service`` or a
 from __future__ import annotations
 
 import asyncio
+import sys
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
-from service.settings import get_settings
+from service.settings import BadSetting, get_settings
 
 PROTOCOL = "service.server:GuardedHttpProtocol"
 
@@ -97,7 +98,10 @@ def run(app: str = "service.app:app", host: str = "127.0.0.1", port: int = 8000,
         log_level: str = "info", access_log: bool = True, app_dir: str | None = None) -> None:
     import uvicorn
 
-    s = get_settings()
+    try:
+        s = get_settings()
+    except BadSetting as e:  # the one line the app itself prints under plain uvicorn
+        sys.exit(f"collector-sim service: bad setting: {e}")
     uvicorn.run(app, host=host, port=port, workers=workers, log_level=log_level, access_log=access_log,
                 app_dir=app_dir, http=PROTOCOL, timeout_keep_alive=s.keep_alive_s,
                 limit_concurrency=s.max_connections + 1)  # our cap closes the connection over it

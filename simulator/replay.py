@@ -106,12 +106,29 @@ def read_metrics(path: Path) -> dict:
     return metrics
 
 
+def _same_drawing(scenario: Scenario, recorded: Path) -> None:
+    """A scenario given for a run folder that has its own scenario.json must draw the same world:
+    the relays' cells and traffic are checked against metrics.json, but not the grid, the safe
+    spots or the start."""
+    try:
+        run = json.loads(recorded.read_text(encoding="utf-8"))
+        theirs = (run["grid"]["size"], float(run["grid"]["cell_m"]), run["safe_spots"], run["mobile"]["start"])
+    except (OSError, ValueError, TypeError, KeyError):
+        return  # a damaged scenario.json: the scenario given replaces it
+    ours = (scenario.grid.size, float(scenario.grid.cell_m), [list(c) for c in scenario.safe_spots], list(scenario.mobile.start))
+    for field, a, b in zip(("grid.size", "grid.cell_m", "safe_spots", "mobile.start"), ours, theirs):
+        if a != b:
+            raise ReplayError(f"--scenario: {field} is {a}, the run's scenario.json says {b}: not the run's scenario")
+
+
 def run_scenario(run_dir: Path, metrics: dict, scenario: Scenario | None = None,
                  limits: Limits = DEFAULT_LIMITS) -> Scenario:
     """The run's scenario: ``scenario`` if given, else ``run_dir/scenario.json`` within the work
     budget ``limits`` (the folder may not be the one a run wrote); with the run's seed."""
+    path = run_dir / "scenario.json"
+    if scenario is not None and path.is_file():
+        _same_drawing(scenario, path)
     if scenario is None:
-        path = run_dir / "scenario.json"
         if not path.is_file():
             raise ReplayError(f"{run_dir}: no scenario.json in the run folder; give the scenario file (--scenario FILE)")
         try:

@@ -103,6 +103,16 @@ def test_a_single_pair_and_failed_episodes_are_reported_not_raised():
     assert not v.passed and v.failed_episodes == 1 and v.line().endswith("1 failed episodes")
 
 
+def test_a_candidate_without_a_finished_episode_has_no_collection_gap():
+    doc, recs = sweep({**STATIC, "m": [(10.0, 0.99, False)] * 4})
+    recs = [dict(r, status="failed", metrics=None) if r["planner"] == "m" else r for r in recs]
+    from simulator.app.compare.stats import summarize
+
+    doc["summary"] = summarize(recs, ["s"], ["greedy", "tsp", "m"], metrics=("bits_per_joule", "collection_ratio", "depleted"))
+    (v,) = verdicts(doc, recs, ["m"], ["greedy", "tsp"])
+    assert not v.passed and v.collection_gap_points is None and "collection n/a" in v.line()  # it said 98.75 below
+
+
 def test_pooled_refuses_a_planner_missing_from_the_sweep():
     from simulator.app.floor import pooled_verdicts
 
@@ -135,3 +145,10 @@ def test_floor_after_a_resume_with_fewer_seeds_equals_a_fresh_sweep(tmp_path):
         verdict[name] = json.loads((tmp_path / f"{name}.json").read_text())
     assert len(list((tmp_path / "resumed" / "episodes").glob("*__4.json"))) == 2  # the stale seed is still there
     assert verdict["resumed"] == verdict["fresh"]
+    unwritable = invoke("floor", tmp_path / "fresh", "--candidates", "random", "--static", "greedy",
+                        "--json", scenario / "v.json")  # under a file: a traceback and exit 1 before
+    assert unwritable.exit_code == 2 and "--json" in unwritable.output
+    episode = next((tmp_path / "fresh" / "episodes").glob("*__random__1.json"))
+    episode.write_text("garbage")
+    corrupt = invoke("floor", tmp_path / "fresh", "--candidates", "random", "--static", "greedy")
+    assert corrupt.exit_code == 2 and episode.name in corrupt.output

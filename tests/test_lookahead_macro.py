@@ -53,7 +53,7 @@ def test_each_new_macro_heads_for_lookaheads_first_stop_or_parks():
         (decision,) = LookaheadMacroPlanner().decide_batch([obs])
         stop, now, _ = look.plan(obs)
         if stop is None or not now:
-            assert decision.target_kind == "safe_spot"
+            assert decision.target_kind == "safe_spot" and decision.target in obs.safe_spots  # (it had no cell)
             parks += 1
         else:
             assert decision.target == [obs.relays.x[stop], obs.relays.y[stop]]

@@ -154,6 +154,9 @@ def test_bad_run_folders_get_a_clear_error(day, tmp_path):
     other = scenario.model_copy(update={"name": "other"})
     with pytest.raises(ReplayError, match="not 'other'"):
         write_replay(run_dir, other)
+    wider = scenario.model_copy(update={"grid": scenario.grid.model_copy(update={"size": scenario.grid.size + 1})})
+    with pytest.raises(ReplayError, match="grid.size .* not the run's scenario"):  # a page on the wrong grid, before
+        write_replay(run_dir, wider)
 
 
 def chromium(tmp_path: Path, url: str, *extra: str, timeout: float = 120) -> tuple[str, float]:

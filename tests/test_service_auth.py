@@ -83,6 +83,12 @@ def test_cors_answers_the_configured_origin_only(svc):
     other = httpx.options(svc.url + "/v1/next-move", headers={
         "Origin": "https://evil.example.com", "Access-Control-Request-Method": "POST"})
     assert other.headers.get("access-control-allow-origin") != "https://evil.example.com"
+    for path, method, headers in (("/v1/sessions/abc/next-move", "POST", "x-session-secret,content-type"),
+                                  ("/v1/sessions/abc", "DELETE", "x-session-secret")):  # sessions from a browser
+        pre = httpx.options(svc.url + path, headers={"Origin": "https://sim.example.org",
+                                                     "Access-Control-Request-Method": method,
+                                                     "Access-Control-Request-Headers": headers})
+        assert pre.status_code == 200, (path, pre.text)
 
 
 def test_remote_planner_sends_the_key_from_the_environment(svc, request_body, monkeypatch):

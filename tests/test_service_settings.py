@@ -20,10 +20,12 @@ from service.testing import ROOT, free_port
     ("COLLECTOR_SIM_API_KEY", "", "COLLECTOR_SIM_API_KEY: Value error, is empty"),  # not: no authentication
     ("COLLECTOR_SIM_API_KEY", "   ", "COLLECTOR_SIM_API_KEY"),
 ])
-def test_a_bad_setting_stops_uvicorn_with_one_clear_line(var, value, needle):
+@pytest.mark.parametrize("command", [["-m", "uvicorn", "service.app:app", "--host", "127.0.0.1"],
+                                     ["-m", "service", "--host", "127.0.0.1"]])  # the README's: it printed a traceback
+def test_a_bad_setting_stops_the_service_with_one_clear_line(var, value, needle, command):
     env = {**os.environ, var: value, "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, "-m", "uvicorn", "service.app:app", "--host", "127.0.0.1",
-                        "--port", str(free_port())], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    r = subprocess.run([sys.executable, *command, "--port", str(free_port())], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=60)
     assert r.returncode != 0
     assert "bad setting" in r.stderr and needle in r.stderr
     assert "Traceback" not in r.stderr

@@ -16,6 +16,7 @@ from typing import Sequence
 from planners.base import Planner
 from planners.dqn.encodings import Encoding
 from planners.dqn.macro import Macro, macro_for
+from planners.navigation import nearest_safe_steps
 from simulator.observation import Decision, Observation
 
 
@@ -73,4 +74,5 @@ class MacroPlanner(Planner):
         if m.kind == "relay" and not m.homing and m.relay_id in obs.relays.id:
             i = obs.relays.id.index(m.relay_id)
             return Decision(move=mv, target=[obs.relays.x[i], obs.relays.y[i]], target_kind="relay")
-        return Decision(move=mv, target_kind="safe_spot")
+        _, pad = nearest_safe_steps(obs.position[0], obs.position[1], obs)  # the pad a park or trip home heads for
+        return Decision(move=mv, target=list(pad), target_kind="safe_spot")

@@ -38,7 +38,7 @@ class Verdict:
     best_static: str
     bits_diff: float | None
     bits_ci_low: float | None
-    collection_gap_points: float
+    collection_gap_points: float | None  # None: the candidate (or the static planner) collected in no episode
     depletions: int
     failed_episodes: int  # the candidate's episodes that raised instead of finishing
     passed: bool
@@ -52,8 +52,9 @@ class Verdict:
 
         diff = "n/a" if self.bits_diff is None else f"{shown(self.bits_diff)} bits/J (CI low {shown(self.bits_ci_low)})"
         failed = f", {self.failed_episodes} failed episodes" if self.failed_episodes else ""
+        gap = "n/a" if self.collection_gap_points is None else f"{self.collection_gap_points:+.2f} points below"
         return (f"{'PASS' if self.passed else 'fail'} {self.candidate} on {self.scenario}: vs {self.best_static} "
-                f"{diff}, collection {self.collection_gap_points:+.2f} points below, {self.depletions} depletions"
+                f"{diff}, collection {gap}, {self.depletions} depletions"
                 f"{failed}")
 
 
@@ -65,7 +66,12 @@ def load_sweep(out: Path) -> tuple[dict, list[dict]]:
         raise ValueError(f"{out}: not a finished compare sweep (summary.json: {e})") from None
     from simulator.app.compare.store import EpisodeStore
 
-    records = [json.loads(p.read_text(encoding="utf-8")) for p in sorted(EpisodeStore(out).finished())]
+    records = []
+    for p in sorted(EpisodeStore(out).finished()):
+        try:
+            records.append(json.loads(p.read_text(encoding="utf-8")))
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{p}: not an episode record ({e}); `collector-sim compare ... --resume` runs it again") from None
     return document, planned_records(document, records, out)
 
 
@@ -89,9 +95,9 @@ def planned_records(document: dict, records: list[dict], out: Path) -> list[dict
     return [kept[k] for k in plan]
 
 
-def _passes(diff: dict, gap: float, gap_points: float, depletions: int, n_failed: int) -> bool:
+def _passes(diff: dict, gap: float | None, gap_points: float, depletions: int, n_failed: int) -> bool:
     """The floor: paired CI of bits/J above zero, collection within the gap, no depletion or failure."""
-    return (diff["ci_low"] is not None and diff["ci_low"] > 0 and gap <= gap_points
+    return (diff["ci_low"] is not None and diff["ci_low"] > 0 and gap is not None and gap <= gap_points
             and depletions == 0 and n_failed == 0)
 
 
@@ -111,12 +117,12 @@ def verdicts(document: dict, records: list[dict], candidates: list[str], static:
         by_planner = {p: [r for r in records if r["scenario"] == sc and r["planner"] == p] for p in present}
         scored = [(p, _mean(rows[(sc, p)], "bits_per_joule")) for p in static]
         best, _ = max(((p, b) for p, b in scored if b is not None), key=lambda pb: pb[1], default=(static[0], None))
-        best_collection = _mean(rows[(sc, best)], "collection_ratio") or 0.0
+        best_collection = _mean(rows[(sc, best)], "collection_ratio")
         for cand in candidates:
             diff = paired_difference(ok_values(by_planner[cand], "bits_per_joule"),
                                      ok_values(by_planner[best], "bits_per_joule"), DIRECTION["bits_per_joule"])
             collection = _mean(rows[(sc, cand)], "collection_ratio")
-            gap = 100.0 * (best_collection - (collection or 0.0))
+            gap = None if collection is None or best_collection is None else 100.0 * (best_collection - collection)
             depleted = ok_values(by_planner[cand], "depleted")
             n_failed = rows[(sc, cand)]["n_failed"]
             depletions = int(sum(depleted.values()))
@@ -167,7 +173,7 @@ def pooled_verdicts(document: dict, records: list[dict], candidates: list[str], 
         diff = paired_difference(*_relative(bits[cand], bits[best]), DIRECTION["bits_per_joule"])
         collection = values(cand, "collection_ratio")
         common = [k for k in collection if k in best_collection]
-        gap = 100.0 * sum(best_collection[k] - collection[k] for k in common) / max(len(common), 1)
+        gap = 100.0 * sum(best_collection[k] - collection[k] for k in common) / len(common) if common else None
         depletions = int(sum(values(cand, "depleted").values()))
         n_failed = sum(1 for r in records if r["planner"] == cand and r["status"] != "ok")
         passed = _passes(diff, gap, gap_points, depletions, n_failed)
@@ -202,7 +208,10 @@ def floor(
     for v in result:
         console.print(v.line(), highlight=False, soft_wrap=True)
     if json_out is not None:
-        atomic.write_text(json_out, json.dumps([v.__dict__ for v in result], indent=1, allow_nan=False) + "\n")
+        try:
+            atomic.write_text(json_out, json.dumps([v.__dict__ for v in result], indent=1, allow_nan=False) + "\n")
+        except OSError as e:  # exit 2, not floor's 1 (a candidate below the floor)
+            fail(f"--json {json_out}: cannot write it ({e.strerror or e})")
     if not all(v.passed for v in result):
         raise typer.Exit(1)
 
