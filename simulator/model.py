@@ -259,6 +259,7 @@ class Simulation(Observing):
 
     def _deplete(self, now: float, action: str, hover: bool, refused: bool) -> None:
         """The battery runs out during this slot, away from a safe spot."""
+        self.bank.sync(now)  # so that the slot's trace row shows the buffers at its time
         used = self.energy_j
         self.energy_used_j += used
         self.energy_j = 0.0

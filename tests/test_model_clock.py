@@ -114,6 +114,7 @@ def test_depletion_ends_the_episode_with_r_finish(tiny, scripted):
     assert m["depleted"] is True
     assert m["end_time_s"] == pytest.approx(sim.slots * 10.0)
     assert m["energy_used_j"] == pytest.approx(5000.0)
+    assert int(sim.trace.buffered[-1].sum()) == m["data_buffered_bits"] > 0  # the depletion row's buffers are its own
 
 
 def test_reaching_zero_on_a_safe_spot_is_not_a_failure(tiny, scripted):
