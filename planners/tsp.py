@@ -22,7 +22,7 @@ import numpy as np
 from planners.base import Planner
 from planners.greedy import dwell_or_none, go_recharge
 from planners.navigation import VECTOR_MIN_RELAYS, affordable, head_for_relay, layout, trip_slots
-from planners.tsp_growth import GROW_FROM, GrownTours
+from planners.tsp_growth import GROW_FROM, GrownTours, canonical_tour
 from simulator.observation import Decision, Observation
 
 EXACT_MAX = 20  # fast-tsp solves up to this many relays exactly
@@ -182,17 +182,6 @@ def solve_tour(cells: list[tuple[int, int]], duration_s: float = SOLVE_SECONDS) 
     return canonical_tour(_solve(cells, duration_s))
 
 
-def canonical_tour(tour: list[int]) -> list[int]:
-    """The same closed tour, started at index 0 and turned so that its second index is the lower."""
-    if not tour:
-        return tour
-    start = tour.index(0)
-    tour = tour[start:] + tour[:start]
-    if len(tour) > 2 and tour[1] > tour[-1]:
-        tour = [tour[0]] + tour[1:][::-1]
-    return tour
-
-
 def _solve(cells: list[tuple[int, int]], duration_s: float = SOLVE_SECONDS) -> list[int]:
     n = len(cells)
     if n <= 3:
@@ -236,7 +225,7 @@ class TSPPlanner(Planner):
         entry = self._tours.get(key)
         if entry is None:
             if len(rel.id) > GROW_FROM:
-                tour = canonical_tour(self._grown.tour(rel.id, rel.x, rel.y))
+                tour = self._grown.tour(rel.id, rel.x, rel.y)
             else:
                 tour = solve_tour(list(zip(rel.x, rel.y)))
             table = {rel.id[i]: pos for pos, i in enumerate(tour)}

@@ -54,6 +54,17 @@ def grow(tour: np.ndarray, xs: np.ndarray, ys: np.ndarray, new: int) -> np.ndarr
     return tour
 
 
+def canonical_tour(tour: list[int]) -> list[int]:
+    """The same closed tour, started at index 0 and turned so that its second index is the lower."""
+    if not tour:
+        return tour
+    start = tour.index(0)
+    tour = tour[start:] + tour[:start]
+    if len(tour) > 2 and tour[1] > tour[-1]:
+        tour = [tour[0]] + tour[1:][::-1]
+    return tour
+
+
 class GrownTours:
     """Grown tours of relay sets above ``GROW_FROM`` relays, with the tours of their prefixes kept."""
 
@@ -64,7 +75,8 @@ class GrownTours:
         self._max_bytes = max_bytes
 
     def tour(self, ids: Sequence[int], xs: Sequence[int], ys: Sequence[int]) -> list[int]:
-        """A closed tour as column indices (not yet rotated or turned: ``solve_tour`` does that)."""
+        """A closed tour as column indices, from the lowest id and turned by id (``canonical_tour`` on
+        the id ranks), so the same relays in other columns get the same cycle the same way round."""
         n = len(ids)
         if n <= GROW_FROM:
             raise ValueError(f"{n} relays: up to {GROW_FROM} a tour is solved whole")
@@ -83,7 +95,7 @@ class GrownTours:
         for new in range(done, n):
             tour = grow(tour, ox, oy, new)
             self._keep(keys[new], tour)
-        return [order[i] for i in tour.tolist()]
+        return [order[i] for i in canonical_tour(tour.tolist())]
 
     def _keep(self, key: bytes, tour: np.ndarray) -> None:
         if key in self._memo:

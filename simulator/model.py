@@ -198,8 +198,11 @@ class Simulation(Observing):
             info = move_info.get(move)
             if info is None:
                 raise PlannerMoveError(f"planner answered {move!r}, not one of the scenario's moves {sorted(m.value for m in self.allowed)}")
-            yield env.timeout(slot_s)
-            now += slot_s  # the clock's time now: a timeout ends at its start plus its delay
+            # the running sum may drift past the horizon on the last slot, which the grid lets in: it
+            # then ends at the horizon (stop_s - now is exact there, and now + it is stop_s)
+            step = slot_s if now + slot_s <= self.stop_s else self.stop_s - now
+            yield env.timeout(step)
+            now += step  # the clock's time now: a timeout ends at its start plus its delay
             finish(now, info)
             if on_slot is not None:
                 on_slot(self)

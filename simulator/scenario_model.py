@@ -93,10 +93,15 @@ class PiecewiseTraffic(Strict):
             raise ValueError("points: times must be strictly increasing")
         if times[0] != 0:
             raise ValueError("points: the first point must be at time 0")
-        if self.period_s is not None and times[-1] >= self.period_s:
-            i = next(i for i, t in enumerate(times) if t >= self.period_s)
-            raise ValueError(f"points[{i}]: time {times[i]:g} s is not before period_s ({self.period_s:g} s); "
-                             "the table repeats every period_s, so that point would never be used")
+        # the table repeats every period_s: a later point is never used; one at period_s is, by linear
+        # interpolation only (it closes the last segment)
+        step = self.interpolation == "step"
+        if self.period_s is not None and (times[-1] >= self.period_s if step else times[-1] > self.period_s):
+            i = next(i for i, t in enumerate(times) if (t >= self.period_s if step else t > self.period_s))
+            where = "before" if step else "at or before"
+            raise ValueError(f"points[{i}]: time {times[i]:g} s is not {where} period_s ({self.period_s:g} s) with "
+                             f"{self.interpolation} interpolation; the table repeats every period_s, so that point "
+                             "would never be used")
         for i, (_, r) in enumerate(self.points):
             if r > L.MAX_RATE:
                 raise ValueError(f"points[{i}]: rate {r:g} is over the limit of {L.MAX_RATE:g} packets/s per node")
@@ -290,14 +295,15 @@ class Scenario(Strict):
         """Without hover every slot is a move, so a node on its safe spot above the recharge level
         must be able to go out and come back, or it is stranded there (and counted as depleted)."""
         mob = self.mobile
-        if Move.hover in self.moves or mob.recharge_below >= 1:
+        if Move.hover in self.moves:
             return
         level, two_moves = mob.recharge_below * mob.battery_j, 2 * mob.platform.move_energy_j(self.grid.cell_m, self.slot_s)
-        if level < two_moves:
+        if level < two_moves:  # (with recharge_below 1 the level is the battery itself)
+            field = "battery_j" if mob.recharge_below >= 1 else "recharge_below"
             raise ValueError(
-                f"mobile.recharge_below: {mob.recharge_below:g} of battery_j ({level:g} J) is less than two moves "
-                f"({two_moves:g} J) and there is no hover: a node on its safe spot above that level could neither "
-                "stay nor go out and back; raise recharge_below or allow hover")
+                f"mobile.{field}: {mob.recharge_below:g} of battery_j ({level:g} J) is less than two moves "
+                f"({two_moves:g} J) and there is no hover: a node on its safe spot at that level could neither "
+                "stay nor go out and back; raise battery_j or recharge_below, or allow hover")
 
     @property
     def relay_count(self) -> int:

@@ -149,6 +149,7 @@ def test_floor_after_a_resume_with_fewer_seeds_equals_a_fresh_sweep(tmp_path):
                         "--json", scenario / "v.json")  # under a file: a traceback and exit 1 before
     assert unwritable.exit_code == 2 and "--json" in unwritable.output
     episode = next((tmp_path / "fresh" / "episodes").glob("*__random__1.json"))
-    episode.write_text("garbage")
-    corrupt = invoke("floor", tmp_path / "fresh", "--candidates", "random", "--static", "greedy")
-    assert corrupt.exit_code == 2 and episode.name in corrupt.output
+    for garbage in ("garbage", "{}", "[1]"):  # not JSON, and JSON that is no record (a KeyError, exit 1, before)
+        episode.write_text(garbage)
+        corrupt = invoke("floor", tmp_path / "fresh", "--candidates", "random", "--static", "greedy")
+        assert corrupt.exit_code == 2 and episode.name in corrupt.output, garbage

@@ -227,3 +227,8 @@ def test_many_short_slots_do_not_drift_past_the_horizon(tiny, scripted):
     assert s.slot_s == 0.1
     m = episode_metrics(Simulation(s, scripted(["hover"]), record=False).run())
     assert m["slots"] == 51_000 and m["end_time_s"] == 5100.0
+    slow = tiny(horizon_s=1_998_000.0, grid={"cell_m": 33.3}, mobile={"platform": {"type": "uav", "speed_mps": 1.0}},
+                clusters=[{**c, "traffic": {"profile": "constant", "rate": 1e-4}} for c in tiny().model_dump()["clusters"]])
+    sim = Simulation(slow, scripted(["hover"]), record=False).run()  # the sum overshoots the horizon by 2e-6 s
+    m = episode_metrics(sim)  # it raised in the relays' sync past the horizon (a review found it)
+    assert m["slots"] == 60_000 and m["end_time_s"] == 1_998_000.0 and sim.env.now == 1_998_000.0

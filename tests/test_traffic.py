@@ -102,3 +102,16 @@ def test_a_migration_goes_to_another_cluster_chosen_uniformly():
     for row in range(4):
         others = np.delete(moves[row], row)
         assert stats.chisquare(others).pvalue > 1e-4, moves
+
+
+def test_a_periodic_table_may_close_at_its_period_with_linear_interpolation_only():
+    from simulator.scenario import ScenarioError
+
+    def world(interpolation: str) -> dict:
+        ramp = {"profile": "piecewise", "points": [[0.0, 0.01], [43200.0, 1.0], [86400.0, 0.01]],
+                "interpolation": interpolation, "period_s": 86400.0}
+        return deep_update(TINY, {"clusters": [{**TINY["clusters"][0], "traffic": ramp}]})
+
+    parse_scenario(world("linear"))  # up and back down over the day: the closing point is used
+    with pytest.raises(ScenarioError, match=r"points\[2\]: time 86400 s is not before period_s"):
+        parse_scenario(world("step"))  # a step table never reads a point at its period

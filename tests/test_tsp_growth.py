@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from planners import make_planner
-from planners.tsp import canonical_tour, solve_tour, tour_length
+from planners.tsp import solve_tour, tour_length
 from planners.tsp_growth import GROW_FROM, GrownTours
 from simulator.episode import run_episode
 from simulator.scenario import parse_scenario
@@ -29,12 +29,10 @@ class CountingSolve:
 
 
 def grown(tours: GrownTours, ids, xs, ys) -> list[int]:
-    """The tour as relay ids, from the relay with the lowest id, in canonical direction."""
+    """The tour as relay ids, exactly as the planner reads it (start and direction included)."""
     tour = tours.tour(ids, xs, ys)
     assert sorted(tour) == list(range(len(ids)))
-    by_id = sorted(range(len(ids)), key=ids.__getitem__)
-    rank = {col: r for r, col in enumerate(by_id)}
-    return [ids[by_id[r]] for r in canonical_tour([rank[c] for c in tour])]
+    return [ids[c] for c in tour]
 
 
 def test_a_grown_tour_depends_on_the_relay_set_only():
@@ -45,8 +43,9 @@ def test_a_grown_tour_depends_on_the_relay_set_only():
         grown(warmed, ids[:cut], xs[:cut], ys[:cut])
         grown(warmed, ids[-cut:], xs[-cut:], ys[-cut:])
     assert grown(warmed, ids, xs, ys) == fresh
-    shuffled = np.random.default_rng(2).permutation(150)  # the same relays in other columns
-    assert grown(GrownTours(solve_tour), *([v[i] for i in shuffled] for v in (ids, xs, ys))) == fresh
+    for perm in range(8):  # the same relays in other columns: the same cycle, the same way round
+        shuffled = np.random.default_rng(perm).permutation(150)  # (6 in 20 ran the other way, a review found)
+        assert grown(GrownTours(solve_tour), *([v[i] for i in shuffled] for v in (ids, xs, ys))) == fresh
 
 
 def test_relays_appearing_in_id_order_cost_one_insertion_each():
@@ -104,3 +103,30 @@ def test_tsp_grows_its_tour_as_relays_appear_and_the_episode_is_reproducible():
     assert len(tsp._tours) > 10  # the relay sets the planner was asked about
     again = run_episode(s, make_planner("tsp"), record=False)[1]
     assert again == first and first["data_collected_bits"] > 0
+
+
+def test_the_planner_cycles_the_same_way_whatever_the_column_order():
+    from simulator.observation import Observation
+
+    ids, xs, ys = random_relays(80, seed=9)
+
+    def observation(order) -> Observation:
+        col = lambda v: [v[i] for i in order]  # noqa: E731
+        return Observation.model_validate({
+            "grid_size": 100, "cell_m": 100.0, "time_s": 0.0, "horizon_s": 3600.0, "slot_s": 10.0,
+            "position": [0, 0], "energy_j": 1e5, "battery_j": 1e5, "move_energy_j": 100.0,
+            "hover_energy_j": 100.0, "park_energy_j": 1.0, "link_rate_bps": 1e5, "range_cells": 0.0,
+            "relays": {"id": col(ids), "x": col(xs), "y": col(ys), "buffered_bits": [0.0] * 80,
+                       "capacity_bits": [1e6] * 80, "collected_bits": [0.0] * 80,
+                       "last_collected_s": [None] * 80, "last_visited_s": [None] * 80},
+            "safe_spots": [[0, 0]], "allowed_moves": ["north", "east", "south", "west"]})
+
+    def cycle(order) -> list[int]:
+        pos = make_planner("tsp").tour_positions(observation(order))
+        by_pos = sorted(pos, key=pos.get)
+        start = by_pos.index(min(ids))
+        return by_pos[start:] + by_pos[:start]
+
+    same = cycle(range(80))
+    for perm in range(10):  # 6 in 20 column orders ran the tour the other way round (a review found it)
+        assert cycle(np.random.default_rng(perm).permutation(80)) == same

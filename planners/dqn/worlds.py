@@ -110,7 +110,9 @@ def random_world(rng: np.random.Generator, horizon_s: float = 43200.0, hover: bo
         "clusters": clusters,
         "relays": {"buffer_bits": buffer_bits},
         "link": {"rate_bps": rate_bps, "range_cells": float(rng.choice(RANGES))},
-        "mobile": {"platform": platform, "battery_j": 1.0, "start": spots[0], "recharge_power_w": 1.0},
+        # battery and recharge power: placeholders, replaced below from the move energy (large enough
+        # for the scenario's own check that a node can leave its pad and come back)
+        "mobile": {"platform": platform, "battery_j": 1e9, "start": spots[0], "recharge_power_w": 1.0},
         "safe_spots": spots,
         "moves": ["north", "east", "south", "west"] + (["hover"] if hover else []),
         "migration": {"rate_per_node_per_h": float(rng.choice([0.0, 0.05, 0.3, 1.0]))},

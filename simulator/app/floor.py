@@ -69,9 +69,12 @@ def load_sweep(out: Path) -> tuple[dict, list[dict]]:
     records = []
     for p in sorted(EpisodeStore(out).finished()):
         try:
-            records.append(json.loads(p.read_text(encoding="utf-8")))
+            record = json.loads(p.read_text(encoding="utf-8"))
+            if not isinstance(record, dict) or not {"scenario", "planner", "seed", "status"} <= record.keys():
+                raise ValueError("no scenario, planner, seed and status")
         except (OSError, ValueError) as e:
             raise ValueError(f"{p}: not an episode record ({e}); `collector-sim compare ... --resume` runs it again") from None
+        records.append(record)
     return document, planned_records(document, records, out)
 
 

@@ -113,6 +113,8 @@ CASES: dict[str, tuple[str, str]] = {
     "seed_2_70": ("seed", edit("seed", 2**70)),
     "stranded_on_the_pad": ("mobile.recharge_below: 0.001 of battery_j (360 J) is less than two moves",
                             edit("mobile.recharge_below", 0.001)),
+    "stranded_with_a_full_battery": ("mobile.battery_j: 1 of battery_j (2000 J) is less than two moves",
+                                     edit("mobile.battery_j", 2000)),
     "table_point_after_period": ("points[1]: time 5000 s is not before period_s (1000 s)", edit(
         "clusters.0.traffic", {"profile": "piecewise", "points": [[0, 0.01], [5000, 1.0]], "period_s": 1000})),
     "table_5001_points": ("points", edit("clusters.0.traffic", {"profile": "piecewise", "points": [[float(i), 0.01] for i in range(5_001)]})),
