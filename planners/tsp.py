@@ -6,8 +6,9 @@ best improvement, with double-bridge kicks from a fixed-seed generator) bounded 
 kicks and of distance-matrix cells evaluated, never by wall time, so the tour is the same on any
 machine under any load. It is cached per relay set, so it is re-solved exactly when relays appear
 or vanish; above ``GROW_FROM`` (64) relays it is grown relay by relay instead
-(``planners.tsp_growth``), so that relays appearing one after another do not each cost a search. The next stop follows the tour from the relay visited most recently, read from the
-observation's ``last_visited_s``, so the planner is stateless.
+(``planners.tsp_growth``), so that relays appearing one after another do not each cost a search.
+The next stop follows the tour from the relay visited most recently, read from the observation's
+``last_visited_s``, so the planner is stateless.
 While the relay in range still has data the node stays to empty it. It goes to the nearest safe
 spot when the next leg plus the way back to a safe spot would not fit the energy left.
 """

@@ -82,9 +82,12 @@ def planned_records(document: dict, records: list[dict], out: Path) -> list[dict
     """The records of the sweep summary.json describes: an episode folder a resumed sweep shares
     keeps the episodes of its earlier plans (other seeds, an edited scenario), which must not
     count. Every planned episode must be there."""
-    sweep = document["sweep"]
-    plan = {(sc["name"], p, seed): sc["scenario_sha"] for sc in sweep["scenarios"] for p in sweep["planners"]
-            for seed in sc["seeds"]}
+    try:
+        sweep = document["sweep"]
+        plan = {(sc["name"], p, seed): sc["scenario_sha"] for sc in sweep["scenarios"] for p in sweep["planners"]
+                for seed in sc["seeds"]}
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"{out}/summary.json: no sweep plan in it (missing {e}); run the sweep again") from None
     kept = {}
     for r in records:
         key = (r["scenario"], r["planner"], r["seed"])
