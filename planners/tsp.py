@@ -227,8 +227,9 @@ class TSPPlanner(Planner):
         if entry is None:
             if len(rel.id) > GROW_FROM:
                 tour = self._grown.tour(rel.id, rel.x, rel.y)
-            else:
-                tour = solve_tour(list(zip(rel.x, rel.y)))
+            else:  # solved in id order (the simulator's column order), so any column order gets this tour
+                by_id = sorted(range(len(rel.id)), key=rel.id.__getitem__)
+                tour = [by_id[i] for i in solve_tour([(rel.x[c], rel.y[c]) for c in by_id])]
             table = {rel.id[i]: pos for pos, i in enumerate(tour)}
             entry = self._tours[key] = (table, np.array([table[r] for r in rel.id], dtype=np.int64))
             if len(self._tours) > self._cache_size:

@@ -4,6 +4,7 @@ relay set, so relays appearing one after another cost an insertion each, not a n
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from planners import make_planner
 from planners.tsp import solve_tour, tour_length
@@ -105,10 +106,11 @@ def test_tsp_grows_its_tour_as_relays_appear_and_the_episode_is_reproducible():
     assert again == first and first["data_collected_bits"] > 0
 
 
-def test_the_planner_cycles_the_same_way_whatever_the_column_order():
+@pytest.mark.parametrize("n", [12, 40, 80])  # exact, searched, grown
+def test_the_planner_cycles_the_same_way_whatever_the_column_order(n):
     from simulator.observation import Observation
 
-    ids, xs, ys = random_relays(80, seed=9)
+    ids, xs, ys = random_relays(n, seed=9)
 
     def observation(order) -> Observation:
         col = lambda v: [v[i] for i in order]  # noqa: E731
@@ -116,9 +118,9 @@ def test_the_planner_cycles_the_same_way_whatever_the_column_order():
             "grid_size": 100, "cell_m": 100.0, "time_s": 0.0, "horizon_s": 3600.0, "slot_s": 10.0,
             "position": [0, 0], "energy_j": 1e5, "battery_j": 1e5, "move_energy_j": 100.0,
             "hover_energy_j": 100.0, "park_energy_j": 1.0, "link_rate_bps": 1e5, "range_cells": 0.0,
-            "relays": {"id": col(ids), "x": col(xs), "y": col(ys), "buffered_bits": [0.0] * 80,
-                       "capacity_bits": [1e6] * 80, "collected_bits": [0.0] * 80,
-                       "last_collected_s": [None] * 80, "last_visited_s": [None] * 80},
+            "relays": {"id": col(ids), "x": col(xs), "y": col(ys), "buffered_bits": [0.0] * n,
+                       "capacity_bits": [1e6] * n, "collected_bits": [0.0] * n,
+                       "last_collected_s": [None] * n, "last_visited_s": [None] * n},
             "safe_spots": [[0, 0]], "allowed_moves": ["north", "east", "south", "west"]})
 
     def cycle(order) -> list[int]:
@@ -127,6 +129,6 @@ def test_the_planner_cycles_the_same_way_whatever_the_column_order():
         start = by_pos.index(min(ids))
         return by_pos[start:] + by_pos[:start]
 
-    same = cycle(range(80))
-    for perm in range(10):  # 6 in 20 column orders ran the tour the other way round (a review found it)
-        assert cycle(np.random.default_rng(perm).permutation(80)) == same
+    same = cycle(range(n))
+    for perm in range(6):  # grown: 6 in 20 column orders ran the other way round (a review found it);
+        assert cycle(np.random.default_rng(perm).permutation(n)) == same  # searched: its start was column 0
