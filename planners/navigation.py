@@ -34,12 +34,21 @@ VECTOR_MIN_RELAYS = 64  # from this many relays, per-relay scans run on NumPy ar
 
 @lru_cache(maxsize=64)
 def reduction_table(radius: float) -> tuple[int, tuple[tuple[int, ...], ...]]:
-    big = int(math.floor(radius + EPS))
-    pts = [(a, b) for a in range(big + 1) for b in range(big + 1) if a * a + b * b <= radius * radius + EPS]
-    table = tuple(
-        tuple(max(min(a, dx) + min(b, dy) for a, b in pts) for dy in range(big + 1)) for dx in range(big + 1)
-    )
-    return big, table
+    """For offsets (dx, dy) clipped to floor(r): how many of the dx + dy unit moves towards a cell
+    the link range saves (the most min(a, dx) + min(b, dy) over the disk's points a^2 + b^2 <= r^2)."""
+    return _reduction_table(int(math.floor(radius + EPS)), int(math.floor(radius * radius + EPS)))
+
+
+@lru_cache(maxsize=512)
+def _reduction_table(big: int, r2: int) -> tuple[int, tuple[tuple[int, ...], ...]]:
+    # A table depends on the radius only through these two integers, so clients sending many
+    # nearly equal radii share it (256 radii near 20 built 256 tables in 7-8 s, a review found).
+    a, b = (v.ravel() for v in np.mgrid[0 : big + 1, 0 : big + 1])
+    inside = a * a + b * b <= r2
+    a, b, steps = a[inside], b[inside], np.arange(big + 1)
+    saved = np.minimum(a[:, None], steps)[:, :, None] + np.minimum(b[:, None], steps)[:, None, :]
+    table = saved.max(axis=0)  # [dx, dy]
+    return big, tuple(tuple(int(v) for v in row) for row in table)
 
 
 @lru_cache(maxsize=64)

@@ -154,3 +154,22 @@ def test_a_copy_with_another_range_gets_its_own_layout_and_headings():
             ref = heading_to(o, o.relays.x[i], o.relays.y[i], o.range_cells, "relay")
             assert head_for_relay(o, i) is ref or head_for_relay(o, i) == ref
     assert relay_in_range(wide) is not None  # nine cells reach a relay from the start
+
+
+def test_the_range_table_is_the_disks_and_nearly_equal_radii_share_one():
+    import math
+
+    from planners import navigation as nav
+
+    def by_definition(radius):  # the disk's points a^2 + b^2 <= r^2, the most moves each one saves
+        big = int(math.floor(radius + 1e-9))
+        pts = [(a, b) for a in range(big + 1) for b in range(big + 1) if a * a + b * b <= radius * radius + 1e-9]
+        return big, tuple(tuple(max(min(a, dx) + min(b, dy) for a, b in pts) for dy in range(big + 1))
+                          for dx in range(big + 1))
+
+    for radius in (0.0, 0.5, 1.0, 1.5, 2.9999999999, 3.0, 7.3, 12.25, 19.999999999, 20.0):
+        assert nav.reduction_table(radius) == by_definition(radius)
+    nav._reduction_table.cache_clear()
+    for i in range(256):  # a batch of 256 radii near 20 built 256 tables, 7-8 s (a review found it)
+        nav.reduction_table(20.0 - i * 1e-4)
+    assert nav._reduction_table.cache_info().currsize <= 2
