@@ -122,7 +122,11 @@ def test_layouts_too_big_to_tabulate_are_golden(golden, monkeypatch):
         _exactly(encoding.encode_moves(o)[0], golden["moves_features"][i])
         _exactly(encoding.encode_targets(o)[0], golden["targets_features"][i])
         _exactly(encoding.move_mask(o), golden["move_mask"][i])
-    assert any(lay.tables is None for lay in _cached_layouts())
+    big = [lay for lay in _cached_layouts() if lay.tables is None]
+    assert big and all(lay._cell_lists for lay in big)  # visited cells' rows are kept (rebuilt every call before)
+    for i, o in zip(rows, obs):  # and read back from there, the same numbers
+        _exactly(encoding.encode_targets(o)[0], golden["targets_features"][i])
+        _exactly(encoding.move_mask(o), golden["move_mask"][i])
 
 
 def _fresh_cache(monkeypatch, budget: int = encoding_geometry.CACHE_BUDGET_BYTES) -> None:

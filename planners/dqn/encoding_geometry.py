@@ -38,7 +38,7 @@ CACHE_BUDGET_BYTES = 64 * 2**20
 
 @dataclass(frozen=True)
 class CellTables:
-    """One row per tabulated cell (``cell`` axis first); NumPy arrays, or nested lists (``as_lists``)
+    """One row per tabulated cell (``cell`` axis first); NumPy arrays, or nested lists (``cell_lists``)
     for the one-observation path, where indexing a list costs less than a NumPy call."""
 
     grid_size: int
@@ -57,10 +57,6 @@ class CellTables:
     move_back: Any  # (cells, N_MOVES) steps to a safe spot after the move (clamped to the grid)
     move_geometry: Any  # (cells, N_MOVES, 3) move features: lands on a safe spot, parks, move_back / grid
 
-    def as_lists(self) -> CellTables:
-        arrays = [f.name for f in fields(self) if f.name != "grid_size"]
-        return replace(self, **{name: getattr(self, name).tolist() for name in arrays})
-
     def cell_lists(self, row: int, per_relay: dict) -> CellTables:
         """``row``'s tables as lists, at row 0; ``per_relay`` the cell-independent fields as lists."""
         cells = {f.name: getattr(self, f.name)[row:row + 1].tolist() for f in fields(self)
@@ -71,9 +67,17 @@ class CellTables:
 PER_RELAY = ("relay_x", "relay_y", "relay_back")  # the CellTables fields without a cell axis
 
 
+def relay_back_of(relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequence[Sequence[int]], radius: float) -> np.ndarray:
+    """(K,) a bound on the slots from each relay's range to a safe spot (no cell in it)."""
+    rx, ry = np.asarray(relay_x, dtype=np.int64), np.asarray(relay_y, dtype=np.int64)
+    sp = np.asarray(spots, dtype=np.int64).reshape(-1, 2)
+    to_safe = np.abs(rx[:, None] - sp[:, 0]) + np.abs(ry[:, None] - sp[:, 1])
+    return to_safe.min(axis=-1) + int(math.floor(radius + EPS))
+
+
 def tabulate(m: int, relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequence[Sequence[int]], radius: float,
-             cell_x: np.ndarray, cell_y: np.ndarray) -> CellTables:
-    """The tables of one layout for the cells (cell_x[i], cell_y[i])."""
+             cell_x: np.ndarray, cell_y: np.ndarray, relay_back: np.ndarray | None = None) -> CellTables:
+    """The tables of one layout for the cells (cell_x[i], cell_y[i]); ``relay_back`` if known."""
     big, table = reduction_table(radius)
     reduction = np.asarray(table, dtype=np.int64).reshape(big + 1, big + 1)
     rx = np.asarray(relay_x, dtype=np.int64)
@@ -101,7 +105,8 @@ def tabulate(m: int, relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequ
     parks = hover & (safe_steps == 0)[:, None]
     geometry = np.stack([(back == 0).astype(np.float64), parks.astype(np.float64), back / m], axis=-1)
     moved_steps = to_range(nx[:, :4], ny[:, :4])[1]  # (cells, 4, K): the four moves, not hover
-    relay_back = to_safe(rx, ry).min(axis=-1) + int(math.floor(radius + EPS))
+    if relay_back is None:
+        relay_back = relay_back_of(relay_x, relay_y, spots, radius)
     return CellTables(
         grid_size=m, relay_x=rx, relay_y=ry, relay_back=relay_back, safe_steps=safe_steps,
         near_x=near[:, 0].copy(), near_y=near[:, 1].copy(), on_safe=safe_steps == 0, relay_dist=dist,
@@ -120,6 +125,7 @@ class Layout:
         # visited (a whole table costs ~1 s to convert on big layouts, most cells never visited).
         self._cell_lists: dict[int, CellTables] = {}
         self._per_relay: dict | None = None
+        self._relay_back: np.ndarray | None = None  # an untabulated layout's, computed once
         self._cell_bytes = CELL_LIST_BYTES + CELL_LIST_RELAY_BYTES * len(relay_x)
         self.nbytes = LAYOUT_BYTES  # what this layout holds, as counted by the cache
         self.cached = False  # in the layout cache (LayoutCache sets it); an evicted one keeps no cell lists
@@ -135,21 +141,24 @@ class Layout:
         return self._tabulate(x, y), np.arange(len(x))
 
     def row(self, obs: Observation) -> tuple[CellTables, int]:
-        """Tables (as lists) holding this observation's cell, and its row."""
+        """Tables (as lists) holding this observation's cell, and its row. A visited cell's rows are
+        kept, whether the layout is tabulated or not (an untabulated one built them every call:
+        a K = 1000 layout cost 11 ms a decision, a review found)."""
         x, y = obs.position
-        if self.tables is None:
-            return self._tabulate(np.array([x]), np.array([y])).as_lists(), 0
         r = x * self.m + y
         found = self._cell_lists.get(r)
         if found is None:
+            tables, at = (self.tables, r) if self.tables is not None else (self._tabulate(np.array([x]), np.array([y])), 0)
             if self._per_relay is None:
-                self._per_relay = {name: getattr(self.tables, name).tolist() for name in PER_RELAY}
-            found = self.tables.cell_lists(r, self._per_relay)
+                self._per_relay = {name: getattr(tables, name).tolist() for name in PER_RELAY}
+            found = tables.cell_lists(at, self._per_relay)
             _cache.remember(self, self._cell_lists, r, found, self._cell_bytes)
         return found, 0
 
     def _tabulate(self, cell_x: np.ndarray, cell_y: np.ndarray) -> CellTables:
-        return tabulate(self.m, self.relay_x, self.relay_y, self.spots, self.radius, cell_x, cell_y)
+        if self._relay_back is None:
+            self._relay_back = relay_back_of(self.relay_x, self.relay_y, self.spots, self.radius)
+        return tabulate(self.m, self.relay_x, self.relay_y, self.spots, self.radius, cell_x, cell_y, self._relay_back)
 
 
 # The previous call's (relay x list, relay y list, safe spots, grid size, range, layout): the
