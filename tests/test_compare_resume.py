@@ -199,3 +199,42 @@ def test_a_resume_after_the_scenario_seed_moved_reports_like_a_fresh_sweep(tmp_p
     summary = json.loads((tmp_path / "fresh" / "summary.json").read_text())["summary"]
     assert {r["n"] for r in rows} and all(
         int(r["n"]) == next(s for s in summary if s["planner"] == r["planner"])["metrics"][r["metric"]]["n"] for r in rows)
+
+
+HANGING_PLANNER = """
+import time
+from planners.greedy import GreedyPlanner
+
+class Hang(GreedyPlanner):
+    name = "hang"
+
+    def reset(self, seed=None):
+        self.seed = seed
+
+    def decide(self, obs):
+        if self.seed == 2:  # one episode never ends
+            time.sleep(3600)
+        return super().decide(obs)
+"""
+
+
+def test_ctrl_c_stops_a_sweep_whose_planner_hangs_and_leaves_no_worker(tmp_path):
+    """Ctrl-C used to wait for the running episodes to end: forever for a hung planner (a review
+    found it). The workers running episodes are stopped (they also leave once the sweep is gone)."""
+    (tmp_path / "hang_plugin.py").write_text(HANGING_PLANNER)
+    scenario = short_copy(tmp_path, "static.yaml", horizon_s=1800)
+    out = tmp_path / "cmp"
+    cmd = [*CLI, "compare", str(scenario), "--planners", "hang_plugin:Hang", "--seeds", "4", "--out", str(out),
+           "--workers", "2", "-q"]
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{ROOT}"}
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
+    try:
+        wait_for_episodes(proc, out, 1, timeout=120)  # seed 1 done; seed 2 hangs in its worker
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)  # it waited for the hung episode forever
+        assert proc.returncode == 130 and "interrupted" in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

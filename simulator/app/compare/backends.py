@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import socket
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -43,10 +44,11 @@ def _pool_context():
 def _pool_pass(specs: list[EpisodeSpec], workers: int, ctx):
     """Run ``specs`` in one pool. Returns None when all finished, or, if a worker process died,
     (episodes that had started and not finished, episodes not started)."""
-    started = ctx.SimpleQueue()
+    started, pids = ctx.SimpleQueue(), ctx.SimpleQueue()
     pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(specs))), mp_context=ctx,
-                               initializer=init_worker, initargs=(os.getpid(), started))
+                               initializer=init_worker, initargs=(os.getpid(), started, pids))
     finished: set[tuple] = set()
+    interrupted = True  # until the pass ends normally: Ctrl-C, or the consumer closing the generator
     try:
         try:
             pending = {pool.submit(run_spec, s) for s in specs}
@@ -67,11 +69,24 @@ def _pool_pass(specs: list[EpisodeSpec], workers: int, ctx):
                     "the worker processes died before running any episode (could they not start? "
                     "the sweep's main module must be importable by multiprocessing)"
                 ) from None
+            interrupted = False
             return suspects, [s for s in left if s.order not in seen]
+        interrupted = False
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        if interrupted:  # the running episodes are abandoned: stop their workers instead of waiting for
+            _kill_workers(pids)  # them (a hung planner made Ctrl-C wait forever; a review found it)
+        pool.shutdown(wait=not interrupted, cancel_futures=True)
         started.close()
+        pids.close()
     return None
+
+
+def _kill_workers(pids) -> None:
+    while not pids.empty():
+        try:
+            os.kill(pids.get(), signal.SIGKILL)
+        except OSError:  # already gone
+            pass
 
 
 def run_local(specs: Iterable[EpisodeSpec], workers: int) -> Iterator[dict]:

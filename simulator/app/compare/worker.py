@@ -153,7 +153,7 @@ def _exit_with(sweep_pid: int) -> None:
             os._exit(0)
 
 
-def init_worker(sweep_pid: int, started=None) -> None:
+def init_worker(sweep_pid: int, started=None, pids=None) -> None:
     """Pool initializer: Ctrl-C is the sweep process's business (it stops the pool), and a worker
     leaves when the sweep's process is gone (e.g. SIGKILLed) instead of lingering. (The sweep
     process is watched by pid: a forkserver worker's parent is the fork server, which itself stays
@@ -167,3 +167,5 @@ def init_worker(sweep_pid: int, started=None) -> None:
         os.environ.setdefault(var, "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_exit_with, args=(sweep_pid,), daemon=True).start()
+    if pids is not None:  # so that an interrupted sweep can stop this worker mid-episode
+        pids.put(os.getpid())
