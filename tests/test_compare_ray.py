@@ -56,3 +56,19 @@ def test_a_bad_or_dead_ray_address_is_one_clear_error(tmp_path, address, code, s
                 "--out", tmp_path / "o", "-q", "--backend", "ray", "--ray-address", address, timeout=60)
     assert r.returncode == code and says in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and not list((tmp_path / "o").glob("episodes/*.json"))
+
+
+def test_an_episode_ray_kills_for_memory_is_a_failed_episode_not_an_endless_retry(tmp_path):
+    from simulator.app.compare.backends import _ray_record
+
+    spec = build_plan([(p := ROOT / "scenarios" / "static.yaml", load_scenario(p))], ["greedy"], 1).specs[0]
+
+    class KilledForMemory:  # what ray.get raises once Ray's memory monitor has killed the task
+        exceptions = ray.exceptions
+
+        @staticmethod
+        def get(ref):
+            raise ray.exceptions.OutOfMemoryError("task killed: the node is low on memory")
+
+    record = _ray_record(KilledForMemory, None, spec)  # it was a BackendError: the sweep stopped
+    assert record["status"] == "failed" and record["error"].startswith("WorkerDied") and "out of memory" in record["error"]

@@ -158,6 +158,8 @@ def _ray_record(ray, ref, spec: EpisodeSpec) -> dict:
         return ray.get(ref)
     except ray.exceptions.WorkerCrashedError:  # this episode killed its worker, on the retry too
         return crashed_record(spec)
+    except ray.exceptions.OutOfMemoryError:  # Ray's memory monitor killed it, on the retry too
+        return crashed_record(spec, "out of memory: Ray's memory monitor killed it")
     except Exception as e:  # run_spec catches planner errors; this is Ray itself
         raise BackendError(f"a Ray task failed: {str(e).rstrip('.')}") from None
 
@@ -184,7 +186,8 @@ def run_ray(specs: Iterable[EpisodeSpec], address: str | None, workers: int | No
             opts = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
             if address:
                 ray.init(address=address, **opts)
-            else:
+            else:  # OOM kills are retried without end by default; a hog then never lets the sweep end
+                os.environ.setdefault("RAY_task_oom_retries", str(RAY_RETRIES))  # (a review found it)
                 ray.init(num_cpus=workers or RAY_LOCAL_CPUS, **opts)
     except Exception as e:
         where = f" at {address}" if address else ""

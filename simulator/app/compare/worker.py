@@ -83,13 +83,13 @@ def base_record(spec: EpisodeSpec) -> dict:
     return {**spec.identity(), "scenario_file": spec.scenario_file, "order": list(spec.order), "pid": os.getpid()}
 
 
-def crashed_record(spec: EpisodeSpec) -> dict:
+def crashed_record(spec: EpisodeSpec, why: str = "native crash, signal or exit") -> dict:
     """The record of an episode whose worker process died under it (alone in its pool, so it is
     this episode's doing: a crash in native code, a signal, os._exit...)."""
     record = base_record(spec)
     del record["pid"]
     record.update(status="failed", traceback=None, wall_s=None,
-                  error="WorkerDied: the worker process died while running this episode (native crash, signal or exit)")
+                  error=f"WorkerDied: the worker process died while running this episode ({why})")
     return record
 
 
