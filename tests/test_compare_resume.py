@@ -238,3 +238,21 @@ def test_ctrl_c_stops_a_sweep_whose_planner_hangs_and_leaves_no_worker(tmp_path)
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_a_second_sweep_into_a_folder_being_written_is_refused(tmp_path):
+    """Two sweeps into one --out both said they succeeded, and one's results were overwritten."""
+    from tests.support import invoke
+
+    scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=43200)
+    out = tmp_path / "cmp"
+    first = start(scenario, out)
+    try:
+        wait_for_episodes(first, out, 1)
+        second = invoke("compare", scenario, "--planners", "greedy", "--seeds", 2, "--out", out, "--resume", "-q")
+        assert second.exit_code == 2 and f"pid {first.pid}" in second.output and "writing this folder" in second.output
+    finally:
+        first.kill()
+        first.wait()
+    again = invoke("compare", scenario, "--planners", "greedy", "--seeds", 1, "--out", tmp_path / "other", "-q")
+    assert again.exit_code == 0, again.output  # the lock is per folder

@@ -5,6 +5,7 @@ Kept light at import time: the simulator, scipy and matplotlib load only when th
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -55,6 +56,7 @@ def compare(
             ray_module()
         if out.exists() and not out.is_dir():
             raise PlanError(f"--out {out}: exists and is not a folder")
+        lock = _lock_out(out)  # held until this process ends
     except (PlanError, ScenarioError) as e:
         fail(str(e))
     _warn_unavailable(names)
@@ -79,6 +81,10 @@ def compare(
         published = publish(out, plan, result.records, reference)
     except OSError as e:
         fail(f"--out {out}: cannot write the report: {e}", 1)
+    except KeyboardInterrupt:  # every file is whole, but the set may mix this run's and the last one's
+        fail(f"interrupted while writing the results; every episode is saved under {out / 'episodes'}; "
+             "rerun the same command with --resume to write them all again.", 130)
+    del lock
     failed = result.failed
     msg = f"{len(result.records)} episodes ({result.ran} run now, {result.reused} from an earlier run), {len(failed)} failed"
     if failed:
@@ -90,6 +96,33 @@ def compare(
         n = len(published.problems)
         fail(f"the report is incomplete: could not draw {n} item(s) (noted as 'could not draw' in report.md and "
              f"report.html; results.csv and summary.json are complete): " + "; ".join(published.problems), 1)
+
+
+def _lock_out(out: Path):
+    """An exclusive lock on ``out/.lock`` for this sweep: two sweeps writing one folder both said
+    they succeeded while one's results were overwritten (a review found it)."""
+    import fcntl
+
+    from simulator.app.compare.plan import PlanError
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        handle = open(out / ".lock", "a+", encoding="utf-8")
+    except OSError as e:
+        raise PlanError(f"--out {out}: cannot use the folder ({e.strerror or e})") from None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "?"
+        handle.close()
+        raise PlanError(f"--out {out}: another collector-sim compare (pid {holder}) is writing this folder; "
+                        "wait for it, or choose another folder") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(str(os.getpid()))
+    handle.flush()
+    return handle
 
 
 def _warn_unavailable(names: list[str]) -> None:
