@@ -250,7 +250,7 @@ def test_a_second_sweep_into_a_folder_being_written_is_refused(tmp_path):
     try:
         wait_for_episodes(first, out, 1)
         second = invoke("compare", scenario, "--planners", "greedy", "--seeds", 2, "--out", out, "--resume", "-q")
-        assert second.exit_code == 2 and f"pid {first.pid}" in second.output and "writing this folder" in second.output
+        assert second.exit_code == 2 and "another collector-sim compare is writing this folder" in second.output
     finally:
         first.kill()
         first.wait()

@@ -84,7 +84,7 @@ def compare(
     except KeyboardInterrupt:  # every file is whole, but the set may mix this run's and the last one's
         fail(f"interrupted while writing the results; every episode is saved under {out / 'episodes'}; "
              "rerun the same command with --resume to write them all again.", 130)
-    del lock
+    os.close(lock)  # the results are written: another sweep may use the folder
     failed = result.failed
     msg = f"{len(result.records)} episodes ({result.ran} run now, {result.reused} from an earlier run), {len(failed)} failed"
     if failed:
@@ -98,31 +98,26 @@ def compare(
              f"report.html; results.csv and summary.json are complete): " + "; ".join(published.problems), 1)
 
 
-def _lock_out(out: Path):
-    """An exclusive lock on ``out/.lock`` for this sweep: two sweeps writing one folder both said
-    they succeeded while one's results were overwritten (a review found it)."""
+def _lock_out(out: Path) -> int:
+    """An exclusive lock on the ``out`` folder itself (flock on its descriptor: no file is added to
+    it) for this sweep: two sweeps writing one folder both said they succeeded while one's results
+    were overwritten (a review found it). Returns the descriptor, held until the process ends."""
     import fcntl
 
     from simulator.app.compare.plan import PlanError
 
     try:
         out.mkdir(parents=True, exist_ok=True)
-        handle = open(out / ".lock", "a+", encoding="utf-8")
+        fd = os.open(out, os.O_RDONLY | os.O_DIRECTORY)
     except OSError as e:
         raise PlanError(f"--out {out}: cannot use the folder ({e.strerror or e})") from None
     try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
-        handle.seek(0)
-        holder = handle.read().strip() or "?"
-        handle.close()
-        raise PlanError(f"--out {out}: another collector-sim compare (pid {holder}) is writing this folder; "
-                        "wait for it, or choose another folder") from None
-    handle.seek(0)
-    handle.truncate()
-    handle.write(str(os.getpid()))
-    handle.flush()
-    return handle
+        os.close(fd)
+        raise PlanError(f"--out {out}: another collector-sim compare is writing this folder; wait for it, "
+                        "or choose another folder") from None
+    return fd
 
 
 def _warn_unavailable(names: list[str]) -> None:
