@@ -63,9 +63,9 @@ from planners.navigation import (
     head_for_relay,
     layout,
     nearest_safe_steps,
+    reduction_array,
     relay_in_range,
     slot_energy,
-    steps_into_range,
     trip_slots,
 )
 from simulator.moves import Move
@@ -80,18 +80,9 @@ def _best_plan(value: np.ndarray) -> tuple[int, int] | None:
     return None if value[row, col] == NEG else (row, col)
 
 
-@lru_cache(maxsize=64)
-def _reduction(radius: float) -> tuple[int, np.ndarray]:
-    """navigation's reduction table as an array: reduction[dx, dy] for offsets clipped to floor(r)."""
-    big = int(np.floor(radius + 1e-9))
-    red = np.array([[dx + dy - steps_into_range(0, 0, dx, dy, radius) for dy in range(big + 1)]
-                    for dx in range(big + 1)], dtype=np.int64)
-    return big, red
-
-
 def _steps(px, py, tx, ty, radius: float) -> np.ndarray:
     """``navigation.steps_into_range``, vectorised over NumPy arrays of cells."""
-    big, red = _reduction(radius)
+    big, red = reduction_array(radius)
     dx, dy = np.abs(px - tx), np.abs(py - ty)
     return dx + dy - red[np.minimum(dx, big), np.minimum(dy, big)]
 

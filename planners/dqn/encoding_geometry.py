@@ -19,7 +19,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from planners.layout_cache import LayoutCache
-from planners.navigation import reduction_table
+from planners.navigation import reduction_array
 from simulator.moves import MOVE_ORDER, Move
 from simulator.observation import Observation
 
@@ -78,8 +78,7 @@ def relay_back_of(relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequenc
 def tabulate(m: int, relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequence[Sequence[int]], radius: float,
              cell_x: np.ndarray, cell_y: np.ndarray, relay_back: np.ndarray | None = None) -> CellTables:
     """The tables of one layout for the cells (cell_x[i], cell_y[i]); ``relay_back`` if known."""
-    big, table = reduction_table(radius)
-    reduction = np.asarray(table, dtype=np.int64).reshape(big + 1, big + 1)
+    big, reduction = reduction_array(radius)
     rx = np.asarray(relay_x, dtype=np.int64)
     ry = np.asarray(relay_y, dtype=np.int64)
     sp = np.asarray(spots, dtype=np.int64).reshape(-1, 2)
