@@ -95,10 +95,10 @@ class PiecewiseTraffic(Strict):
             raise ValueError("points: the first point must be at time 0")
         # the table repeats every period_s: a later point is never used; one at period_s is, by linear
         # interpolation only (it closes the last segment)
-        step = self.interpolation == "step"
-        if self.period_s is not None and (times[-1] >= self.period_s if step else times[-1] > self.period_s):
-            i = next(i for i, t in enumerate(times) if (t >= self.period_s if step else t > self.period_s))
-            where = "before" if step else "at or before"
+        period, step = self.period_s, self.interpolation == "step"
+        unused = [] if period is None else [i for i, t in enumerate(times) if (t >= period if step else t > period)]
+        if unused:
+            i, where = unused[0], "before" if step else "at or before"
             raise ValueError(f"points[{i}]: time {times[i]:g} s is not {where} period_s ({self.period_s:g} s) with "
                              f"{self.interpolation} interpolation; the table repeats every period_s, so that point "
                              "would never be used")

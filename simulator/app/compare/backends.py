@@ -48,7 +48,7 @@ def _pool_pass(specs: list[EpisodeSpec], workers: int, ctx):
     pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(specs))), mp_context=ctx,
                                initializer=init_worker, initargs=(os.getpid(), started, pids))
     finished: set[tuple] = set()
-    interrupted = True  # until the pass ends normally: Ctrl-C, or the consumer closing the generator
+    interrupted = False
     try:
         try:
             pending = {pool.submit(run_spec, s) for s in specs}
@@ -69,9 +69,10 @@ def _pool_pass(specs: list[EpisodeSpec], workers: int, ctx):
                     "the worker processes died before running any episode (could they not start? "
                     "the sweep's main module must be importable by multiprocessing)"
                 ) from None
-            interrupted = False
             return suspects, [s for s in left if s.order not in seen]
-        interrupted = False
+    except BaseException:  # Ctrl-C, the consumer closing the generator, or an error: the pass is abandoned
+        interrupted = True
+        raise
     finally:
         if interrupted:  # the running episodes are abandoned: stop their workers instead of waiting for
             _kill_workers(pids)  # them (a hung planner made Ctrl-C wait forever; a review found it)
