@@ -76,8 +76,8 @@ def relay_back_of(relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequenc
 
 
 def tabulate(m: int, relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequence[Sequence[int]], radius: float,
-             cell_x: np.ndarray, cell_y: np.ndarray, relay_back: np.ndarray | None = None) -> CellTables:
-    """The tables of one layout for the cells (cell_x[i], cell_y[i]); ``relay_back`` if known."""
+             cell_x: np.ndarray, cell_y: np.ndarray, relay_back: np.ndarray) -> CellTables:
+    """The tables of one layout for the cells (cell_x[i], cell_y[i]); ``relay_back``: ``relay_back_of``'s."""
     big, reduction = reduction_array(radius)
     rx = np.asarray(relay_x, dtype=np.int64)
     ry = np.asarray(relay_y, dtype=np.int64)
@@ -104,8 +104,6 @@ def tabulate(m: int, relay_x: Sequence[int], relay_y: Sequence[int], spots: Sequ
     parks = hover & (safe_steps == 0)[:, None]
     geometry = np.stack([(back == 0).astype(np.float64), parks.astype(np.float64), back / m], axis=-1)
     moved_steps = to_range(nx[:, :4], ny[:, :4])[1]  # (cells, 4, K): the four moves, not hover
-    if relay_back is None:
-        relay_back = relay_back_of(relay_x, relay_y, spots, radius)
     return CellTables(
         grid_size=m, relay_x=rx, relay_y=ry, relay_back=relay_back, safe_steps=safe_steps,
         near_x=near[:, 0].copy(), near_y=near[:, 1].copy(), on_safe=safe_steps == 0, relay_dist=dist,
@@ -124,13 +122,13 @@ class Layout:
         # visited (a whole table costs ~1 s to convert on big layouts, most cells never visited).
         self._cell_lists: dict[int, CellTables] = {}
         self._per_relay: dict | None = None
-        self._relay_back: np.ndarray | None = None  # an untabulated layout's, computed once
+        self._relay_back = relay_back_of(relay_x, relay_y, spots, radius)  # no cell in it: once per layout
         self._cell_bytes = CELL_LIST_BYTES + CELL_LIST_RELAY_BYTES * len(relay_x)
         self.nbytes = LAYOUT_BYTES  # what this layout holds, as counted by the cache
         self.cached = False  # in the layout cache (LayoutCache sets it); an evicted one keeps no cell lists
         if m * m * (len(relay_x) + 1) <= TABLE_LIMIT:
             cell_x, cell_y = np.divmod(np.arange(m * m, dtype=np.int64), m)  # row = x * m + y
-            self.tables = tabulate(m, relay_x, relay_y, spots, radius, cell_x, cell_y)
+            self.tables = self._tabulate(cell_x, cell_y)
             self.nbytes += sum(v.nbytes for v in vars(self.tables).values() if isinstance(v, np.ndarray))
 
     def rows(self, x: np.ndarray, y: np.ndarray) -> tuple[CellTables, np.ndarray]:
@@ -155,8 +153,6 @@ class Layout:
         return found, 0
 
     def _tabulate(self, cell_x: np.ndarray, cell_y: np.ndarray) -> CellTables:
-        if self._relay_back is None:
-            self._relay_back = relay_back_of(self.relay_x, self.relay_y, self.spots, self.radius)
         return tabulate(self.m, self.relay_x, self.relay_y, self.spots, self.radius, cell_x, cell_y, self._relay_back)
 
 
