@@ -4,7 +4,6 @@ that is the same on every seed, a figure or cell that cannot be drawn, random su
 
 from __future__ import annotations
 
-import math
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -102,6 +101,19 @@ def test_a_constant_metric_gets_the_whole_report(tmp_path, source):
     assert page.images == len(HEADLINE) + 2
     line = next(ln for ln in md.splitlines() if ln.startswith("| dqn-target |"))
     assert "**1,986.5 [1,986.5, 1,986.5]** ★" in line  # the bracket contains the mean it is printed with
+
+
+def test_a_report_leaves_no_picture_of_an_earlier_one_beside_it(tmp_path):
+    """A resume that drops a planner: its trajectory PNG of the earlier report goes too."""
+    (tmp_path / "figures").mkdir()
+    stale = tmp_path / "figures" / "trajectory-w-greedy.png"
+    stale.write_bytes(PNG)
+    summary = [row("w", "dqn-target", {}), row("w", "tsp", {})]
+    written, md, page = write(tmp_path, summary)
+    assert not stale.exists() and "greedy" not in md
+    kept = sorted(p.name for p in (tmp_path / "figures").glob("*.png"))
+    assert kept == sorted([f"metric-{m}.png" for m in HEADLINE] + ["visits-w.png", "buffered-w.png"])
+    assert page.images == len(kept)
 
 
 def test_error_bars_are_never_negative():

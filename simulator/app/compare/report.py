@@ -378,12 +378,18 @@ def write_report(out: Path, records: list[dict], document: dict, trajectories: d
     out = Path(out)
     problems: list[str] = []
     blocks = build_blocks(records, document, trajectories, problems)
+    drawn = set()
     for blk in blocks:
         for img in blk.images:
             if img.png is not None:
                 files.write_bytes(out / "figures" / img.name, img.png)
-            else:  # not drawn this time: no stale picture from an earlier run beside the report
-                (out / "figures" / img.name).unlink(missing_ok=True)
+                drawn.add(img.name)
+    # No stale picture from an earlier report beside this one: one not drawn this time, or of a
+    # planner or scenario a resumed sweep dropped (the folder is the report's own).
+    figures_dir = out / "figures"
+    for old in figures_dir.glob("*.png") if figures_dir.is_dir() else ():
+        if old.name not in drawn:
+            old.unlink(missing_ok=True)
     files.write_text(out / "report.md", to_markdown(blocks, problems))
     files.write_text(out / "report.html", to_html(blocks))  # same blocks: same problems, counted once
     return Written([out / "report.md", out / "report.html"], problems)
