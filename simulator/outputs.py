@@ -44,11 +44,12 @@ PICTURES = ("trajectory.png", "timeline.png", "replay.html")  # written only wit
 
 def write_episode(sim: Simulation, metrics: dict, out: Path, plots: bool = True) -> list[Path]:
     """Write the episode's files into ``out``, each atomically. Into the folder of an earlier
-    episode (it holds a metrics.json) without plots, that episode's pictures and replay are
-    removed, so the folder never mixes two runs; the other files are replaced."""
+    episode (it holds a metrics.json), that episode's pictures and replay are removed first, so
+    the folder never mixes two runs: not without plots, nor when writing them fails or is
+    interrupted (the pictures are the last files written); the other files are replaced."""
     metrics_text = metrics_json(metrics)  # before anything is written: a NaN fails here
     out.mkdir(parents=True, exist_ok=True)
-    if not plots and (out / "metrics.json").is_file():
+    if (out / "metrics.json").is_file():
         for name in PICTURES:
             (out / name).unlink(missing_ok=True)
     atomic.write_text(out / "metrics.json", metrics_text)

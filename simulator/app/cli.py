@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -100,7 +101,7 @@ def run(
                 TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                 TimeRemainingColumn(), console=err_console, transient=True,
             ) as progress:
-                task = progress.add_task(f"{s.name} / {planner}", total=total)
+                task = progress.add_task(escape(f"{s.name} / {planner}"), total=total)
 
                 def tick(sim_) -> None:
                     if sim_.slots % 200 == 0:
@@ -164,9 +165,9 @@ def planners() -> None:
     for name in planner_names():
         try:
             cls = planner_class(name)
-            console.print(f"[bold]{name}[/]: {cls.description}", highlight=False)
+            console.print(f"[bold]{escape(name)}[/]: {escape(cls.description)}", markup=True, highlight=False)
         except Exception as e:  # a broken third-party plugin must not hide the others
-            console.print(f"[bold]{name}[/]: [red]unavailable[/] ({e})", highlight=False)
+            console.print(f"[bold]{escape(name)}[/]: [red]unavailable[/] ({escape(str(e))})", markup=True, highlight=False)
 
 
 app.command("train")(train)

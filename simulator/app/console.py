@@ -17,13 +17,15 @@ from simulator.scenario_model import SEED
 
 USAGE_ERROR = 2  # bad input: a file, a field, an option; every such error exits with this code
 
-console = Console()
-err_console = Console(stderr=True)
+# Markup and emoji codes off by default: paths and names are printed as given ("p[/q]" made rich
+# raise MarkupError, "a:x:b" printed an emoji); a print that uses markup asks for it.
+console = Console(markup=False, emoji=False)
+err_console = Console(stderr=True, markup=False, emoji=False)
 
 
 def fail(message: str, code: int = USAGE_ERROR) -> NoReturn:
     """Print one paragraph ``error: message`` on stderr and exit with ``code`` (no traceback)."""
-    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+    err_console.print(f"[bold red]error:[/] {escape(message)}", markup=True, highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 
@@ -51,6 +53,6 @@ MAX_SLOTS_HELP = f"work budget: slots allowed (default {DEFAULT_LIMITS.max_slots
 def budget_limits(max_packets: float | None, max_slots: float | None) -> Limits:
     """The default budget with the command's --max-packets / --max-slots, checked."""
     for flag, value in (("--max-packets", max_packets), ("--max-slots", max_slots)):
-        if value is not None and not (math.isfinite(value) and value > 0):
-            fail(f"{flag}: must be a positive finite number (got {value:g})")
+        if value is not None and not (math.isfinite(value) and value >= 1):
+            fail(f"{flag}: must be a finite number of at least 1 (got {value:g})")
     return limits_with(max_packets=max_packets, max_slots=max_slots)

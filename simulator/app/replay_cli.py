@@ -44,5 +44,5 @@ def replay(
         # a folder edited by hand (a metrics field of the wrong type, a value out of range, ...)
         fail(f"{run_dir}: cannot replay this run folder: {type(e).__name__}: {e}")
     for w in caught:
-        err_console.print(f"[yellow]warning:[/] {escape(str(w.message))}", highlight=False, soft_wrap=True)
+        err_console.print(f"[yellow]warning:[/] {escape(str(w.message))}", markup=True, highlight=False, soft_wrap=True)
     console.print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)", highlight=False)
