@@ -185,7 +185,7 @@ def problems(s: Scenario, limits: Limits = DEFAULT_LIMITS) -> tuple[Work, list[s
         out.append(
             f"clusters[{i}].traffic: the traffic would draw about {_g(w.draws)} packets (nodes x peak rate x time "
             f"active; about {_g(w.packets)} kept at the mean rate), over the budget of {_g(limits.max_packets)} "
-            f"packets (--max-packets raises it; about 0.15 us of drawing each)"
+            f"packets (about 0.15 us of drawing each; run, validate and replay take --max-packets to raise it)"
         )
     if w.held > limits.max_held_packets:
         per = [c.count * ((c.buffer_bits or s.relays.buffer_bits) // c.packet_bits) for c in s.clusters]
@@ -214,12 +214,12 @@ def problems(s: Scenario, limits: Limits = DEFAULT_LIMITS) -> tuple[Work, list[s
     if w.slots > limits.max_slots:
         out.append(
             f"horizon_s: {h:g} s of slots of {slot:.3g} s (grid.cell_m / mobile.platform.speed_mps) is up to "
-            f"{_g(w.slots)} slots, over the budget of {_g(limits.max_slots)} (--max-slots raises it)"
+            f"{_g(w.slots)} slots, over the budget of {_g(limits.max_slots)} (run, validate and replay take --max-slots to raise it)"
         )
     elif w.trace_cells > limits.trace_cells:
         out.append(
             f"horizon_s: up to {_g(w.slots)} slots x {w.relays} relays = {_g(w.trace_cells)} trace cells, "
-            f"over the budget of {_g(limits.trace_cells)} (20 x --max-slots)"
+            f"over the budget of {_g(limits.trace_cells)} (20 x --max-slots, an option of run, validate and replay)"
         )
     return w, out
 

@@ -15,6 +15,9 @@ if TYPE_CHECKING:
     from simulator.budget import Limits
 
 MAX_LISTED = 20  # problems listed in one error message; the rest are counted
+# One problem's text: our own checks' messages run to about 300 characters (the longest say how to
+# fix the field) and pydantic's echo no input into them; only the field path comes from the file.
+MAX_MESSAGE = 600
 
 _LEADING_FIELD = re.compile(r"^([A-Za-z_][\w\[\]\.]*): (.*)$", re.S)
 _UNION_FIELDS = {"traffic", "platform"}  # discriminated unions: pydantic puts the tag in the path
@@ -42,7 +45,7 @@ def format_validation_error(source: str, err: ValidationError) -> str:
         if inner:  # a model-level check names the field itself: fold it into the path
             path = ".".join(p for p in (path, inner.group(1)) if p)
             msg = inner.group(2)
-        lines.append(f"  {cut(path) or '<top level>'}: {cut(msg)}{shown}")
+        lines.append(f"  {cut(path) or '<top level>'}: {cut(msg, MAX_MESSAGE)}{shown}")
     if len(errors) > MAX_LISTED:
         lines.append(f"  ... and {len(errors) - MAX_LISTED} more")
     return f"{source}: invalid scenario, {len(errors)} problem(s):\n" + "\n".join(lines)

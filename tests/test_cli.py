@@ -6,8 +6,10 @@ import csv
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import matplotlib.image
@@ -106,6 +108,8 @@ def test_there_are_at_least_ten_kinds_of_mistake():
         (["run", "scenarios/paper.yaml", "--planner", "collections:OrderedDict"], "not a planners.base.Planner"),
         (["run", "scenarios/paper.yaml", "--planner", "greedy@README.md"], "does not take a model"),
         (["compare", "scenarios/paper.yaml", "-p", "greedy", "--seeds", "100000000", "--out", "{tmp}/sweep"], "--seeds"),
+        # found by a review: accepted, then "over the budget of 0"
+        (["validate", "scenarios/paper.yaml", "--max-slots", "0.5"], "--max-slots: must be a finite number of at least 1"),
     ],
 )
 def test_other_bad_input_exits_2(args, expect, tmp_path):
@@ -170,6 +174,29 @@ def test_a_replay_memory_beyond_its_byte_budget_exits_2(tmp_path):
     assert "Traceback" not in res.output
 
 
+@pytest.mark.parametrize("command", [["validate"], ["compare", "-p", "greedy", "--seeds", "1"], ["train", "--steps", "10"]])
+def test_a_scenario_over_the_slot_budget_names_the_commands_that_raise_it(tmp_path, command):
+    """Found by a review: compare and train said "--max-slots raises it", an option they lack."""
+    data = yaml.safe_load((ROOT / "scenarios" / "paper.yaml").read_text())
+    data["grid"]["cell_m"], data["horizon_s"] = 0.1, 200_000  # 0.2 s slots: 1e6 of them
+    path = tmp_path / "many-slots.yaml"
+    path.write_text(yaml.safe_dump(data))
+    cmd, *rest = command
+    args = [cmd, *rest, str(path)]
+    res = runner.invoke(app, [*args, "--out", str(tmp_path / "o")] if cmd != "validate" else args)
+    text = " ".join(res.output.split())
+    assert res.exit_code == 2 and "horizon_s:" in text and "run, validate and replay take --max-slots" in text, res.output
+
+
+def test_a_long_check_message_is_printed_whole(tmp_path):
+    """Found by a review: the check's advice was cut after 200 characters ("...or al...")."""
+    path = tmp_path / "small-battery.yaml"
+    path.write_text((ROOT / "scenarios" / "paper.yaml").read_text().replace("battery_j: 50_000", "battery_j: 1399"))
+    res = runner.invoke(app, ["validate", str(path)])
+    text = " ".join(res.output.split())
+    assert res.exit_code == 2 and "battery_j" in text and "allow hover" in text and "..." not in text, res.output
+
+
 def test_a_huge_key_in_a_scenario_is_cut_in_the_error(tmp_path):
     path = tmp_path / "longkey.yaml"
     path.write_text((ROOT / "scenarios" / "paper.yaml").read_text() + "? " + "k" * 200_000 + "\n: 1\n")
@@ -193,6 +220,63 @@ def test_a_run_into_a_folder_of_another_run_leaves_none_of_its_files(tmp_path):
     assert json.loads((out / "metrics.json").read_text())["scenario"] == "paper"
 
 
+def test_a_run_whose_pictures_fail_leaves_no_picture_of_the_earlier_run(tmp_path, monkeypatch):
+    """Found by a review: a run into an earlier run's folder that failed (or was interrupted) while
+    drawing kept the earlier run's pictures beside its own new metrics."""
+    import simulator.plots
+
+    out = tmp_path / "out"
+    scen = short_copy(tmp_path, "paper", 0.5)
+    assert runner.invoke(app, ["run", str(scen), "-p", "tsp", "-q", "--out", str(out)]).exit_code == 0
+
+    def broken(sim, path, title=None):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(simulator.plots, "plot_trajectory", broken)
+    res = runner.invoke(app, ["run", str(scen), "-p", "greedy", "-q", "--out", str(out)])
+    assert res.exit_code == 2 and "No space left on device" in res.output
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "scenario.json", "trace.csv"]
+    ref = tmp_path / "ref"
+    assert runner.invoke(app, ["run", str(scen), "-p", "greedy", "-q", "--no-plots", "--out", str(ref)]).exit_code == 0
+    assert (out / "metrics.json").read_bytes() == (ref / "metrics.json").read_bytes()
+
+
+@pytest.mark.parametrize("folder", ["p[/q]", "a:x:b", "c[red]d"])
+def test_paths_are_printed_as_given(tmp_path, folder):
+    """Found by a review: rich read '[/q]' in a path as markup (a MarkupError traceback) and ':x:'
+    as an emoji code."""
+    scen = tmp_path / folder / "s.yaml"
+    scen.parent.mkdir(parents=True)
+    shutil.copy(short_copy(tmp_path, "paper", 0.5), scen)
+    res = runner.invoke(app, ["validate", str(scen)])
+    assert res.exit_code == 0 and f"{scen}: ok" in "".join(res.output.split("\n")), res.output
+    out = tmp_path / folder / "run"
+    res = runner.invoke(app, ["run", str(scen), "-p", "greedy", "--no-plots", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert str(out / "metrics.json") in "".join(res.output.split("\n"))
+
+
+def test_sigterm_and_a_full_stdout_end_the_console_script_without_traceback_or_temporary_file(tmp_path):
+    exe = shutil.which("collector-sim", path=os.path.dirname(sys.executable))
+    full = subprocess.run([exe, "schema"], stdout=open("/dev/full", "w"), stderr=subprocess.PIPE, text=True, timeout=120)
+    assert full.returncode == 1 and full.stderr.strip() == "error: No space left on device", full.stderr
+    out = tmp_path / "out"
+    proc = subprocess.Popen([exe, "run", str(ROOT / "scenarios/diurnal.yaml"), "-p", "greedy", "-q", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "metrics.json").exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)  # the pictures come last: the run is now writing them
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode in (0, 143) and "Traceback" not in err, err
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+
+
 def test_a_sweep_whose_seeds_would_pass_the_largest_seed_names_the_file_and_seeds(tmp_path):
     path = tmp_path / "max-seed.yaml"
     text = (ROOT / "scenarios" / "paper.yaml").read_text()
@@ -201,3 +285,14 @@ def test_a_sweep_whose_seeds_would_pass_the_largest_seed_names_the_file_and_seed
     assert res.exit_code == 2 and "max-seed.yaml" in res.output and "--seeds 2" in res.output, res.output
     assert runner.invoke(app, ["compare", str(path), "-p", "greedy", "--seeds", "1", "--out", str(tmp_path / "one"),
                                "-q"]).exit_code == 0
+
+
+def test_worlds_into_the_folder_of_a_larger_family_leaves_only_the_new_one(tmp_path):
+    """Found by a review: --count 1 after --count 2 kept the earlier test-001.yaml (another horizon)."""
+    out = tmp_path / "w"
+    assert runner.invoke(app, ["worlds", "test", "--count", "2", "--out", str(out)]).exit_code == 0
+    (out / "notes.yaml").write_text("the user's own\n")
+    res = runner.invoke(app, ["worlds", "test", "--count", "1", "--horizon-h", "1", "--out", str(out)])
+    assert res.exit_code == 0 and "removed 1" in res.output, res.output
+    assert sorted(p.name for p in out.iterdir()) == ["notes.yaml", "test-000.yaml"]
+    assert load_scenario(out / "test-000.yaml").horizon_s == 3600

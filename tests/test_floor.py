@@ -36,6 +36,14 @@ def test_a_clear_winner_within_the_gap_passes_against_the_best_static_planner():
     assert v.passed and v.best_static == "greedy"
     assert v.bits_diff == pytest.approx(2.05) and v.bits_ci_low > 0
     assert v.collection_gap_points == pytest.approx(100 * (0.9875 - 0.98))
+    assert "collection 0.75 points below" in v.line()
+
+
+def test_a_candidate_collecting_more_is_said_to_be_above():
+    """Found by a review: the line read "collection -41.51 points below"."""
+    doc, recs = sweep({**STATIC, "m": [(30.0, 0.999, False)] * 4})
+    (v,) = verdicts(doc, recs, ["m"], ["greedy", "tsp"])
+    assert v.collection_gap_points < 0 and f"collection {-v.collection_gap_points:.2f} points above" in v.line()
 
 
 @pytest.mark.parametrize("why, rows", [

@@ -52,7 +52,8 @@ class Verdict:
 
         diff = "n/a" if self.bits_diff is None else f"{shown(self.bits_diff)} bits/J (CI low {shown(self.bits_ci_low)})"
         failed = f", {self.failed_episodes} failed episodes" if self.failed_episodes else ""
-        gap = "n/a" if self.collection_gap_points is None else f"{self.collection_gap_points:+.2f} points below"
+        g = self.collection_gap_points
+        gap = "n/a" if g is None else f"{g:.2f} points below" if g >= 0 else f"{-g:.2f} points above"
         return (f"{'PASS' if self.passed else 'fail'} {self.candidate} on {self.scenario}: vs {self.best_static} "
                 f"{diff}, collection {gap}, {self.depletions} depletions"
                 f"{failed}")

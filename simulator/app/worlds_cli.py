@@ -4,6 +4,7 @@ trained or tuned on (planners/dqn/worlds.py, docs/dqn.md "Model selection")."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import typer
@@ -28,10 +29,16 @@ def worlds(
         family_worlds = world_family(family, count, horizon_s=horizon_h * 3600.0)
     except ValueError as e:
         fail(str(e))
+    names = {f"{w.name}.yaml" for w in family_worlds}
     try:
         for w in family_worlds:
             text = f"# generated: collector-sim worlds {family} --count {count} --horizon-h {horizon_h:g}\n"
             atomic.write_text(out / f"{w.name}.yaml", text + yaml.safe_dump(w.model_dump(mode="json"), sort_keys=False))
+        # the family's files an earlier, larger --count left would join a sweep over the folder
+        stale = [p for p in out.glob(f"{family}-*.yaml") if re.fullmatch(rf"{family}-\d{{3,}}\.yaml", p.name) and p.name not in names]
+        for p in stale:
+            p.unlink()
     except OSError as e:
         fail(f"--out {out}: cannot write the worlds: {e}")
-    console.print(f"wrote {count} {family} worlds to {out}", highlight=False)
+    removed = f" (removed {len(stale)} of an earlier, larger family)" if stale else ""
+    console.print(f"wrote {count} {family} worlds to {out}{removed}", highlight=False)
