@@ -17,6 +17,7 @@ from planners import navigation
 from planners.dqn import encoding_geometry
 from service import limits
 from service.errors import error_response, json_response, validation_response
+from simulator.scenario_yaml import short_repr
 from service.metrics import ServiceMetrics
 from service.parsing import parse
 from service.planner_pool import PlannerNotFound, PlannerPool, PlannerUnavailable
@@ -34,13 +35,27 @@ class PlannerError(Exception):
     """A planner raised, or answered something unusable, for a valid observation."""
 
 
+MAX_TARGET_KIND = 64
+# What a planner may raise on one observation and still be only that request's problem: a plugin
+# calling sys.exit() too (uvicorn answered it with a bare 500); never a KeyboardInterrupt.
+PLANNER_FAILURES = (Exception, SystemExit)
+
+
 def _decision_dict(decision, allowed, where: str) -> dict:
     move = getattr(decision, "move", None)
     if move is None:
         raise PlannerError(f"answered no move ({where})")
     if move not in allowed:
         raise PlannerError(f"answered {getattr(move, 'value', move)!r}, not in {where}.allowed_moves")
-    return {"move": move, "target": decision.target, "target_kind": decision.target_kind}
+    target, kind = getattr(decision, "target", None), getattr(decision, "target_kind", None)
+    if target is not None:  # a plugin's NumPy ints would fail the encoding after the session stored them
+        if not (isinstance(target, (list, tuple)) and len(target) == 2 and all(type(v) is int and v >= 0 for v in target)):
+            raise PlannerError(f"answered target {short_repr(target)}, not two non-negative integers ({where})")
+        target = list(target)
+    if kind is not None and not (type(kind) is str and len(kind) <= MAX_TARGET_KIND):
+        raise PlannerError(f"answered target_kind {short_repr(kind)}, not null or a string of at most "
+                           f"{MAX_TARGET_KIND} characters ({where})")
+    return {"move": move, "target": target, "target_kind": kind}
 
 
 def _over_limit(observations, settings, entry, where) -> Response | None:
@@ -94,7 +109,7 @@ class Service:
             t0 = perf_counter()
             try:
                 response, planner, count = decide(body)
-            except Exception as e:  # a bug of ours must still not become a 500
+            except PLANNER_FAILURES as e:  # a bug of ours must still not become a 500
                 log.exception("%s failed", label)
                 response, planner, count = error_response(503, f"the service could not answer: {type(e).__name__}: {e}"), "(error)", 0
             if built() != seen[0]:
@@ -142,7 +157,7 @@ class Service:
             return problem, req.planner, 0
         try:
             out = _decision_dict(planner.decide(obs), obs.allowed_moves, "observation")
-        except Exception as e:  # a planner's failure on one observation is that request's problem
+        except PLANNER_FAILURES as e:  # a planner's failure on one observation is that request's problem
             return _planner_failure(req.planner, e), req.planner, 1
         out["planner"] = req.planner
         out["model_version"] = entry.model_version
@@ -194,11 +209,13 @@ class Service:
                 return problem, name, 0
             try:
                 out = _decision_dict(session.planner.decide(obs), obs.allowed_moves, "observation")
-            except Exception as e:
+            except PLANNER_FAILURES as e:
                 return _planner_failure(name, e), name, 1
             out.update(planner=name, model_version=session.entry.model_version, session=session.id, step=req.step)
+            response = json_response(out)  # encoded before the session moves on to the next step
             session.last_step, session.last_answer = req.step, out
-        return json_response(session.last_answer), name, 0 if repeat else 1
+            return response, name, 1
+        return json_response(session.last_answer), name, 0
 
     def close_session(self, session_id: str, secret: str | None) -> Response:
         try:
@@ -245,13 +262,13 @@ class Service:
                 _decision_dict(d, o.allowed_moves, f"observations[{i}]")
                 for i, (d, o) in enumerate(zip(decisions, req.observations))
             ]
-        except Exception as e:
+        except PLANNER_FAILURES as e:
             return _planner_failure(req.planner, e), req.planner, n
         payload = {"planner": req.planner, "model_version": entry.model_version, "decisions": out}
         return json_response(payload), req.planner, n
 
 
-def _planner_failure(name: str, e: Exception) -> Response:
+def _planner_failure(name: str, e: BaseException) -> Response:
     if isinstance(e, PlannerError):
         return error_response(422, f"planner {name!r} {e}")
     log.warning("planner %s failed: %s: %s", name, type(e).__name__, e)

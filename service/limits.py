@@ -85,10 +85,7 @@ def _one(obs, s, planner: str, where: list, encoder_tables: bool = False) -> int
 def check(observations, s, planner: str, where, encoder_tables: bool = False, costly: bool = False) -> dict | None:
     """None, or the 422 issue of the first limit the request exceeds. ``where(i)`` is the location
     of observation i in the body."""
-    try:
-        if len(observations) == 1:
-            _one(observations[0], s, planner, list(where(0)), encoder_tables)
-            return None
+    try:  # (one observation too: a lowered points or table limit binds a single request as well)
         layouts: dict[tuple, int] = {}
         tables: dict[tuple, int] = {}
         tours: set[tuple] = set()
@@ -99,8 +96,9 @@ def check(observations, s, planner: str, where, encoder_tables: bool = False, co
             rel = obs.relays
             points += len(rel.id) + len(obs.safe_spots)
             if points > most:
-                raise OverLimit(list(where(i)), f"{points} relays and safe spots over the first {i + 1} observations; "
-                                f"this service takes at most {most} per request for {planner!r}", "too_long")
+                over = f" over the first {i + 1} observations" if i else ""
+                raise OverLimit(list(where(i)), f"{points} relays and safe spots{over}; this service takes at most "
+                                f"{most} per request for {planner!r}", "too_long")
             key = navigation.layout_key(obs)  # the planners' own cache keys: each new one builds tables
             if key not in layouts:
                 layouts[key] = cells

@@ -57,6 +57,27 @@ TEST_PLANNERS = textwrap.dedent('''
             return Decision(move="hover")
 
 
+    class NumpyTargetPlanner(Planner):
+        name = "numpy_target"
+        description = "answers its target in NumPy integers, which JSON cannot carry"
+
+        def decide(self, obs):
+            import numpy as np
+            from types import SimpleNamespace
+
+            return SimpleNamespace(move=obs.allowed_moves[0], target=[np.int64(1), np.int64(2)], target_kind="relay")
+
+
+    class ExitingPlanner(Planner):
+        name = "exiting"
+        description = "calls sys.exit() while deciding"
+
+        def decide(self, obs):
+            import sys
+
+            sys.exit(3)
+
+
     class CheckpointPlanner(Planner):
         name = "ckpt"
         description = "reads a JSON checkpoint from the configured path"
@@ -95,6 +116,8 @@ EXTRA = {
     "broken": "svc_test_planners:BrokenPlanner",
     "faulty": "svc_test_planners:FaultyPlanner",
     "rogue": "svc_test_planners:RoguePlanner",
+    "numpy_target": "svc_test_planners:NumpyTargetPlanner",
+    "exiting": "svc_test_planners:ExitingPlanner",
     "ckpt_ok": "svc_test_planners:CheckpointPlanner",
     "ckpt_corrupt": "svc_test_planners:CheckpointPlanner",
     "ckpt_missing": "svc_test_planners:CheckpointPlanner",

@@ -66,6 +66,23 @@ def test_planner_answering_a_move_the_observation_forbids_is_422(client, observa
     assert r.status_code == 422 and "allowed_moves" in r.json()["detail"]
 
 
+def test_an_answer_json_cannot_carry_and_a_planner_calling_exit_are_422_and_sessions_stay_put(client, observations):
+    """Found by a review: NumPy ints as target gave 503 (the encoding failed after the answer) and
+    a session stored that answer, so every retry of the step was 503; sys.exit() gave a bare 500."""
+    for name, needle in (("numpy_target", "not two non-negative integers"), ("exiting", "SystemExit")):
+        r = client.post("/v1/next-move", json=body(name, observations[0]))
+        assert r.status_code == 422 and needle in r.json()["detail"], r.text
+        assert client.post("/v1/next-moves", json=one_obs_batch(name, observations[0])).status_code == 422
+    opened = client.post("/v1/sessions", json={"planner": "numpy_target"})
+    assert opened.status_code == 201, opened.text
+    sid, secret = opened.json()["session"], opened.json()["secret"]
+    for _ in range(2):  # the retry of the step is decided again, not the stored failure
+        r = client.post(f"/v1/sessions/{sid}/next-move", headers={"x-session-secret": secret},
+                        json={"step": 0, "observation": observations[0].model_dump(mode="json")})
+        assert r.status_code == 422 and "not two non-negative integers" in r.json()["detail"], r.text
+    assert client.post("/v1/next-move", json=body("greedy", observations[0])).status_code == 200
+
+
 def mutated(obs, path: list, value):
     d = obs.model_dump(mode="json")
     target = d

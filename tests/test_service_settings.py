@@ -11,6 +11,7 @@ import pytest
 
 from service.settings import BadSetting, ServiceSettings, get_settings
 from service.testing import ROOT, free_port
+from tests.service_support import shared_observations  # noqa: F401
 
 
 @pytest.mark.parametrize("var,value,needle", [
@@ -120,3 +121,19 @@ def test_the_smaller_limits_follow_the_model_served(tmp_path):
     assert ppo.planner is not None and not ppo.costly and s.batch_limit("ppo-target", ppo.costly) == s.max_batch
     assert s.batch_limit("dqn", network.costly) == s.max_batch == 256
     assert s.points_limit("dqn", network.costly) == s.max_request_points
+
+
+def test_a_lowered_points_limit_binds_a_request_of_one_observation(shared_observations):
+    """Found by a review: the per-request points limit was checked only for batches of two or more,
+    so a single observation passed a lowered, advertised limit."""
+    from service import limits
+    from simulator.observation import Observation
+    from tests.service_support import layout
+
+    s = ServiceSettings(planner_max_points={"greedy": 50}, costly_max_points=100)
+    one = Observation.model_validate(layout(shared_observations[0].model_dump(mode="json"), 60, 100, 0.0, 2))
+    issue = limits.check([one], s, "greedy", lambda i: ["observation"])
+    assert issue is not None and issue["loc"] == ["body", "observation"]
+    assert issue["msg"].startswith("62 relays and safe spots; this service takes at most 50"), issue["msg"]
+    assert limits.check([one], s, "lookahead", lambda i: ["observation"], costly=True) is None  # 62 <= 100
+    assert limits.check([one], ServiceSettings(), "greedy", lambda i: ["observation"]) is None
