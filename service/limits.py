@@ -66,7 +66,7 @@ def _one(obs, s, planner: str, where: list, encoder_tables: bool = False) -> int
         raise OverLimit([*where, "safe_spots"], f"{len(obs.safe_spots)} safe spots; this service takes at most "
                         f"{s.max_safe_spots}", "too_long")
     if obs.range_cells > s.max_range_cells:
-        raise OverLimit([*where, "range_cells"], f"range_cells {obs.range_cells:g} is over this service's limit "
+        raise OverLimit([*where, "range_cells"], f"range_cells {obs.range_cells!r} is over this service's limit "
                         f"of {s.max_range_cells:g} cells")
     if planner == "tsp" and k > s.max_tsp_relays:
         raise OverLimit([*where, "relays", "id"], f"{k} relays; this service solves tsp tours over at most "

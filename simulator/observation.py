@@ -87,8 +87,8 @@ class Observation(_Model):
         inside(self.position, "position")
         for i, spot in enumerate(self.safe_spots):
             inside(spot, f"safe_spots[{i}]")
-        for i, (x, y) in enumerate(zip(self.relays.x, self.relays.y)):
-            inside([x, y], f"relays[{i}]")
+        for i, (x, y) in enumerate(zip(self.relays.x, self.relays.y)):  # the body's own path: a column
+            inside([x, y], f"relays.{'x' if x >= m else 'y'}[{i}]")
         if self.energy_j > self.battery_j * (1 + 1e-9):
             raise ValueError(f"energy_j: {self.energy_j} exceeds battery_j {self.battery_j}")
         if len(set(self.allowed_moves)) != len(self.allowed_moves):

@@ -114,6 +114,18 @@ def test_malformed_or_inconsistent_observation_is_422_naming_the_field(client, o
     assert loc in issue_locs(r)
 
 
+def test_a_relay_off_the_grid_is_named_by_its_column(client, observations):
+    """Found by a review: the loc was ["relays", 0], no path in the column-wise body."""
+    d = observations[0].model_dump(mode="json")
+    d["relays"]["y"][0] = 99
+    r = client.post("/v1/next-move", json={"planner": "greedy", "observation": d})
+    assert ["body", "observation", "relays", "y", 0] in issue_locs(r), r.text
+    d = observations[0].model_dump(mode="json")
+    d["range_cells"] = 20.0000001
+    r = client.post("/v1/next-move", json={"planner": "greedy", "observation": d})
+    assert "range_cells 20.0000001 is over" in r.json()["detail"][0]["msg"], r.text
+
+
 def test_missing_observation_field_is_422_naming_it(client, observations):
     d = observations[0].model_dump(mode="json")
     del d["link_rate_bps"]
