@@ -17,13 +17,13 @@ from planners import navigation
 from planners.dqn import encoding_geometry
 from service import limits
 from service.errors import error_response, json_response, validation_response
-from simulator.scenario_yaml import short_repr
 from service.metrics import ServiceMetrics
 from service.parsing import parse
 from service.planner_pool import PlannerNotFound, PlannerPool, PlannerUnavailable
 from service.schemas import NextMoveRequest, NextMovesRequest, SessionRequest, SessionStepRequest
 from service.sessions import SessionLimit, SessionNotFound, SessionStore, StepConflict, WrongSecret
 from service.settings import ServiceSettings
+from simulator.scenario_yaml import short_repr
 
 log = logging.getLogger("collector_sim.service")
 
