@@ -2,6 +2,7 @@
 
     python bench/endgame_rollout.py --base dqn-target --files scenarios/paper.yaml --seeds 50
     python bench/endgame_rollout.py --base dqn-target --worlds 48 --world-seeds 1 --margin 0.001
+    python bench/endgame_rollout.py --base dqn-target --worlds 50 --family test --margin 0.001
     python bench/endgame_rollout.py --base lookahead --files scenarios/paper.yaml --seeds 50 --oracle
 
 In the last ``--window`` (100) slots of the horizon every legal move is tried: one slot of it,
@@ -227,7 +228,8 @@ def main() -> None:
     p.add_argument("--oracle", action="store_true", help="roll out in the simulator itself (hindsight of the traffic)")
     p.add_argument("--files", default="", help="comma-separated scenario files, each on --seeds seeds 1..N")
     p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--worlds", type=int, default=0, help="the first N validation worlds (24 h)")
+    p.add_argument("--worlds", type=int, default=0, help="the first N worlds of --family (24 h)")
+    p.add_argument("--family", default="validation", choices=["validation", "test"], help="the selector, or the report's family")
     p.add_argument("--world-seeds", type=int, default=1, help="paired seeds per world (its seed + 0, 1, ...)")
     p.add_argument("--workers", type=int, default=2)
     args = p.parse_args()
@@ -239,7 +241,7 @@ def main() -> None:
         from planners.dqn.worlds import world_family
 
         folder = Path(tempfile.mkdtemp(prefix="endgame-worlds-"))
-        for w in world_family("validation", args.worlds):
+        for w in world_family(args.family, args.worlds):
             (folder / f"{w.name}.yaml").write_text(json.dumps(w.model_dump(mode="json")))
             jobs += [(str(folder / f"{w.name}.yaml"), w.seed + k, args.base, opts) for k in range(args.world_seeds)]
     with ProcessPoolExecutor(args.workers) as pool:
@@ -248,7 +250,7 @@ def main() -> None:
     for f in [f for f in args.files.split(",") if f]:
         report[Path(f).stem] = summary([r for r in rows if r[0] == f])
     if args.worlds:
-        report["validation"] = summary([r for r in rows if "endgame-worlds-" in r[0]])
+        report[args.family] = summary([r for r in rows if "endgame-worlds-" in r[0]])
     print(json.dumps(report))
 
 
