@@ -296,3 +296,26 @@ def test_worlds_into_the_folder_of_a_larger_family_leaves_only_the_new_one(tmp_p
     assert res.exit_code == 0 and "removed 1" in res.output, res.output
     assert sorted(p.name for p in out.iterdir()) == ["notes.yaml", "test-000.yaml"]
     assert load_scenario(out / "test-000.yaml").horizon_s == 3600
+
+
+def test_the_summary_and_compare_messages_print_no_markup_tags_or_escapes(tmp_path):
+    """With the consoles' markup off (a review's fix above), a message that relied on it would
+    print its tags ("[red]yes[/]") and an escaped path its backslashes ("\\[x]")."""
+    from rich.console import Console
+
+    from simulator.app.cli import summary_table
+
+    res = runner.invoke(app, ["run", str(short_copy(tmp_path, "paper", 0.5)), "-p", "greedy", "-q", "--no-plots",
+                              "--out", str(tmp_path / "r")])
+    assert res.exit_code == 0, res.output
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    console = Console(markup=False, width=100, record=True)
+    console.print(summary_table({**m, "depleted": True}, "t"))
+    text = console.export_text()
+    assert "yes" in text and "[red]" not in text
+    out = tmp_path / "sweep[x]"
+    res = runner.invoke(app, ["compare", str(short_copy(tmp_path, "paper", 0.5)), "-p", "greedy,nosuch", "--seeds", "1",
+                              "--out", str(out)])
+    assert "warning: planner(s) nosuch not available" in " ".join(res.output.split()), res.output
+    assert "[yellow]" not in res.output and "\\[" not in res.output
+    assert f"wrote {out}" in "".join(res.output.split("\n")), res.output

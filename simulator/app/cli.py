@@ -12,6 +12,7 @@ import typer
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
+from rich.text import Text
 
 from service.cli import serve
 from simulator.app.compare.cli import compare
@@ -45,7 +46,7 @@ def summary_table(m: dict, title: str) -> Table:
         ("distance (km)", f"{m['distance_m'] / 1e3:.1f}"),
         ("slots", str(m["slots"])),
         ("total reward", f"{m['total_reward']:.1f}"),
-        ("depleted", "[red]yes[/]" if m["depleted"] else "no"),
+        ("depleted", Text("yes", style="red") if m["depleted"] else "no"),  # (the consoles read no markup)
     ]
     for k, v in rows:
         table.add_row(k, v)

@@ -89,9 +89,9 @@ def compare(
     msg = f"{len(result.records)} episodes ({result.ran} run now, {result.reused} from an earlier run), {len(failed)} failed"
     if failed:
         msg += " (see report.md, 'Failed episodes')"
-    err_console.print(escape(msg), highlight=False, soft_wrap=True)
+    err_console.print(msg, highlight=False, soft_wrap=True)
     if not quiet:
-        err_console.print(escape("wrote " + ", ".join(str(p) for p in published.paths)), highlight=False, soft_wrap=True)
+        err_console.print("wrote " + ", ".join(str(p) for p in published.paths), highlight=False, soft_wrap=True)
     if published.problems:  # everything else is written; exit 1 so a script notices the gap
         n = len(published.problems)
         fail(f"the report is incomplete: could not draw {n} item(s) (noted as 'could not draw' in report.md and "
@@ -129,7 +129,7 @@ def _warn_unavailable(names: list[str]) -> None:
         err_console.print(
             f"[yellow]warning:[/] planner(s) {escape(', '.join(missing))} not available (known: {', '.join(sorted(known))}); "
             "their episodes will be reported as failed.",
-            highlight=False, soft_wrap=True,
+            markup=True, highlight=False, soft_wrap=True,
         )
 
 
