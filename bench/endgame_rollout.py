@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -235,20 +236,18 @@ def main() -> None:
     args = p.parse_args()
     opts = {k: getattr(args, k) for k in ("rollout", "window", "margin", "oracle")}
     jobs = [(f, seed, args.base, opts) for f in args.files.split(",") if f for seed in range(1, args.seeds + 1)]
-    if args.worlds:
-        import tempfile
+    with tempfile.TemporaryDirectory(prefix="endgame-worlds-") as tmp:
+        if args.worlds:
+            from planners.dqn.worlds import world_family
 
-        from planners.dqn.worlds import world_family
-
-        folder = Path(tempfile.mkdtemp(prefix="endgame-worlds-"))
-        for w in world_family(args.family, args.worlds):
-            (folder / f"{w.name}.yaml").write_text(json.dumps(w.model_dump(mode="json")))
-            jobs += [(str(folder / f"{w.name}.yaml"), w.seed + k, args.base, opts) for k in range(args.world_seeds)]
-    with ProcessPoolExecutor(args.workers) as pool:
-        rows = list(pool.map(episode, jobs))
+            for w in world_family(args.family, args.worlds):
+                (Path(tmp) / f"{w.name}.yaml").write_text(json.dumps(w.model_dump(mode="json")))
+                jobs += [(str(Path(tmp) / f"{w.name}.yaml"), w.seed + k, args.base, opts) for k in range(args.world_seeds)]
+        with ProcessPoolExecutor(args.workers) as pool:
+            rows = list(pool.map(episode, jobs))
     report = {"settings": {"base": args.base, **opts}}
     for f in [f for f in args.files.split(",") if f]:
-        report[Path(f).stem] = summary([r for r in rows if r[0] == f])
+        report[f] = summary([r for r in rows if r[0] == f])
     if args.worlds:
         report[args.family] = summary([r for r in rows if "endgame-worlds-" in r[0]])
     print(json.dumps(report))

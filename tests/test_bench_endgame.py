@@ -22,20 +22,24 @@ def _bench():
     return module
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [2, 3])  # (on seed 1 nothing is collected in those slots)
 def test_the_fluid_model_predicts_the_last_slots_of_a_real_episode(seed):
     bench = _bench()
     s = load_scenario(ROOT / "scenarios" / "paper.yaml").with_seed(seed)
     lookahead = make_planner("lookahead")
     sim = Simulation(s, None, record=False)
-    obs, predicted = sim.begin(), None
+    obs, predicted, without_inflow = sim.begin(), None, None
     while obs is not None:
         move = lookahead.decide(obs).move
         if predicted is None and obs.horizon_s - obs.time_s <= 20 * obs.slot_s:
-            predicted = bench.FluidModel(obs, s.mobile.recharge_power_w, sim.energy_used_j).value(move, lookahead)
+            model = bench.FluidModel(obs, s.mobile.recharge_power_w, sim.energy_used_j)
+            predicted = model.value(move, lookahead)
+            model.rates = [0.0] * len(model.rates)  # the data still to come matters: a model without it is off
+            without_inflow = model.value(move, lookahead)
         obs = sim.step(move)
     actual = episode_metrics(sim)["bits_per_joule"]
-    assert predicted == pytest.approx(actual, rel=0.01)
+    assert predicted == pytest.approx(actual, rel=1e-3)
+    assert without_inflow != pytest.approx(actual, rel=1e-3)
 
 
 def test_the_end_game_is_deterministic_safe_and_the_base_outside_its_window():

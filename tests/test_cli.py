@@ -292,9 +292,10 @@ def test_worlds_into_the_folder_of_a_larger_family_leaves_only_the_new_one(tmp_p
     out = tmp_path / "w"
     assert runner.invoke(app, ["worlds", "test", "--count", "2", "--out", str(out)]).exit_code == 0
     (out / "notes.yaml").write_text("the user's own\n")
+    (out / "test-005.yaml").write_text("# my own world, named like the family's\n")
     res = runner.invoke(app, ["worlds", "test", "--count", "1", "--horizon-h", "1", "--out", str(out)])
     assert res.exit_code == 0 and "removed 1" in res.output, res.output
-    assert sorted(p.name for p in out.iterdir()) == ["notes.yaml", "test-000.yaml"]
+    assert sorted(p.name for p in out.iterdir()) == ["notes.yaml", "test-000.yaml", "test-005.yaml"]
     assert load_scenario(out / "test-000.yaml").horizon_s == 3600
 
 

@@ -108,12 +108,14 @@ def test_a_report_leaves_no_picture_of_an_earlier_one_beside_it(tmp_path):
     (tmp_path / "figures").mkdir()
     stale = tmp_path / "figures" / "trajectory-w-greedy.png"
     stale.write_bytes(PNG)
+    own = tmp_path / "figures" / "my_plot.png"  # --out may be any folder: the user's own picture stays
+    own.write_bytes(PNG)
     summary = [row("w", "dqn-target", {}), row("w", "tsp", {})]
     written, md, page = write(tmp_path, summary)
     assert not stale.exists() and "greedy" not in md
-    kept = sorted(p.name for p in (tmp_path / "figures").glob("*.png"))
+    kept = sorted(p.name for p in (tmp_path / "figures").glob("*.png") if p != own)
     assert kept == sorted([f"metric-{m}.png" for m in HEADLINE] + ["visits-w.png", "buffered-w.png"])
-    assert page.images == len(kept)
+    assert own.read_bytes() == PNG and page.images == len(kept)
 
 
 def test_error_bars_are_never_negative():

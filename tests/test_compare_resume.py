@@ -256,3 +256,19 @@ def test_a_second_sweep_into_a_folder_being_written_is_refused(tmp_path):
         first.wait()
     again = invoke("compare", scenario, "--planners", "greedy", "--seeds", 1, "--out", tmp_path / "other", "-q")
     assert again.exit_code == 0, again.output  # the lock is per folder
+
+
+def test_sigterm_stops_a_sweep_as_ctrl_c_does_with_exit_143(tmp_path):
+    """Found by a review: SIGTERM ended the sweep with 143 and nothing on stderr."""
+    scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=43200)
+    out = tmp_path / "cmp"
+    sweep = start(scenario, out)
+    try:
+        wait_for_episodes(sweep, out, 1)
+        sweep.send_signal(signal.SIGTERM)
+        _, err = sweep.communicate(timeout=60)
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+    assert sweep.returncode == 143, err
+    assert "terminated;" in err and "--resume" in err and "Traceback" not in err, err

@@ -40,7 +40,8 @@ def main() -> None:
     except OSError as e:
         _silence_stdout()
         try:
-            print(f"error: {e.strerror or e}", file=sys.stderr)
+            where = f"{e.filename}: " if e.filename else ""
+            print(f"error: {where}{e.strerror or e}", file=sys.stderr)
         except OSError:
             pass
         sys.exit(1)

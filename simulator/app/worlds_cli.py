@@ -13,6 +13,14 @@ import yaml
 from simulator.app.console import console, fail
 
 MAX_WORLDS = 1000
+GENERATED = "# generated: collector-sim worlds "  # the first line of every file this command writes
+
+
+def _generated(path: Path) -> bool:
+    """Whether ``path`` starts as the files this command writes (a file without that line, the
+    user's own, is never removed)."""
+    with path.open("rb") as f:
+        return f.read(len(GENERATED)) == GENERATED.encode()
 
 
 def worlds(
@@ -32,10 +40,11 @@ def worlds(
     names = {f"{w.name}.yaml" for w in family_worlds}
     try:
         for w in family_worlds:
-            text = f"# generated: collector-sim worlds {family} --count {count} --horizon-h {horizon_h:g}\n"
+            text = f"{GENERATED}{family} --count {count} --horizon-h {horizon_h:g}\n"
             atomic.write_text(out / f"{w.name}.yaml", text + yaml.safe_dump(w.model_dump(mode="json"), sort_keys=False))
         # the family's files an earlier, larger --count left would join a sweep over the folder
-        stale = [p for p in out.glob(f"{family}-*.yaml") if re.fullmatch(rf"{family}-\d{{3,}}\.yaml", p.name) and p.name not in names]
+        stale = [p for p in out.glob(f"{family}-*.yaml") if re.fullmatch(rf"{family}-\d{{3,}}\.yaml", p.name)
+                 and p.name not in names and _generated(p)]
         for p in stale:
             p.unlink()
     except OSError as e:

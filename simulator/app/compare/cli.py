@@ -14,6 +14,7 @@ import typer
 from rich.markup import escape
 
 from simulator.app.console import err_console, fail
+from simulator.app.entry import TERMINATED
 
 
 def compare(
@@ -67,11 +68,14 @@ def compare(
         fail(str(e))
     except BackendError as e:
         fail(f"{e}. Finished episodes are saved under {out / 'episodes'}; rerun with --resume to continue.", 1)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemExit) as e:  # Ctrl-C, or SIGTERM (simulator/app/entry.py: exit 143)
+        if isinstance(e, SystemExit) and e.code != TERMINATED:
+            raise
         from simulator.app.compare.store import EpisodeStore
 
-        fail(f"interrupted; {EpisodeStore(out).count()} finished episodes are saved under {out / 'episodes'}; "
-              "rerun the same command with --resume to run only the missing ones.", 130)
+        fail(f"{'terminated' if isinstance(e, SystemExit) else 'interrupted'}; {EpisodeStore(out).count()} finished "
+             f"episodes are saved under {out / 'episodes'}; rerun the same command with --resume to run only the "
+             "missing ones.", TERMINATED if isinstance(e, SystemExit) else 130)
     except OSError as e:
         fail(f"--out {out}: cannot write the results: {e}", 1)
 

@@ -372,6 +372,9 @@ def to_html(blocks: list[Block], problems: list[str] | None = None) -> str:
     return "\n".join(out) + "\n"
 
 
+FIGURE_KINDS = ("metric-", "trajectory-", "buffered-", "visits-")  # the names the report gives its PNGs
+
+
 def write_report(out: Path, records: list[dict], document: dict, trajectories: dict[tuple[str, str], bytes]) -> Written:
     """Figures, report.md and report.html. Whatever could not be drawn is noted in the page and
     listed in ``problems``; only an OSError (the folder cannot be written) stops it."""
@@ -385,10 +388,11 @@ def write_report(out: Path, records: list[dict], document: dict, trajectories: d
                 files.write_bytes(out / "figures" / img.name, img.png)
                 drawn.add(img.name)
     # No stale picture from an earlier report beside this one: one not drawn this time, or of a
-    # planner or scenario a resumed sweep dropped (the folder is the report's own).
+    # planner or scenario a resumed sweep dropped. Only the report's own kinds of file: the user's
+    # own pictures in a figures/ folder stay (--out may be any folder).
     figures_dir = out / "figures"
     for old in figures_dir.glob("*.png") if figures_dir.is_dir() else ():
-        if old.name not in drawn:
+        if old.name not in drawn and old.name.startswith(FIGURE_KINDS):
             old.unlink(missing_ok=True)
     files.write_text(out / "report.md", to_markdown(blocks, problems))
     files.write_text(out / "report.html", to_html(blocks))  # same blocks: same problems, counted once
