@@ -12,8 +12,7 @@ import os
 import signal
 import sys
 
-TERMINATED = 128 + signal.SIGTERM
-INTERRUPTED = 130
+from simulator.app.exit_codes import INTERRUPTED, TERMINATED
 
 
 def _terminate(signum, frame) -> None:

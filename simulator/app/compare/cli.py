@@ -14,7 +14,7 @@ import typer
 from rich.markup import escape
 
 from simulator.app.console import err_console, fail
-from simulator.app.entry import TERMINATED
+from simulator.app.exit_codes import INTERRUPTED, TERMINATED
 
 
 def compare(
@@ -75,7 +75,7 @@ def compare(
 
         fail(f"{'terminated' if isinstance(e, SystemExit) else 'interrupted'}; {EpisodeStore(out).count()} finished "
              f"episodes are saved under {out / 'episodes'}; rerun the same command with --resume to run only the "
-             "missing ones.", TERMINATED if isinstance(e, SystemExit) else 130)
+             "missing ones.", TERMINATED if isinstance(e, SystemExit) else INTERRUPTED)
     except OSError as e:
         fail(f"--out {out}: cannot write the results: {e}", 1)
 
