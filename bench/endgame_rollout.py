@@ -165,6 +165,11 @@ class EndGame:
         self.sim: Simulation | None = None
         self.moves: list[Move] = []
 
+    def reset(self, seed: int | None = None) -> None:
+        self.moves = []
+        if hasattr(self.base, "reset"):
+            self.base.reset(seed=seed)
+
     def decide(self, obs: Observation):
         d = self.base.decide(obs)
         if obs.horizon_s - obs.time_s <= self.window * obs.slot_s:
@@ -193,8 +198,6 @@ def episode(job: tuple) -> tuple:
         planner = EndGame(s, base, args["rollout"], args["window"], args["margin"], args["oracle"]) if end_game else make_planner(base)
         if hasattr(planner, "reset"):
             planner.reset(seed=s.seed)
-        if end_game and hasattr(planner.base, "reset"):
-            planner.base.reset(seed=s.seed)
         sim = Simulation(s, planner, record=False)
         if end_game:
             planner.sim = sim

@@ -69,13 +69,14 @@ def compare(
     except BackendError as e:
         fail(f"{e}. Finished episodes are saved under {out / 'episodes'}; rerun with --resume to continue.", 1)
     except (KeyboardInterrupt, SystemExit) as e:  # Ctrl-C, or SIGTERM (simulator/app/entry.py: exit 143)
-        if isinstance(e, SystemExit) and e.code != TERMINATED:
+        terminated = isinstance(e, SystemExit)
+        if terminated and e.code != TERMINATED:
             raise
         from simulator.app.compare.store import EpisodeStore
 
-        fail(f"{'terminated' if isinstance(e, SystemExit) else 'interrupted'}; {EpisodeStore(out).count()} finished "
-             f"episodes are saved under {out / 'episodes'}; rerun the same command with --resume to run only the "
-             "missing ones.", TERMINATED if isinstance(e, SystemExit) else INTERRUPTED)
+        fail(f"{'terminated' if terminated else 'interrupted'}; {EpisodeStore(out).count()} finished episodes are "
+             f"saved under {out / 'episodes'}; rerun the same command with --resume to run only the missing ones.",
+             TERMINATED if terminated else INTERRUPTED)
     except OSError as e:
         fail(f"--out {out}: cannot write the results: {e}", 1)
 
@@ -87,7 +88,7 @@ def compare(
         fail(f"--out {out}: cannot write the report: {e}", 1)
     except KeyboardInterrupt:  # every file is whole, but the set may mix this run's and the last one's
         fail(f"interrupted while writing the results; every episode is saved under {out / 'episodes'}; "
-             "rerun the same command with --resume to write them all again.", 130)
+             "rerun the same command with --resume to write them all again.", INTERRUPTED)
     os.close(lock)  # the results are written: another sweep may use the folder
     failed = result.failed
     msg = f"{len(result.records)} episodes ({result.ran} run now, {result.reused} from an earlier run), {len(failed)} failed"
