@@ -11,7 +11,7 @@ worlds and seeds, and both evaluated through our planner classes.
    planners/ppo/train.py), for ``--steps`` env steps (macros) each, one after the other, each in a
    fresh process (its wall time and peak RSS are reported). The final model of each is used (no
    selection).
-2. Evaluates, whole horizon, through ``DQNTargetPlanner(model=...)`` and
+2. Evaluates, whole horizon, through ``DQNTargetNoEndGamePlanner(model=...)`` (the learner alone) and
    ``PPOTargetPlanner(model=...)`` with ``simulator.episode.run_episode(record=False)``: the first
    ``--worlds`` (48) worlds of ``world_family("validation")``, each on ``--world-seeds`` (2) paired
    seeds (the world's seed + 0, 1, ..., as ``collector-sim compare`` numbers them), which is the
@@ -117,10 +117,10 @@ def _planner_cls(kind: str):
         from planners.greedy import GreedyPlanner
 
         return GreedyPlanner
-    if kind == "dqn":
-        from planners.dqn.planner import DQNTargetPlanner
+    if kind == "dqn":  # the learners compared, so without dqn-target's end game (ppo-target has none)
+        from planners.dqn.planner import DQNTargetNoEndGamePlanner
 
-        return DQNTargetPlanner
+        return DQNTargetNoEndGamePlanner
     from planners.ppo.planner import PPOTargetPlanner
 
     return PPOTargetPlanner

@@ -17,10 +17,12 @@ BUILTIN = {
     "greedy": "planners.greedy:GreedyPlanner",
     "tsp": "planners.tsp:TSPPlanner",
     "lookahead": "planners.lookahead:LookaheadPlanner",
+    "lookahead-end-game": "planners.end_game:LookaheadEndGamePlanner",
     "lookahead-macro": "planners.lookahead_macro:LookaheadMacroPlanner",
     "random": "planners.random_walk:RandomPlanner",
     "dqn": "planners.dqn.planner:DQNPlanner",
     "dqn-target": "planners.dqn.planner:DQNTargetPlanner",
+    "dqn-target-no-end-game": "planners.dqn.planner:DQNTargetNoEndGamePlanner",
     "dqn-map": "planners.dqn.map_planner:DQNMapPlanner",
     "ppo-target": "planners.ppo.planner:PPOTargetPlanner",
 }

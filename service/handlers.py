@@ -59,7 +59,8 @@ def _decision_dict(decision, allowed, where: str) -> dict:
 
 
 def _over_limit(observations, settings, entry, where) -> Response | None:
-    issue = limits.check(observations, settings, entry.name, where, entry.encoder_tables, entry.costly)
+    issue = limits.check(observations, settings, entry.name, where, entry.encoder_tables, entry.costly,
+                         entry.end_game)
     return None if issue is None else error_response(422, [issue])
 
 

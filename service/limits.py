@@ -3,7 +3,8 @@
 The static planners build range tables per relay layout (relays x cells of the collection disk), a
 learned planner's encoder tables per layout (grid_size^2 x (relays + 1) cells; also built by
 ``lookahead-macro``, whose planner says so in ``encoder_tables``),
-tsp solves a tour per new relay set, every planner is linear in relays and safe spots, and all of
+tsp solves a tour per new relay set, a planner's end game (``planners.end_game``) plays up to
+5 x 100 lookahead decisions for an observation in its window, every planner is linear in relays and safe spots, and all of
 it runs on the worker's event loop. A request whose work would exceed the service's settings
 (service.settings, documented in docs/service.md) is refused at once with 422 naming the field
 and the limit. Distinct layouts are counted by the planners' own cache keys
@@ -24,6 +25,7 @@ from simulator.grid import disk_offsets
 
 SCALARS = ("cell_m", "time_s", "horizon_s", "slot_s", "energy_j", "battery_j", "move_energy_j", "hover_energy_j",
            "park_energy_j", "rx_j_per_bit", "link_rate_bps", "range_cells", "recharge_below")
+OPTIONAL_SCALARS = ("recharge_power_w", "energy_used_j")
 COLUMNS = ("buffered_bits", "capacity_bits", "collected_bits", "last_collected_s", "last_visited_s")
 
 
@@ -42,6 +44,10 @@ def _finite(obs, where: list) -> None:
     for name in SCALARS:
         if not math.isfinite(getattr(obs, name)):
             raise OverLimit([*where, name], f"{name}: must be a finite number", "finite_number")
+    for name in OPTIONAL_SCALARS:
+        v = getattr(obs, name)
+        if v is not None and not math.isfinite(v):
+            raise OverLimit([*where, name], f"{name}: must be a finite number or null", "finite_number")
     rel = obs.relays
     for name in COLUMNS:
         col = getattr(rel, name)
@@ -82,14 +88,15 @@ def _one(obs, s, planner: str, where: list, encoder_tables: bool = False) -> int
     return cells
 
 
-def check(observations, s, planner: str, where, encoder_tables: bool = False, costly: bool = False) -> dict | None:
+def check(observations, s, planner: str, where, encoder_tables: bool = False, costly: bool = False,
+          end_game=None) -> dict | None:
     """None, or the 422 issue of the first limit the request exceeds. ``where(i)`` is the location
-    of observation i in the body."""
+    of observation i in the body; ``end_game``: the planner's ``planners.end_game.EndGame``, if any."""
     try:  # (one observation too: a lowered points or table limit binds a single request as well)
         layouts: dict[tuple, int] = {}
         tables: dict[tuple, int] = {}
         tours: set[tuple] = set()
-        points = 0
+        points = end_games = 0
         most = s.points_limit(planner, costly)
         for i, obs in enumerate(observations):
             cells = _one(obs, s, planner, list(where(i)), encoder_tables)
@@ -114,6 +121,13 @@ def check(observations, s, planner: str, where, encoder_tables: bool = False, co
                         raise OverLimit(list(where(i)), f"{len(tables)} distinct encoder layouts (grid, relays, safe "
                                         f"spots, range) of {sum(tables.values())} cells in all; this service builds at "
                                         f"most {s.max_request_table_cells} per request for {planner!r}")
+            if end_game is not None and end_game.plays(obs):
+                end_games += 1
+                if end_games > s.max_end_game_observations:
+                    raise OverLimit(list(where(i)), f"{end_games} observations in the end game (the last "
+                                    f"{end_game.window} slots, with recharge_power_w and energy_used_j); this service "
+                                    f"plays at most {s.max_end_game_observations} per request for {planner!r}",
+                                    "too_long")
             if planner == "tsp":
                 tours.add((tuple(rel.id), tuple(rel.x), tuple(rel.y)))
                 if len(tours) > s.max_tsp_tours:

@@ -48,6 +48,7 @@ class PlannerEntry:
     costly: bool = False  # Planner.costly of the loaded planner: the service's smaller limits apply
     encoder_tables: bool = False  # a learned planner's encoder tables are built for each layout (limits.py)
     episodic: bool = False
+    end_game: object | None = None  # the planner's planners.end_game.EndGame: its rollouts are bounded (limits.py)
     moves: tuple[str, ...] = tuple(m.value for m in MOVE_ORDER)
 
     @property
@@ -112,6 +113,7 @@ class PlannerPool:
             entry.episodic = cls.reset is not Planner.reset
             entry.planner = _construct(cls, name, self.model_paths.get(name))
             entry.costly = bool(getattr(entry.planner, "costly", False))
+            entry.end_game = getattr(entry.planner, "end_game", None)
             moves = getattr(entry.planner, "moves", None) or getattr(cls, "moves", None)
             if moves:
                 entry.moves = tuple(getattr(m, "value", m) for m in moves)

@@ -85,6 +85,11 @@ class ServiceSettings(BaseSettings):
         262_144, gt=0, description="grid_size^2 x (relays + 1) summed over the distinct encoder layouts of one "
         "request for a learned planner or lookahead-macro (8 x max_learned_table_cells: about 50 ms of tables)"
     )
+    max_end_game_observations: int = Field(
+        2, ge=1, description="most observations in one request that a planner plays by its end game's rollouts "
+        "(dqn-target: those in their last 100 slots with recharge_power_w and energy_used_j given and at most 64 "
+        "relays; each costs up to 5 x 100 lookahead decisions, 0.05-1 s)"
+    )
     max_tsp_tours: int = Field(2, ge=1, description="most distinct relay sets (tours to solve) in one tsp request")
     fair_share: float = Field(
         0.25, gt=0, le=1, description="most of a worker's time one connection's expensive decisions (over 2 ms) "

@@ -143,7 +143,8 @@ class Simulation(Observing):
             "hover_energy_j": self.hover_j, "park_energy_j": self.park_j, "rx_j_per_bit": float(self.rx_j_per_bit),
             "link_rate_bps": float(s.link.rate_bps), "range_cells": float(s.link.range_cells),
             "recharge_below": float(s.mobile.recharge_below), "safe_spots": [list(c) for c in s.safe_spots],
-            "allowed_moves": list(s.moves),
+            "allowed_moves": list(s.moves), "recharge_power_w": float(s.mobile.recharge_power_w),
+            "energy_used_j": None,
         }
 
     # --- geometry ----------------------------------------------------------------------------

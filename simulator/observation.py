@@ -75,6 +75,12 @@ class Observation(_Model):
     relays: RelayTable
     safe_spots: Annotated[list[Cell], Field(min_length=1), FAIL_FAST]
     allowed_moves: Annotated[list[MoveName], Field(min_length=1), FAIL_FAST]
+    # The two a planner needs to weigh the episode's bits per joule to the horizon (the end game,
+    # planners.end_game): without them it plays as it did before they existed.
+    recharge_power_w: Annotated[float, Field(ge=L.MIN_RECHARGE_W, le=L.MAX_POWER_W)] | None = Field(
+        None, description="the safe spots' charging power; null if not known")
+    energy_used_j: Annotated[float, Field(ge=0, le=L.MAX_ENERGY_USED_J)] | None = Field(
+        None, description="energy the mobile node has used since the episode began; null if not known")
 
     @model_validator(mode="after")
     def _consistent(self) -> Observation:

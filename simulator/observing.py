@@ -23,10 +23,11 @@ class Observing:
         relay_values = self._relay_columns(now).copy()
         buffered = self._buffered  # (every slot: the common case without a call)
         relay_values["buffered_bits"] = buffered[:] if not self._some_inactive else self._active_values(buffered)
-        values = self._obs_constants.copy()  # a copy and four stores: ~40% less than {**constants, ...}
+        values = self._obs_constants.copy()  # a copy and five stores: ~40% less than {**constants, ...}
         values["time_s"] = float(now)
         values["position"] = list(self.position)
         values["energy_j"] = self.energy_j
+        values["energy_used_j"] = self.energy_used_j
         values["relays"] = _relay_table(relay_values)
         return _observation(values)
 
@@ -53,6 +54,7 @@ class Observing:
         fields["time_s"] = float(now)
         fields["position"] = list(self.position)
         fields["energy_j"] = self.energy_j
+        fields["energy_used_j"] = self.energy_used_j
         return obs
 
     def _relay_columns(self, now: float) -> dict:

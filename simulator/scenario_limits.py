@@ -45,6 +45,7 @@ MAX_LINK_BPS = 1e10  # 10 Gbit/s
 MIN_SPEED_MPS, MAX_SPEED_MPS = 0.01, 100.0  # keeps the slot between 1 ms and 1e6 s
 MAX_BATTERY_J = 1e10  # 2.8 MWh, a hundred electric cars
 MAX_POWER_W = 1e7  # recharge power, propulsion parameters
+MAX_ENERGY_USED_J = MAX_BATTERY_J + MAX_POWER_W * MAX_TIME_S  # a full battery and a horizon of charging (Observation.energy_used_j)
 MIN_RECHARGE_W = 1e-3
 MAX_J_PER_BIT = 1e-3  # radio energies per bit (real radios: 1e-9 .. 1e-6 J/bit)
 MAX_J_PER_BIT_M2 = 1e-6  # amplifier energy per bit per m^2 (first-order model: 1e-10)

@@ -48,7 +48,8 @@ def greedy_env_episode(env, net, seed: int):
 def test_planner_plays_exactly_the_env_episode(tmp_path, kind):
     s = load_scenario("scenarios/burst.yaml").model_copy(update={"horizon_s": 2 * 3600.0}).with_seed(3)
     path, net = random_model(tmp_path, kind, seed=2)
-    planner = DQNPlanner(model=path, epsilon=0.0) if kind == "moves" else DQNTargetPlanner(model=path)
+    # (the env trains without dqn-target's end game)
+    planner = DQNPlanner(model=path, epsilon=0.0) if kind == "moves" else DQNTargetPlanner(model=path, end_game=False)
     _, served = run_episode(s, planner, record=False)
     env = CollectorSimEnv(s) if kind == "moves" else TargetEnv(s)
     trained = greedy_env_episode(env, net, seed=3)

@@ -37,7 +37,7 @@ def _expert_only_model(tmp_path):
 def test_it_flies_the_shipped_model_told_to_keep_lookaheads_pick(tmp_path, name, hours, seed):
     s = _short(name, hours, seed)
     ours, _ = run_episode(s, LookaheadMacroPlanner(), record=True)
-    theirs, _ = run_episode(s, DQNTargetPlanner(model=_expert_only_model(tmp_path)), record=True)
+    theirs, _ = run_episode(s, DQNTargetPlanner(model=_expert_only_model(tmp_path), end_game=False), record=True)
     assert len(ours.trace) == len(theirs.trace) > 100
     for field in TRACE_FIELDS:
         assert (ours.trace.column(field) == theirs.trace.column(field)).all(), field

@@ -68,9 +68,9 @@ def _with_switch(path, h: float):
 def test_the_planner_serves_the_switch_the_env_trains_with(tmp_path):
     s = load_scenario("scenarios/burst.yaml").model_copy(update={"horizon_s": 2 * 3600.0}).with_seed(3)
     path, net = random_model(tmp_path, "targets", seed=2)
-    _, plain = run_episode(s, DQNTargetPlanner(model=path), record=False)
+    _, plain = run_episode(s, DQNTargetPlanner(model=path, end_game=False), record=False)
     _with_switch(path, 0.3)
-    planner = DQNTargetPlanner(model=path)
+    planner = DQNTargetPlanner(model=path, end_game=False)
     assert planner.macro_switch == 0.3
     _, served = run_episode(s, planner, record=False)
     trained = greedy_env_episode(TargetEnv(s, macro_switch=0.3), net, seed=3)

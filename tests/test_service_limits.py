@@ -268,3 +268,29 @@ def test_an_expensive_connection_waits_its_turn_and_cheap_ones_never_do():
     asyncio.run(scenario())
     asyncio.run(idle_worker())
     assert [m["status"] for m in sent if m["type"] == "http.response.start"] == [200] * 6
+
+
+def test_the_end_games_rollouts_are_bounded_per_request_and_served_as_in_process(client):
+    """dqn-target plays its end game (up to 5 x 100 lookahead decisions) for an observation in the
+    last 100 slots that carries recharge_power_w and energy_used_j: a request may hold at most
+    max_end_game_observations (2) of them; without the two fields there is no end game to bound."""
+    from planners.end_game import EndGame
+    from planners.registry import make_planner
+    from service.testing import ROOT, sample_observations
+
+    seen = sample_observations(ROOT / "scenarios" / "paper.yaml", count=1000)  # every slot (540)
+    late = [o for o in seen if EndGame().plays(o)][:3]
+    assert len(late) == 3
+    body = [o.model_dump(mode="json") for o in late]
+    r = client.post("/v1/next-moves", json={"planner": "dqn-target", "observations": body})
+    assert r.status_code == 422 and issue_locs(r) == [["body", "observations", 2]], r.text
+    assert "3 observations in the end game" in r.text and "at most 2" in r.text
+    r = client.post("/v1/next-moves", json={"planner": "dqn-target", "observations": body[:2]})
+    assert r.status_code == 200, r.text
+    expected = make_planner("dqn-target").decide_batch(late[:2])
+    assert [d["move"] for d in r.json()["decisions"]] == [d.move for d in expected]
+    bare = [{**b, "energy_used_j": None} for b in body]
+    r = client.post("/v1/next-moves", json={"planner": "dqn-target", "observations": bare})
+    assert r.status_code == 200, r.text
+    plain = make_planner("dqn-target-no-end-game").decide_batch(late)
+    assert [d["move"] for d in r.json()["decisions"]] == [d.move for d in plain]

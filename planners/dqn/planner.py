@@ -19,6 +19,7 @@ from planners.dqn.config import check_deviate_margin, check_macro_switch
 from planners.dqn.encodings import move_encoding, target_encoding
 from planners.dqn.macro_planner import MacroPlanner
 from planners.dqn.network import QNetwork
+from planners.end_game import EndGame
 from simulator.moves import MOVE_ORDER
 from simulator.observation import Decision, Observation
 
@@ -136,18 +137,35 @@ def _draws(seed: int, obs: Observation) -> tuple[float, float]:
 
 
 class DQNTargetPlanner(MacroPlanner, _Learned):
-    """The Q-network's pick flown as a macro (``MacroPlanner``), with the switch its model was trained with."""
+    """The Q-network's pick flown as a macro (``MacroPlanner``), with the switch its model was trained
+    with, and in the last slots of the horizon the end game by rollouts (``planners.end_game``;
+    ``end_game=False``: the network's macros alone, as ``dqn-target-no-end-game`` serves them)."""
 
     name = "dqn-target"
-    description = "DQN choosing the next target (a relay, or parking at a safe spot); a path follower flies the moves"
+    description = ("DQN choosing the next target (a relay, or parking at a safe spot); a path follower flies the "
+                   "moves; the last 100 slots planned by rollouts")
     kind = "targets"
     default_model = "target"
+    end_game_default = True
+    end_game: EndGame | None = None  # (ppo-target, which shares the rest, plays without one)
 
-    def __init__(self, model: str | Path | None = None, threads: int = 1):
+    def __init__(self, model: str | Path | None = None, threads: int = 1, end_game: bool | None = None):
         super().__init__(model, threads)
         self.encoding = target_encoding(self.meta["encoding_version"])
         self._check_deviate_margin()
         self._start_macros()
+        self.end_game = EndGame() if (self.end_game_default if end_game is None else end_game) else None
+
+    def decide(self, obs: Observation) -> Decision:
+        return self._end_game_move(obs, super().decide(obs))
+
+    def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
+        return [self._end_game_move(o, d) for o, d in zip(observations, super().decide_batch(observations))]
+
+    def _end_game_move(self, obs: Observation, d: Decision) -> Decision:
+        """``d``, or the end game's better move (the macro goes on from where that move leads)."""
+        better = None if self.end_game is None else self.end_game.better_move(obs, d.move)
+        return d if better is None else decision(better)
 
     def _start_macros(self) -> None:
         """No macro yet, and the macro switch the model records (``RunSpec.macro_switch``; a model trained
@@ -160,3 +178,11 @@ class DQNTargetPlanner(MacroPlanner, _Learned):
             self.macro_switch = check_macro_switch(run.get("macro_switch"))
         except ValueError as e:
             raise CheckpointError(f"{self.model_path}.json: run.{e}") from None
+
+
+class DQNTargetNoEndGamePlanner(DQNTargetPlanner):
+    """``dqn-target`` without the end game: the network's macros to the horizon."""
+
+    name = "dqn-target-no-end-game"
+    description = "dqn-target without the end game by rollouts: the network's macros to the horizon"
+    end_game_default = False

@@ -5,7 +5,8 @@ Everything but the network is ``DQNTargetPlanner``'s: the observation goes throu
 ``planners.dqn.encoding.encode_targets`` (or its batch form), the chosen action becomes a
 ``planners.dqn.macro.Macro`` via ``macro_for``, and the macro is flown by the same path follower
 and kept between calls the same way (``reset`` clears it). Only ``_best`` differs: the argmax of
-the actor's logits over the open actions (greedy). Loading reads ``planners/ppo/models/target``
+the actor's logits over the open actions (greedy). It plays without ``dqn-target``'s end game
+(``planners.end_game``): its numbers are the learner's own. Loading reads ``planners/ppo/models/target``
 unless ``model=PATH`` is given; nothing here imports stable_baselines3 or gymnasium.
 """
 
