@@ -29,6 +29,8 @@ Deterministic: no clock, no random draw.
 
 from __future__ import annotations
 
+import math
+
 from planners.lookahead import LookaheadPlanner
 from planners.navigation import decision, legal_moves
 from simulator.grid import cells_in_range
@@ -37,7 +39,7 @@ from simulator.observation import Decision, Observation, RelayTable, trusted
 
 WINDOW_SLOTS = 100
 MARGIN = 0.001  # chosen on the generated validation worlds (docs/dqn.md, "An end game by rollouts")
-MAX_RELAYS = 64  # beyond it a rollout's lookahead decisions cost too much to try 500 of them
+MAX_RELAYS = 64  # K of the training worlds (<= 60) and a bound on the rollouts' cost (about 0.1 s at 64)
 RECENT_SLOTS = 10
 EPS = 1e-9
 
@@ -85,7 +87,9 @@ class FluidModel:
         if hasattr(policy, "reset"):
             policy.reset()
         move = first
-        while True:
+        # one more slot than the horizon holds, so float times (a slot below the clock's resolution,
+        # from a client) cannot keep it going
+        for _ in range(math.ceil(max(horizon - t, 0.0) / slot) + 1):
             mv = Move(move)
             step = slot if t + slot <= horizon else horizon - t
             if mv is Move.hover:

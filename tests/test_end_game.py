@@ -99,3 +99,15 @@ def test_the_benchs_oracle_end_game_is_deterministic_safe_and_the_base_outside_i
     played = _played(Simulation(s, make_planner("lookahead"), record=True).run())
     assert played[:40] == [mv.value for mv in moves[:40]]  # 40 slots end 1,600 s in; the window opens at 2,400 s
     assert played != [mv.value for mv in moves]  # and in the window the end game plays its own
+
+
+def test_a_slot_below_the_clocks_resolution_cannot_keep_a_rollout_going():
+    """A client's slot of 1e-12 s at 1e7 s: adding it leaves the time where it was, and parking on
+    the pad takes nothing from the battery, so a rollout looped for ever before its slots were counted."""
+    s = load_scenario(ROOT / "scenarios" / "diurnal.yaml")
+    obs = Simulation(s, None, record=False).begin()
+    assert list(obs.position) in obs.safe_spots
+    late = type(obs).model_validate({**obs.model_dump(mode="json"), "slot_s": 1e-12, "time_s": 1e7,
+                                     "horizon_s": 1e7, "energy_used_j": 1e5})
+    assert EndGame().plays(late)
+    assert FluidModel(late).value("hover", make_planner("lookahead")) >= 0  # it returns
