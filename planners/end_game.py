@@ -16,7 +16,9 @@ The fluid model is built from the Observation alone:
   link's budget of a slot from the fullest relay in range, at ``rx_j_per_bit``;
 - a slot ending on a safe spot below the recharge level recharges at ``recharge_power_w``, cut at
   the horizon;
-- a rollout that would run the battery out scores minus infinity.
+- reception takes its energy from the battery and stops when it is empty, as in the simulator;
+- a rollout that would run the battery out, or reach a cell that no allowed move leaves, scores
+  minus infinity.
 
 It needs two Observation fields a client may leave out, ``recharge_power_w`` and ``energy_used_j``
 (the objective is the whole episode's bits per joule). Without them, or with more relays than
@@ -39,7 +41,7 @@ from simulator.observation import Decision, Observation, RelayTable, trusted
 
 WINDOW_SLOTS = 100
 MARGIN = 0.001  # chosen on the generated validation worlds (docs/dqn.md, "An end game by rollouts")
-MAX_RELAYS = 64  # K of the training worlds (<= 60) and a bound on the rollouts' cost (about 0.1 s at 64)
+MAX_RELAYS = 64  # K of the training worlds (<= 60) and a bound on the rollouts' cost (0.1-0.3 s at 64)
 RECENT_SLOTS = 10
 EPS = 1e-9
 
@@ -54,10 +56,16 @@ def estimated_rates(obs: Observation) -> list[float]:
     return rates
 
 
-def has_model_inputs(obs: Observation) -> bool:
+def has_model_inputs(obs: Observation, max_relays: int = MAX_RELAYS) -> bool:
     """True when the fluid model can be built from ``obs``: the two optional fields are given and
-    there are no more than ``MAX_RELAYS`` relays."""
-    return obs.recharge_power_w is not None and obs.energy_used_j is not None and len(obs.relays) <= MAX_RELAYS
+    there are no more than ``max_relays`` relays."""
+    return obs.recharge_power_w is not None and obs.energy_used_j is not None and len(obs.relays) <= max_relays
+
+
+def plays_end_game(obs: Observation, window: int = WINDOW_SLOTS, max_relays: int = MAX_RELAYS) -> bool:
+    """True when an end game of ``window`` slots runs its rollouts for ``obs`` (the rule the service
+    bounds per request, and that a client reads from GET /v1/planners to split its batches)."""
+    return obs.horizon_s - obs.time_s <= window * obs.slot_s and has_model_inputs(obs, max_relays)
 
 
 class FluidModel:
@@ -108,13 +116,17 @@ class FluidModel:
             if near:
                 k = max(near, key=lambda r: (buf[r], -r))
                 got = min(budget, buf[k])
+                if obs.rx_j_per_bit > 0:  # the battery pays the reception, as in the simulator
+                    got = min(got, energy / obs.rx_j_per_bit)
                 if got > 0:
                     buf[k] -= got
                     collected[k] += got
                     last[k] = t
                     bits += got
-                    energy -= got * obs.rx_j_per_bit
+                    energy = max(0.0, energy - got * obs.rx_j_per_bit)
                     used += got * obs.rx_j_per_bit
+                    if energy <= EPS and pos not in safe:
+                        return float("-inf")
             if t + slot > horizon + EPS:
                 break
             if energy < level and pos in safe:
@@ -127,7 +139,12 @@ class FluidModel:
             relays = dict(rel.__dict__, buffered_bits=list(buf), collected_bits=list(collected), last_collected_s=list(last))
             values = dict(obs.__dict__, time_s=t, position=list(pos), energy_j=energy, energy_used_j=used,
                           relays=trusted(RelayTable, relays))
-            move = policy.decide(trusted(Observation, values)).move
+            here = trusted(Observation, values)
+            if not legal_moves(here):  # a corner no allowed move leaves (allowed_moves ["north"]): a dead end
+                return float("-inf")
+            move = policy.decide(here).move
+            if move is None:
+                return float("-inf")
         return bits / max(used, 1e-12)
 
     def _fill(self, buf: list[float], cap: list[float], dt: float) -> None:
@@ -139,7 +156,7 @@ class EndGame:
     """The end game of one planner: ``better_move`` says when another move beats the planner's own."""
 
     def __init__(self, window: int = WINDOW_SLOTS, margin: float = MARGIN, rollout=None):
-        self.window, self.margin = window, margin
+        self.window, self.margin, self.max_relays = window, margin, MAX_RELAYS
         self.rollout = rollout if rollout is not None else LookaheadPlanner()
 
     def in_window(self, obs: Observation) -> bool:
@@ -147,7 +164,7 @@ class EndGame:
 
     def plays(self, obs: Observation) -> bool:
         """True when ``better_move`` runs its rollouts for ``obs`` (the service bounds how many a request has)."""
-        return self.in_window(obs) and has_model_inputs(obs)
+        return plays_end_game(obs, self.window, self.max_relays)
 
     def better_move(self, obs: Observation, own: Move, model=None) -> Move | None:
         """The legal move whose rollout beats ``own``'s by more than the margin (the best such), or

@@ -124,7 +124,10 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         """Every planner this worker serves: description, learned or not, model version, moves."""
         return json_response({"planners": [
             {**e.info(), "max_batch": settings.batch_limit(e.name, e.costly),
-             "max_points": settings.points_limit(e.name, e.costly)}
+             "max_points": settings.points_limit(e.name, e.costly),
+             "end_game": None if e.end_game is None else {
+                 "window_slots": e.end_game.window, "max_relays": e.end_game.max_relays,
+                 "max_observations": settings.max_end_game_observations}}
             for e in service.pool.entries.values()]})
 
     decide_errors = {k: ERROR_RESPONSES[k] for k in (400, 401, 404, 408, 413, 415, 422, 503)}

@@ -25,7 +25,8 @@ def _limits_text(s) -> str:
             f"{s.max_learned_table_cells}; batches of at most {s.max_batch} observations ({s.costly_max_batch} "
             f"for planners that decide at lookahead's cost, {s.costly_max_points} relays plus safe spots per "
             f"request for them; GET /v1/planners gives each planner's max_batch and max_points), at most "
-            f"{s.max_end_game_observations} observations per request in dqn-target's end game (the last 100 slots, "
+            f"{s.max_end_game_observations} observations per request in an end game (dqn-target's, lookahead-end-game's: "
+            f"the last 100 slots, "
             f"with recharge_power_w and energy_used_j given)"
             + "".join(f", {n} for {p}" for p, n in sorted(s.planner_max_batch.items()))
             + "".join(f"; relays plus safe spots per request at most {n} for {p}"

@@ -84,6 +84,13 @@ class SessionInfo(_Strict):
     ttl_s: float = Field(description="the session closes after this long without a request")
 
 
+class EndGameLimits(_Strict):
+    window_slots: int = Field(ge=1, description="an observation within this many slots of its horizon is in the end "
+                                                "game when it carries recharge_power_w and energy_used_j ...")
+    max_relays: int = Field(ge=0, description="... and has at most this many relays")
+    max_observations: int = Field(ge=1, description="most such observations in one request")
+
+
 class PlannerInfo(_Strict):
     name: str
     description: str
@@ -97,6 +104,8 @@ class PlannerInfo(_Strict):
     max_batch: int = Field(ge=1, description="most observations in one /v1/next-moves request for this planner")
     max_points: int = Field(ge=1, description="most relays plus safe spots, summed over the observations of one "
                                               "request, for this planner")
+    end_game: EndGameLimits | None = Field(None, description="the planner's end game by rollouts and how many "
+                                                           "observations in it one request may hold; null: it has none")
 
 
 class PlannersResponse(_Strict):

@@ -87,8 +87,8 @@ class ServiceSettings(BaseSettings):
     )
     max_end_game_observations: int = Field(
         2, ge=1, description="most observations in one request that a planner plays by its end game's rollouts "
-        "(dqn-target: those in their last 100 slots with recharge_power_w and energy_used_j given and at most 64 "
-        "relays; each costs up to 5 x 100 lookahead decisions, about 0.1 s at 64 relays)"
+        "(dqn-target, lookahead-end-game: those in their last 100 slots with recharge_power_w and energy_used_j given and at most 64 "
+        "relays; each costs up to 5 x 100 lookahead decisions, 0.1-0.3 s at 64 relays)"
     )
     max_tsp_tours: int = Field(2, ge=1, description="most distinct relay sets (tours to solve) in one tsp request")
     fair_share: float = Field(

@@ -111,3 +111,34 @@ def test_a_slot_below_the_clocks_resolution_cannot_keep_a_rollout_going():
                                      "horizon_s": 1e7, "energy_used_j": 1e5})
     assert EndGame().plays(late)
     assert FluidModel(late).value("hover", make_planner("lookahead")) >= 0  # it returns
+
+
+def test_reception_is_paid_from_the_battery_as_in_the_simulator():
+    """The last slot, 1.5 kJ left, 1 mJ a bit: flying onto the relay leaves 500 J, which the
+    reception of its 1 Mbit would take to zero off the pad. The model charged reception without a
+    cap and played that move (a review found it: the simulator then ends the episode depleted)."""
+    from simulator.observation import Observation
+
+    obs = Observation.model_validate({
+        "grid_size": 10, "cell_m": 100.0, "time_s": 990.0, "horizon_s": 1000.0, "slot_s": 10.0, "position": [5, 5],
+        "energy_j": 1500.0, "battery_j": 200000.0, "move_energy_j": 1000.0, "hover_energy_j": 1000.0,
+        "rx_j_per_bit": 1e-3, "link_rate_bps": 1e5, "range_cells": 0.0, "recharge_below": 0.5,
+        "relays": {"id": [0], "x": [5], "y": [6], "buffered_bits": [1e6], "capacity_bits": [2e6], "collected_bits": [1e6],
+                   "last_collected_s": [None], "last_visited_s": [None]},
+        "safe_spots": [[0, 0]], "allowed_moves": ["north", "east", "south", "west", "hover"],
+        "recharge_power_w": 100.0, "energy_used_j": 1e5})
+    lookahead = make_planner("lookahead")
+    assert FluidModel(obs).value("north", lookahead) == float("-inf")
+    assert FluidModel(obs).value("south", lookahead) > 0
+    assert make_planner("dqn-target").decide(obs).move != "north"
+
+
+def test_a_rollout_into_a_corner_no_allowed_move_leaves_is_a_dead_end_not_a_crash():
+    """allowed_moves ["north"]: the observation is valid, but a rollout reaches the top edge, where
+    no allowed move stays on the grid (lookahead raised there; a review found dqn-target answered 422)."""
+    sim = Simulation(_paper(horizon_s=60 * 40.0), None, record=False)
+    obs = sim.begin()
+    late = type(obs).model_validate({**obs.model_dump(mode="json"), "allowed_moves": ["north"], "position": [5, 5]})
+    assert EndGame().plays(late)
+    assert make_planner("dqn-target").decide(late).move == "north"
+    assert make_planner("lookahead-end-game").decide(late).move == "north"

@@ -270,7 +270,7 @@ def test_an_expensive_connection_waits_its_turn_and_cheap_ones_never_do():
     assert [m["status"] for m in sent if m["type"] == "http.response.start"] == [200] * 6
 
 
-def test_the_end_games_rollouts_are_bounded_per_request_and_served_as_in_process(client):
+def test_the_end_games_rollouts_are_bounded_per_request_and_served_as_in_process(client, shared_svc):
     """dqn-target plays its end game (up to 5 x 100 lookahead decisions) for an observation in the
     last 100 slots that carries recharge_power_w and energy_used_j: a request may hold at most
     max_end_game_observations (2) of them; without the two fields there is no end game to bound."""
@@ -294,3 +294,14 @@ def test_the_end_games_rollouts_are_bounded_per_request_and_served_as_in_process
     assert r.status_code == 200, r.text
     plain = make_planner("dqn-target-no-end-game").decide_batch(late)
     assert [d["move"] for d in r.json()["decisions"]] == [d.move for d in plain]
+    # GET /v1/planners says so, and our client splits a batch by it (a review found it sent one request and got 422)
+    from simulator.app.remote import RemotePlanner
+
+    listed = {p["name"]: p for p in client.get("/v1/planners").json()["planners"]}
+    assert listed["dqn-target"]["end_game"] == {"window_slots": 100, "max_relays": 64, "max_observations": 2}
+    assert listed["dqn-target-no-end-game"]["end_game"] is None and listed["greedy"]["end_game"] is None
+    remote = RemotePlanner.connect(shared_svc.url, "dqn-target")
+    early = [o for o in seen if not EndGame().plays(o)][-2:]
+    batch = late + early + late[:1]  # 4 in the end game: 2 + 2 requests, the early two where there is room
+    got = remote.decide_batch(batch)
+    assert remote.requests == 2 and [d.move for d in got] == [d.move for d in make_planner("dqn-target").decide_batch(batch)]

@@ -17,6 +17,7 @@ from typing import Sequence
 import httpx
 import orjson
 
+from planners.end_game import plays_end_game
 from simulator.moves import Move
 from simulator.observation import Decision, Observation
 from simulator.scenario_yaml import short_repr
@@ -60,6 +61,7 @@ class RemotePlanner:
         self.model_version: str | None = None
         self.max_batch: int | None = None  # the service's request limits for this planner (check())
         self.max_points: int | None = None
+        self.end_game: dict | None = None  # its end game's limits (GET /v1/planners), if it has one
         self.requests = 0
 
     @classmethod
@@ -134,15 +136,19 @@ class RemotePlanner:
     def _parts(self, observations: Sequence[Observation]) -> list[list[Observation]]:
         most_obs = self.max_batch or len(observations)
         most_points = self.max_points or float("inf")
+        eg = self.end_game
         parts: list[list[Observation]] = []
-        points = 0
+        points = late = 0
         for obs in observations:
             n = len(obs.relays.id) + len(obs.safe_spots)
-            if not parts or len(parts[-1]) >= most_obs or points + n > most_points:
+            e = int(eg is not None and plays_end_game(obs, eg["window_slots"], eg["max_relays"]))
+            if (not parts or len(parts[-1]) >= most_obs or points + n > most_points
+                    or (e and late + e > eg["max_observations"])):
                 parts.append([])
-                points = 0
+                points = late = 0
             parts[-1].append(obs)
             points += n
+            late += e
         return parts
 
     # --- the service ---------------------------------------------------------------------------
@@ -167,6 +173,7 @@ class RemotePlanner:
             )
         self.model_version = entry.get("model_version")
         self.max_batch, self.max_points = entry.get("max_batch"), entry.get("max_points")
+        self.end_game = _end_game_limits(entry.get("end_game"))
         if self.use_session is None:
             self.use_session = bool(entry.get("episodic", False))
         return entry
@@ -231,3 +238,12 @@ class RemotePlanner:
             return orjson.loads(response.content)
         except orjson.JSONDecodeError:
             raise RemotePlannerError(f"the planner service at {self.url} answered {path} with invalid JSON") from None
+
+
+def _end_game_limits(value) -> dict | None:
+    """A service's ``end_game`` entry of a planner, if it is one a client can split batches by."""
+    keys = ("window_slots", "max_relays", "max_observations")
+    if isinstance(value, dict) and all(type(value.get(k)) is int and value[k] >= (0 if k == "max_relays" else 1)
+                                       for k in keys):
+        return {k: value[k] for k in keys}
+    return None
