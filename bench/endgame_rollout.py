@@ -47,7 +47,7 @@ class OracleModel:
     def __init__(self, scenario: Scenario, moves: list[Move]):
         self.scenario, self.moves = scenario, moves
 
-    def value(self, first: Move, policy) -> float:
+    def outcome(self, first: Move, policy) -> tuple[float, float]:
         sim = Simulation(self.scenario, None, record=False)
         obs = sim.begin()
         for mv in self.moves:
@@ -57,7 +57,8 @@ class OracleModel:
             policy.reset()
         while obs is not None:
             obs = sim.step(policy.decide(obs).move)
-        return episode_metrics(sim)["bits_per_joule"]
+        m = episode_metrics(sim)
+        return m["bits_per_joule"], m["data_collected_bits"]
 
 
 class EndGameBench:
@@ -66,10 +67,11 @@ class EndGameBench:
 
     keeps_observations = True
 
-    def __init__(self, scenario: Scenario, base: str, rollout: str, window: int, margin: float, oracle: bool):
+    def __init__(self, scenario: Scenario, base: str, rollout: str, window: int, margin: float, oracle: bool,
+                 keep_bits: bool = False):
         self.scenario, self.oracle = scenario, oracle
         self.base = make_planner(base)
-        self.end_game = EndGame(window, margin, make_planner(rollout))
+        self.end_game = EndGame(window, margin, make_planner(rollout), keep_bits)
         self.moves: list[Move] = []
 
     def reset(self, seed: int | None = None) -> None:
@@ -92,7 +94,7 @@ def episode(job: tuple) -> tuple:
     s = load_scenario(path).with_seed(seed)
     out = []
     for end_game in (False, True):
-        planner = EndGameBench(s, base, args["rollout"], args["window"], args["margin"], args["oracle"]) if end_game else make_planner(base)
+        planner = EndGameBench(s, base, args["rollout"], args["window"], args["margin"], args["oracle"], args["keep_bits"]) if end_game else make_planner(base)
         if hasattr(planner, "reset"):
             planner.reset(seed=s.seed)
         m = episode_metrics(Simulation(s, planner, record=False).run())
@@ -123,6 +125,7 @@ def main() -> None:
     p.add_argument("--rollout", default="lookahead")
     p.add_argument("--window", type=int, default=100, help="slots before the horizon where the end game plays")
     p.add_argument("--margin", type=float, default=0.0, help="relative gain another move needs over the base's")
+    p.add_argument("--keep-bits", action="store_true", help="play no move that collects fewer bits than the base's (predicted)")
     p.add_argument("--oracle", action="store_true", help="roll out in the simulator itself (hindsight of the traffic)")
     p.add_argument("--files", default="", help="comma-separated scenario files, each on --seeds seeds 1..N")
     p.add_argument("--seeds", type=int, default=20)
@@ -131,7 +134,7 @@ def main() -> None:
     p.add_argument("--world-seeds", type=int, default=1, help="paired seeds per world (its seed + 0, 1, ...)")
     p.add_argument("--workers", type=int, default=2)
     args = p.parse_args()
-    opts = {k: getattr(args, k) for k in ("rollout", "window", "margin", "oracle")}
+    opts = {k: getattr(args, k) for k in ("rollout", "window", "margin", "oracle", "keep_bits")}
     jobs = [(f, seed, args.base, opts) for f in args.files.split(",") if f for seed in range(1, args.seeds + 1)]
     with tempfile.TemporaryDirectory(prefix="endgame-worlds-") as tmp:
         if args.worlds:

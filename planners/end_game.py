@@ -5,7 +5,10 @@ relay a planner happens to be visiting then is close to chance (docs/dqn.md, "Wh
 paper.yaml"). In the last ``window`` slots ``EndGame.better_move`` tries every legal move: one slot
 of it, then ``rollout`` (lookahead) to the horizon in a fluid model of the episode; the move whose
 rollout ends with the best bits per joule of the whole episode is played, the planner's own move
-unless another one beats it by more than ``margin`` (relative).
+unless another one beats it by more than ``margin`` (relative) and, with ``keep_bits`` (the
+default), collects at least as many bits by the horizon: the end game may not trade data for
+energy on its model's word (its inflow estimates are wrong where traffic changes: docs/dqn.md,
+"The end game").
 
 The fluid model is built from the Observation alone:
 
@@ -43,7 +46,9 @@ WINDOW_SLOTS = 100
 MARGIN = 0.001  # chosen on the generated validation worlds (docs/dqn.md, "An end game by rollouts")
 MAX_RELAYS = 64  # K of the training worlds (<= 60) and a bound on the rollouts' cost (0.1-0.3 s at 64)
 RECENT_SLOTS = 10
+KEEP_BITS = True  # a move better per joule that collects fewer bits (predicted) is not played (docs/dqn.md)
 EPS = 1e-9
+FAILED = (float("-inf"), float("-inf"))
 
 
 def estimated_rates(obs: Observation) -> list[float]:
@@ -82,6 +87,11 @@ class FluidModel:
 
     def value(self, first: Move, policy) -> float:
         """The episode's bits per joule after ``first`` and then ``policy`` to the horizon."""
+        return self.outcome(first, policy)[0]
+
+    def outcome(self, first: Move, policy) -> tuple[float, float]:
+        """The episode's bits per joule and bits collected after ``first`` and then ``policy`` to the
+        horizon; minus infinity for both when the rollout fails."""
         obs = self.obs
         horizon, slot = obs.horizon_s, obs.slot_s
         rel = obs.relays
@@ -108,7 +118,7 @@ class FluidModel:
                 pos = (pos[0] + mv.delta[0], pos[1] + mv.delta[1])
                 energy -= cost
             if energy < -EPS or (energy <= EPS and pos not in safe):
-                return float("-inf")
+                return FAILED
             used += cost
             t += step
             self._fill(buf, cap, step)
@@ -126,7 +136,7 @@ class FluidModel:
                     energy = max(0.0, energy - got * obs.rx_j_per_bit)
                     used += got * obs.rx_j_per_bit
                     if energy <= EPS and pos not in safe:
-                        return float("-inf")
+                        return FAILED
             if t + slot > horizon + EPS:
                 break
             if energy < level and pos in safe:
@@ -141,11 +151,11 @@ class FluidModel:
                           relays=trusted(RelayTable, relays))
             here = trusted(Observation, values)
             if not legal_moves(here):  # a corner no allowed move leaves (allowed_moves ["north"]): a dead end
-                return float("-inf")
+                return FAILED
             move = policy.decide(here).move
             if move is None:
-                return float("-inf")
-        return bits / max(used, 1e-12)
+                return FAILED
+        return bits / max(used, 1e-12), bits
 
     def _fill(self, buf: list[float], cap: list[float], dt: float) -> None:
         for i, r in enumerate(self.rates):
@@ -155,8 +165,8 @@ class FluidModel:
 class EndGame:
     """The end game of one planner: ``better_move`` says when another move beats the planner's own."""
 
-    def __init__(self, window: int = WINDOW_SLOTS, margin: float = MARGIN, rollout=None):
-        self.window, self.margin, self.max_relays = window, margin, MAX_RELAYS
+    def __init__(self, window: int = WINDOW_SLOTS, margin: float = MARGIN, rollout=None, keep_bits: bool = KEEP_BITS):
+        self.window, self.margin, self.max_relays, self.keep_bits = window, margin, MAX_RELAYS, keep_bits
         self.rollout = rollout if rollout is not None else LookaheadPlanner()
 
     def in_window(self, obs: Observation) -> bool:
@@ -177,11 +187,11 @@ class EndGame:
         elif not self.in_window(obs):
             return None
         own = Move(own)
-        best, best_v = own, model.value(own, self.rollout)
+        best, (best_v, own_bits) = own, model.outcome(own, self.rollout)
         for mv in legal_moves(obs):
             if mv != own:
-                v = model.value(mv, self.rollout)
-                if v > best_v * (1 + self.margin) + 1e-12:
+                v, bits = model.outcome(mv, self.rollout)
+                if v > best_v * (1 + self.margin) + 1e-12 and (not self.keep_bits or bits >= own_bits):
                     best, best_v = mv, v
         return None if best == own else best
 
