@@ -179,7 +179,7 @@ class EndGame:
     def better_move(self, obs: Observation, own: Move, model=None) -> Move | None:
         """The legal move whose rollout beats ``own``'s by more than the margin (the best such), or
         None: ``own`` stands, also outside the window and without the fluid model's inputs.
-        ``model``: another model of the episode (the bench's oracle), with ``value(first, policy)``."""
+        ``model``: another model of the episode (the bench's oracle), with ``outcome(first, policy)``."""
         if model is None:
             if not self.plays(obs):
                 return None
