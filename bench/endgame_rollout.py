@@ -33,7 +33,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from planners.end_game import EndGame  # noqa: E402
-from planners.navigation import decision  # noqa: E402
 from planners.registry import make_planner  # noqa: E402
 from simulator.metrics import episode_metrics  # noqa: E402
 from simulator.model import Simulation  # noqa: E402
@@ -80,11 +79,8 @@ class EndGameBench:
             self.base.reset(seed=seed)
 
     def decide(self, obs: Observation):
-        d = self.base.decide(obs)
         model = OracleModel(self.scenario, self.moves) if self.oracle and self.end_game.in_window(obs) else None
-        better = self.end_game.better_move(obs, Move(d.move), model)
-        if better is not None:
-            d = decision(better)
+        d = self.end_game.decide(obs, self.base.decide(obs), model)
         self.moves.append(Move(d.move))
         return d
 

@@ -67,10 +67,15 @@ def has_model_inputs(obs: Observation, max_relays: int = MAX_RELAYS) -> bool:
     return obs.recharge_power_w is not None and obs.energy_used_j is not None and len(obs.relays) <= max_relays
 
 
+def near_horizon(obs: Observation, window: int = WINDOW_SLOTS) -> bool:
+    """True when ``obs`` is in the last ``window`` slots of its horizon."""
+    return obs.horizon_s - obs.time_s <= window * obs.slot_s
+
+
 def plays_end_game(obs: Observation, window: int = WINDOW_SLOTS, max_relays: int = MAX_RELAYS) -> bool:
     """True when an end game of ``window`` slots runs its rollouts for ``obs`` (the rule the service
     bounds per request, and that a client reads from GET /v1/planners to split its batches)."""
-    return obs.horizon_s - obs.time_s <= window * obs.slot_s and has_model_inputs(obs, max_relays)
+    return near_horizon(obs, window) and has_model_inputs(obs, max_relays)
 
 
 class FluidModel:
@@ -170,7 +175,7 @@ class EndGame:
         self.rollout = rollout if rollout is not None else LookaheadPlanner()
 
     def in_window(self, obs: Observation) -> bool:
-        return obs.horizon_s - obs.time_s <= self.window * obs.slot_s
+        return near_horizon(obs, self.window)
 
     def plays(self, obs: Observation) -> bool:
         """True when ``better_move`` runs its rollouts for ``obs`` (the service bounds how many a request has)."""
@@ -195,6 +200,11 @@ class EndGame:
                     best, best_v = mv, v
         return None if best == own else best
 
+    def decide(self, obs: Observation, d: Decision, model=None) -> Decision:
+        """``d``, or a Decision for ``better_move``'s move when there is one (it has no target)."""
+        better = self.better_move(obs, d.move, model)
+        return d if better is None else decision(better)
+
 
 class LookaheadEndGamePlanner(LookaheadPlanner):
     """``lookahead`` with the same end game in front: the search-only comparison for ``dqn-target``."""
@@ -207,6 +217,4 @@ class LookaheadEndGamePlanner(LookaheadPlanner):
         self.end_game = EndGame()
 
     def decide(self, obs: Observation) -> Decision:
-        d = super().decide(obs)
-        better = self.end_game.better_move(obs, d.move)
-        return d if better is None else decision(better)
+        return self.end_game.decide(obs, super().decide(obs))

@@ -144,7 +144,7 @@ class Simulation(Observing):
             "link_rate_bps": float(s.link.rate_bps), "range_cells": float(s.link.range_cells),
             "recharge_below": float(s.mobile.recharge_below), "safe_spots": [list(c) for c in s.safe_spots],
             "allowed_moves": list(s.moves), "recharge_power_w": float(s.mobile.recharge_power_w),
-            "energy_used_j": None,
+            "energy_used_j": None,  # (not constant: here so that every field is in the dict; set every slot)
         }
 
     # --- geometry ----------------------------------------------------------------------------

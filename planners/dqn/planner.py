@@ -164,8 +164,7 @@ class DQNTargetPlanner(MacroPlanner, _Learned):
 
     def _end_game_move(self, obs: Observation, d: Decision) -> Decision:
         """``d``, or the end game's better move (the macro goes on from where that move leads)."""
-        better = None if self.end_game is None else self.end_game.better_move(obs, d.move)
-        return d if better is None else decision(better)
+        return d if self.end_game is None else self.end_game.decide(obs, d)
 
     def _start_macros(self) -> None:
         """No macro yet, and the macro switch the model records (``RunSpec.macro_switch``; a model trained
