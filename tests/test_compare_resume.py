@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from simulator.app.compare.plan import build_plan
@@ -47,6 +48,17 @@ def start(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
     # start a sweep that Ctrl-C cannot stop.
     return subprocess.Popen(["nice", "-n", "10", *cmd], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, preexec_fn=_default_sigint)
+
+
+@contextmanager
+def stopped_at_exit(proc: subprocess.Popen):
+    """``proc``, killed (by its own pid) when the block leaves while it still runs."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 def _default_sigint() -> None:
@@ -92,28 +104,20 @@ def test_resume_after_ctrl_c_and_sigkill_runs_only_the_missing_episodes(tmp_path
     out = tmp_path / "cmp"
     total = 2 * SEEDS
 
-    first = start(scenario, out)
-    try:
+    with stopped_at_exit(start(scenario, out)) as first:
         wait_for_episodes(first, out, 3)
         disposition = sigint_of(first.pid)
         first.send_signal(signal.SIGINT)
         _, err = first.communicate(timeout=60)
-    finally:
-        if first.poll() is None:
-            first.kill()
     assert first.returncode == 130, f"{err} [test process SIGINT handler: {signal.getsignal(signal.SIGINT)!r}; sweep's: {disposition}]"
     assert "--resume" in err and "Traceback" not in err
     after_first = episodes(out)
     assert 3 <= len(after_first) < total
 
-    second = start(scenario, out, "--resume")
-    try:
+    with stopped_at_exit(start(scenario, out, "--resume")) as second:
         wait_for_episodes(second, out, len(after_first) + 3)
         os.kill(second.pid, signal.SIGKILL)
         second.wait(timeout=30)
-    finally:
-        if second.poll() is None:
-            second.kill()
     after_second = episodes(out)
     assert len(after_first) < len(after_second) < total
     # The killed sweep's pool workers leave with it instead of lingering.
@@ -229,15 +233,11 @@ def test_ctrl_c_stops_a_sweep_whose_planner_hangs_and_leaves_no_worker(tmp_path)
     env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{ROOT}"}
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=_default_sigint)
-    try:
+    with stopped_at_exit(proc):
         wait_for_episodes(proc, out, 1, timeout=120)  # seed 1 done; seed 2 hangs in its worker
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)  # it waited for the hung episode forever
         assert proc.returncode == 130 and "interrupted" in err
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
 
 def test_a_second_sweep_into_a_folder_being_written_is_refused(tmp_path):
@@ -246,14 +246,10 @@ def test_a_second_sweep_into_a_folder_being_written_is_refused(tmp_path):
 
     scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=43200)
     out = tmp_path / "cmp"
-    first = start(scenario, out)
-    try:
+    with stopped_at_exit(start(scenario, out)) as first:
         wait_for_episodes(first, out, 1)
         second = invoke("compare", scenario, "--planners", "greedy", "--seeds", 2, "--out", out, "--resume", "-q")
         assert second.exit_code == 2 and "another collector-sim compare is writing this folder" in second.output
-    finally:
-        first.kill()
-        first.wait()
     again = invoke("compare", scenario, "--planners", "greedy", "--seeds", 1, "--out", tmp_path / "other", "-q")
     assert again.exit_code == 0, again.output  # the lock is per folder
 
@@ -262,13 +258,9 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does_with_exit_143(tmp_path):
     """Found by a review: SIGTERM ended the sweep with 143 and nothing on stderr."""
     scenario = short_copy(tmp_path, "diurnal.yaml", horizon_s=43200)
     out = tmp_path / "cmp"
-    sweep = start(scenario, out)
-    try:
+    with stopped_at_exit(start(scenario, out)) as sweep:
         wait_for_episodes(sweep, out, 1)
         sweep.send_signal(signal.SIGTERM)
         _, err = sweep.communicate(timeout=60)
-    finally:
-        if sweep.poll() is None:
-            sweep.kill()
     assert sweep.returncode == 143, err
     assert "terminated;" in err and "--resume" in err and "Traceback" not in err, err
